@@ -1,0 +1,1 @@
+"""Benchmarks behind ``agc bench``: each prints figures and, last, one JSON line."""

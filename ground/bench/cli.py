@@ -1,0 +1,28 @@
+"""``agc bench``: a group with one lazily imported subcommand per benchmark."""
+
+from __future__ import annotations
+
+import click
+
+from ground.cli import LazyGroup
+
+BENCHES = {
+    "protocol": "ground.bench.protocol:bench_protocol",
+    "firmware": "ground.bench.firmware:bench_firmware",
+    "vision": "ground.bench.vision:bench_vision",
+    "des": "ground.bench.des:bench_des",
+    "sim": "ground.bench.sim:bench_sim",
+}
+
+SUMMARIES = {
+    "protocol": "Frame sizes, link load, codec speed and allocation on MicroPython.",
+    "firmware": "Firmware tick time and allocation on MicroPython; law accuracy.",
+    "vision": "Marker tracking speed and accuracy against the naive baseline.",
+    "des": "DES smoothing against a Kalman filter: speed and prediction error.",
+    "sim": "The paper scenario: real-time factors, tracking and waypoint figures.",
+}
+
+
+@click.group(cls=LazyGroup, lazy=BENCHES, summaries=SUMMARIES)
+def bench() -> None:
+    """Benchmarks: human-readable figures, then one JSON object as the last line."""

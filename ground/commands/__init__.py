@@ -1,0 +1,1 @@
+"""Thin click commands over the ground library; one module per command."""
