@@ -1,0 +1,276 @@
+"""Colour-marker tracker: red R_c and blue R_h by HSV thresholds, ROI tracking.
+
+Acquisition searches the whole frame, downscaled (nearest neighbour, so a frame costs
+one resize and, per marker, one colour conversion, one ``inRange`` and one labelling of
+about 320 x 180 pixels); each marker's largest connected blob of its colour is kept
+(never whole-mask moments: stray pixels of sensor noise would bias them), and the pair
+most consistent with the recent marker-pair distance is chosen when several blobs
+compete.  The coarse positions are then refined at full resolution.
+
+Tracking looks only at a small region of interest around each marker's predicted
+position (constant-velocity prediction from the last two frames), sized from the
+marker's radius and speed: per marker one ``cvtColor``, one ``inRange`` and one
+``connectedComponentsWithStats`` on a few hundred pixels, then a sub-pixel centroid.
+A marker not found in its ROI triggers a whole-frame re-acquisition in the same frame.
+
+Sub-pixel centroid: the blob's pixels (dilated by one pixel to take in the anti-aliased
+rim that the threshold cut off) are weighted by a colour score that is linear in the
+marker's area coverage of a pixel (e.g. R - max(G, B) for red), with the ground's score
+measured on the ROI border subtracted; the weighted centroid of a coverage map is the
+disc's centre, unlike the thresholded mask's, which moves in steps of pixels.
+
+Red's hue wraps around 180: see ``ground.vision.colors.HSVRange.cv_bounds`` for the one
+``inRange`` per marker that handles it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import cv2
+import numpy as np
+
+from ground.vision.colors import ColorConfig, HSVRange, default_colors
+from ground.vision.detection import Detection
+
+
+class _Marker:
+    """Per-marker thresholds and motion state."""
+
+    def __init__(self, name: str, rng: HSVRange):
+        self.name = name
+        swap, self.lo, self.hi = rng.cv_bounds()
+        self.code = cv2.COLOR_RGB2HSV if swap else cv2.COLOR_BGR2HSV
+        # Mean hue of the range decides the linear score used for the sub-pixel centroid.
+        h_mid = ((rng.h_lo + ((rng.h_hi - rng.h_lo) % 180) / 2.0) % 180.0)
+        self.score_channel = int(round(h_mid / 60.0)) % 3  # 0: red (R), 1: green, 2: blue
+        self.reset()
+
+    def reset(self) -> None:
+        self.pos: tuple[float, float] | None = None
+        self.vel = (0.0, 0.0)
+        self.area = 0.0
+        self.lost_frames = 0
+
+    def predict(self) -> tuple[float, float]:
+        assert self.pos is not None
+        return self.pos[0] + self.vel[0], self.pos[1] + self.vel[1]
+
+    def accept(self, u: float, v: float, area: float, fresh: bool) -> None:
+        if self.pos is not None and not fresh:
+            # Light smoothing of the velocity: noise in one centroid should not
+            # throw the next ROI off.
+            vu, vv = u - self.pos[0], v - self.pos[1]
+            self.vel = (0.5 * self.vel[0] + 0.5 * vu, 0.5 * self.vel[1] + 0.5 * vv)
+        else:
+            self.vel = (0.0, 0.0)
+        self.pos = (u, v)
+        self.area = area if self.area <= 0 else 0.8 * self.area + 0.2 * area
+        self.lost_frames = 0
+
+
+class ColorTracker:
+    """Tracks the two colour markers; ``update(frame_bgr) -> Detection``.
+
+    Options: ``min_area`` (px, full resolution) of a blob, ``acquire_width`` (width of
+    the downscaled acquisition image, px), ``history`` (frames of pair distance kept for
+    the quality), ``subpixel`` (weighted-centroid refinement; off = thresholded
+    centroid), ``max_pair_ratio`` (largest marker-pair distance in marker radii at
+    acquisition).
+    """
+
+    def __init__(self, colors: ColorConfig | None = None, min_area: float = 6.0,
+                 acquire_width: int = 320, history: int = 15, subpixel: bool = True,
+                 max_pair_ratio: float = 20.0):
+        cfg = colors or default_colors()
+        self.colors = cfg
+        self.markers = (_Marker("rc", cfg.rc), _Marker("rh", cfg.rh))
+        self.min_area = float(min_area)
+        self.acquire_width = int(acquire_width)
+        self.subpixel = bool(subpixel)
+        self.max_pair_ratio = float(max_pair_ratio)
+        self._dist = deque(maxlen=int(history))
+        self._kernel = np.ones((3, 3), np.uint8)
+        self.acquisitions = 0
+
+    # ------------------------------------------------------------------ public
+    def reset(self) -> None:
+        for m in self.markers:
+            m.reset()
+        self._dist.clear()
+
+    def update(self, frame: np.ndarray) -> Detection:
+        """Find both markers in one BGR uint8 frame."""
+        if frame is None or frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+            raise ValueError("ColorTracker.update expects an H x W x 3 uint8 BGR image")
+        rc_m, rh_m = self.markers
+        res = [None, None]
+        acquired = False
+        if rc_m.pos is not None and rh_m.pos is not None:
+            for i, m in enumerate(self.markers):
+                res[i] = self._track(frame, m)
+        if res[0] is None or res[1] is None:
+            acquired = True
+            res = self._acquire(frame)
+        return self._finish(res, acquired)
+
+    # --------------------------------------------------------------- internals
+    def _radius(self, m: _Marker) -> float:
+        return math.sqrt(max(m.area, 4.0) / math.pi)
+
+    def _track(self, frame: np.ndarray, m: _Marker, center=None, half: int | None = None):
+        px, py = center if center is not None else m.predict()
+        if half is None:
+            speed = abs(m.vel[0]) + abs(m.vel[1])
+            half = int(2.0 * self._radius(m) + 4 + 1.5 * speed)
+            half = min(max(half, 8), 96)
+        H, W = frame.shape[:2]
+        cx, cy = int(round(px)), int(round(py))
+        x0, y0 = max(cx - half, 0), max(cy - half, 0)
+        x1, y1 = min(cx + half + 1, W), min(cy + half + 1, H)
+        if x1 - x0 < 3 or y1 - y0 < 3:
+            return None
+        roi = frame[y0:y1, x0:x1]
+        mask = cv2.inRange(cv2.cvtColor(roi, m.code), m.lo, m.hi)
+        n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        if n < 2:
+            return None
+        areas = stats[1:, cv2.CC_STAT_AREA]
+        k = int(areas.argmax()) + 1
+        area = float(areas[k - 1])
+        if area < self.min_area:
+            return None
+        bx, by, bw, bh = (int(t) for t in stats[k, :4])
+        # A blob cut by the ROI border (but not by the image border) means the ROI was
+        # too small for this frame's motion: look again, centred on the partial blob.
+        if ((bx == 0 and x0 > 0) or (by == 0 and y0 > 0) or (bx + bw == x1 - x0 and x1 < W)
+                or (by + bh == y1 - y0 and y1 < H)):
+            if center is None or half < 96:
+                return self._track(frame, m, (x0 + cents[k][0], y0 + cents[k][1]),
+                                   min(2 * half, 96)) if half < 96 else None
+        if self.subpixel:
+            u, v = self._refine(roi, labels, k, bx, by, bw, bh, m)
+            if u is None:
+                u, v = cents[k]
+        else:
+            u, v = cents[k]
+        return (x0 + float(u), y0 + float(v), area)
+
+    def _refine(self, roi, labels, k, bx, by, bw, bh, m: _Marker):
+        """Coverage-weighted centroid of blob ``k`` inside ``roi`` (ROI coordinates)."""
+        H, W = roi.shape[:2]
+        xa, ya = max(bx - 2, 0), max(by - 2, 0)
+        xb, yb = min(bx + bw + 2, W), min(by + bh + 2, H)
+        patch = roi[ya:yb, xa:xb].astype(np.int16)
+        c = m.score_channel
+        # Linear colour score: own channel minus the larger of the other two. For the
+        # marker's paint it is large; for the grey-ish ground near zero.
+        o1, o2 = (c + 1) % 3, (c + 2) % 3
+        score = patch[..., 2 - c] - np.maximum(patch[..., 2 - o1], patch[..., 2 - o2])
+        blob = (labels[ya:yb, xa:xb] == k).view(np.uint8)
+        core = blob.astype(bool)
+        near = cv2.dilate(blob, self._kernel).astype(bool)
+        ring = ~near
+        fg = float(np.median(score[core]))
+        bg = float(np.median(score[ring])) if ring.any() else 0.0
+        if fg - bg < 10:
+            return None, None
+        w = np.clip((score - bg) * (1.0 / (fg - bg)), 0.0, 1.0)
+        w[~near] = 0.0
+        tot = float(w.sum())
+        if tot <= 0:
+            return None, None
+        ys, xs = np.indices(w.shape)
+        return xa + float((w * xs).sum()) / tot, ya + float((w * ys).sum()) / tot
+
+    def _acquire(self, frame: np.ndarray):
+        """Whole-frame search on a downscaled copy, then full-resolution refinement."""
+        self.acquisitions += 1
+        H, W = frame.shape[:2]
+        s = max(1, int(round(W / self.acquire_width)))
+        small = frame if s == 1 else cv2.resize(frame, (W // s, H // s), interpolation=cv2.INTER_NEAREST)
+        cands = []
+        for m in self.markers:
+            mask = cv2.inRange(cv2.cvtColor(small, m.code), m.lo, m.hi)
+            n, _, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+            if n < 2:
+                cands.append([])
+                continue
+            areas = stats[1:, cv2.CC_STAT_AREA]
+            order = np.argsort(-areas)[:4]
+            min_a = max(2.0, self.min_area / (s * s))
+            cands.append([((cents[i + 1][0] + 0.5) * s - 0.5, (cents[i + 1][1] + 0.5) * s - 0.5,
+                           float(areas[i]) * s * s) for i in order if areas[i] >= min_a])
+        best = None
+        ref = float(np.median(self._dist)) if self._dist else None
+        for a in cands[0]:
+            for b in cands[1]:
+                d = math.hypot(a[0] - b[0], a[1] - b[1])
+                r = math.sqrt((a[2] + b[2]) / (2 * math.pi))
+                if d > self.max_pair_ratio * r or d < 1.5 * r:
+                    continue
+                score = a[2] + b[2]
+                if ref is not None:
+                    score /= 1.0 + ((d - ref) / (0.2 * ref)) ** 2
+                if best is None or score > best[0]:
+                    best = (score, a, b)
+        out = [None, None]
+        if best is None:
+            # One marker in view (or none): still report what is there, so a marker
+            # entering the frame is picked up as soon as it appears.
+            for i in range(2):
+                if cands[i]:
+                    a = cands[i][0]
+                    out[i] = self._refine_at(frame, self.markers[i], a)
+            return out
+        for i, a in enumerate(best[1:]):
+            out[i] = self._refine_at(frame, self.markers[i], a)
+        return out
+
+    def _refine_at(self, frame, m: _Marker, coarse):
+        r = math.sqrt(coarse[2] / math.pi)
+        half = min(max(int(2.0 * r + 6), 8), 96)
+        return self._track(frame, m, (coarse[0], coarse[1]), half)
+
+    def _finish(self, res, acquired: bool) -> Detection:
+        rc_m, rh_m = self.markers
+        for m, r in zip(self.markers, res):
+            if r is None:
+                m.lost_frames += 1
+                if m.lost_frames > 0:
+                    m.pos = None
+        if res[0] is None or res[1] is None:
+            for m, r in zip(self.markers, res):
+                if r is not None:
+                    m.accept(r[0], r[1], r[2], fresh=acquired)
+            which = "both markers" if res[0] is None and res[1] is None else (
+                "red marker R_c" if res[0] is None else "blue marker R_h")
+            det = Detection(False, None if res[0] is None else (res[0][0], res[0][1]),
+                            None if res[1] is None else (res[1][0], res[1][1]),
+                            0.0 if res[0] is None else res[0][2], 0.0 if res[1] is None else res[1][2],
+                            0.0, f"{which} not found", acquired)
+            return det
+        a, b = res
+        quality, reason = 1.0, None
+        # Area consistency: each blob against its own recent area.
+        for m, r in ((rc_m, a), (rh_m, b)):
+            if m.area > 0 and not acquired:
+                ratio = r[2] / m.area
+                qa = math.exp(-(math.log(ratio) / 0.35) ** 2)
+                if qa < quality:
+                    quality = qa
+                    if qa < 0.5:
+                        reason = f"{m.name} blob area changed x{ratio:.2f}"
+        d = math.hypot(a[0] - b[0], a[1] - b[1])
+        if len(self._dist) >= 3:
+            ref = float(np.median(self._dist))
+            qd = math.exp(-((d - ref) / (0.15 * ref)) ** 2)
+            if qd < quality:
+                quality = qd
+                if qd < 0.5:
+                    reason = f"marker distance {d:.1f} px vs {ref:.1f} px recently"
+        self._dist.append(d)
+        for m, r in ((rc_m, a), (rh_m, b)):
+            m.accept(r[0], r[1], r[2], fresh=acquired)
+        return Detection(True, (a[0], a[1]), (b[0], b[1]), a[2], b[2], quality, reason, acquired)
