@@ -1,0 +1,244 @@
+"""The UAV link: desired attitude and altitude out, attitude and position back.
+
+``UavLink`` is the small interface the session talks to, shaped after the MAVLink
+messages a real autopilot speaks, so a pymavlink backend is a thin adapter:
+
+============================  ==============================================
+this interface                MAVLink
+============================  ==============================================
+``send_attitude_target``      SET_ATTITUDE_TARGET (quaternion of roll,
+                              pitch, yaw; thrust or climb from the altitude
+                              loop; body rates ignored)
+``AttitudeSample``            ATTITUDE (time_boot_ms, roll, pitch, yaw)
+``PositionSample``            LOCAL_POSITION_NED (time_boot_ms, x, y, z,
+                              vx, vy, vz), converted to ENU
+============================  ==============================================
+
+Everything here is in ``ground.frames`` conventions: ENU world (m), FLU body, ZYX
+Euler angles (rad), times in seconds on the session clock (a MAVLink backend maps
+time_boot_ms onto it).  The NED/FRD conversion belongs in the MAVLink adapter only.
+
+The link keeps a short history of attitude and position samples, so the session can
+ask for the attitude at a video frame's capture time (``attitude_at``): frames arrive
+late, and de-rotating a detection by the attitude of another instant is an error of
+z * delta-tilt on the ground.
+
+``SimUavLink(world)`` is the in-process backend for the simulator: the sim runner
+calls ``sample(t)`` after each dynamics step (an autopilot streaming ATTITUDE and
+LOCAL_POSITION_NED at that rate), and commands go straight to the simulated
+quadcopter's inner attitude/altitude controller.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any
+
+from ground.errors import LinkError
+from ground.frames import wrap_angle
+
+
+@dataclass(frozen=True)
+class AttitudeSample:
+    """UAV attitude at time ``t`` (s): roll, pitch, yaw in rad (``ground.frames``)."""
+
+    t: float
+    roll: float
+    pitch: float
+    yaw: float
+
+
+@dataclass(frozen=True)
+class PositionSample:
+    """UAV position (m, ENU; z = height above the ground) and velocity (m/s) at ``t``."""
+
+    t: float
+    x: float
+    y: float
+    z: float
+    vx: float = 0.0
+    vy: float = 0.0
+    vz: float = 0.0
+
+
+@dataclass(frozen=True)
+class AttitudeTarget:
+    """A command: desired roll, pitch, yaw (rad) and altitude ``z`` (m above ground)."""
+
+    t: float
+    roll: float
+    pitch: float
+    yaw: float
+    z: float
+
+
+class _History:
+    """Time-ordered samples kept for ``span`` seconds, looked up by time."""
+
+    __slots__ = ("span", "times", "items")
+
+    def __init__(self, span: float):
+        self.span = span
+        self.times: list[float] = []
+        self.items: list[Any] = []
+
+    def push(self, t: float, item: Any) -> None:
+        if self.times and t <= self.times[-1]:
+            if t == self.times[-1]:
+                self.items[-1] = item
+            return  # an out-of-order sample (a late radio packet) is dropped
+        self.times.append(t)
+        self.items.append(item)
+        # Trim in blocks: cheap amortised, and the history never grows unbounded.
+        if len(self.times) > 64 and self.times[0] < t - 2.0 * self.span:
+            cut = bisect.bisect_left(self.times, t - self.span)
+            del self.times[:cut]
+            del self.items[:cut]
+
+    def around(self, t: float) -> tuple[Any, Any, float] | None:
+        """(before, after, fraction) bracketing t; clamps outside the kept span."""
+        if not self.times:
+            return None
+        i = bisect.bisect_left(self.times, t)
+        if i <= 0:
+            return self.items[0], self.items[0], 0.0
+        if i >= len(self.times):
+            return self.items[-1], self.items[-1], 0.0
+        t0, t1 = self.times[i - 1], self.times[i]
+        return self.items[i - 1], self.items[i], (t - t0) / (t1 - t0)
+
+    def latest(self) -> Any:
+        return self.items[-1] if self.items else None
+
+
+class UavLink(ABC):
+    """A connection to a UAV (simulated or an autopilot); see the module docstring.
+
+    ``history_s``: how many seconds of samples are kept for ``attitude_at`` /
+    ``position_at`` (longer than the video latency).
+    """
+
+    def __init__(self, history_s: float = 2.0):
+        self._att = _History(history_s)
+        self._pos = _History(history_s)
+        self.counters: dict[str, int] = {"attitude": 0, "position": 0, "commands": 0}
+        self.last_command: AttitudeTarget | None = None
+
+    # -- what a backend implements ---------------------------------------------------
+    @abstractmethod
+    def poll(self, now: float) -> int:
+        """Take in what the UAV sent up to session time ``now``; return how many samples."""
+
+    @abstractmethod
+    def _send_target(self, target: AttitudeTarget) -> None:
+        """Send one attitude/altitude command to the UAV."""
+
+    def close(self) -> None:
+        """Release the connection (the session levels the UAV before)."""
+
+    # -- the common part ---------------------------------------------------------------
+    def send_attitude_target(self, t: float, roll: float, pitch: float, yaw: float,
+                             z: float) -> None:
+        """Command desired roll, pitch, yaw (rad) and altitude z (m) at session time t."""
+        for name, v in (("roll", roll), ("pitch", pitch), ("yaw", yaw), ("z", z)):
+            if not math.isfinite(v):
+                raise ValueError(f"UAV command {name} is not finite: {v!r}")
+        target = AttitudeTarget(t, roll, pitch, yaw, z)
+        self._send_target(target)
+        self.last_command = target
+        self.counters["commands"] += 1
+
+    def hover(self, t: float, z: float | None = None) -> None:
+        """Level hover: roll = pitch = 0, the current yaw, altitude ``z`` (or the current one)."""
+        att = self.latest_attitude
+        pos = self.latest_position
+        yaw = att.yaw if att is not None else 0.0
+        if z is None:
+            z = pos.z if pos is not None else 0.0
+        self.send_attitude_target(t, 0.0, 0.0, yaw, z)
+
+    def _push_attitude(self, s: AttitudeSample) -> None:
+        self._att.push(s.t, s)
+        self.counters["attitude"] += 1
+
+    def _push_position(self, s: PositionSample) -> None:
+        self._pos.push(s.t, s)
+        self.counters["position"] += 1
+
+    @property
+    def latest_attitude(self) -> AttitudeSample | None:
+        return self._att.latest()
+
+    @property
+    def latest_position(self) -> PositionSample | None:
+        return self._pos.latest()
+
+    def attitude_at(self, t: float) -> AttitudeSample:
+        """Attitude interpolated at time ``t`` (yaw through the wrap); clamped at the ends.
+
+        Raises ``LinkError`` when the UAV has sent no attitude yet.
+        """
+        got = self._att.around(t)
+        if got is None:
+            raise LinkError("the UAV has not reported its attitude yet; is the link up?")
+        a, b, f = got
+        if f == 0.0:
+            return a
+        return AttitudeSample(t, a.roll + (b.roll - a.roll) * f,
+                              a.pitch + (b.pitch - a.pitch) * f,
+                              wrap_angle(a.yaw + wrap_angle(b.yaw - a.yaw) * f))
+
+    def position_at(self, t: float) -> PositionSample:
+        """Position interpolated at ``t``; raises ``LinkError`` before the first report."""
+        got = self._pos.around(t)
+        if got is None:
+            raise LinkError("the UAV has not reported its position yet; is the link up?")
+        a, b, f = got
+        if f == 0.0:
+            return a
+        lerp = lambda p, q: p + (q - p) * f  # noqa: E731
+        return PositionSample(t, lerp(a.x, b.x), lerp(a.y, b.y), lerp(a.z, b.z),
+                              lerp(a.vx, b.vx), lerp(a.vy, b.vy), lerp(a.vz, b.vz))
+
+    def __enter__(self) -> "UavLink":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class SimUavLink(UavLink):
+    """The simulated quadcopter of a ``ground.sim.world.World``, in process.
+
+    ``quad``: the world's quadcopter (``.attitude``, ``.position``, ``.velocity``,
+    ``.command(roll_d, pitch_d, yaw_d, z_d)``); pass the world itself and its
+    quadcopter is found.  The sim runner calls ``sample(t)`` after each dynamics step.
+    """
+
+    def __init__(self, world: Any, history_s: float = 2.0):
+        super().__init__(history_s)
+        quad = getattr(world, "quad", None) or getattr(world, "uav", None) or world
+        if not hasattr(quad, "command") or not hasattr(quad, "attitude"):
+            raise TypeError("SimUavLink needs a World (or Quadcopter) with .command and .attitude")
+        self.quad = quad
+        self._new = 0
+
+    def sample(self, t: float) -> None:
+        """Record the quadcopter's state at simulated time ``t`` (s)."""
+        roll, pitch, yaw = self.quad.attitude
+        px, py, pz = self.quad.position
+        vx, vy, vz = self.quad.velocity
+        self._push_attitude(AttitudeSample(t, float(roll), float(pitch), float(yaw)))
+        self._push_position(PositionSample(t, float(px), float(py), float(pz),
+                                           float(vx), float(vy), float(vz)))
+        self._new += 1
+
+    def poll(self, now: float) -> int:
+        n, self._new = self._new, 0
+        return n
+
+    def _send_target(self, target: AttitudeTarget) -> None:
+        self.quad.command(target.roll, target.pitch, target.yaw, target.z)

@@ -1,0 +1,227 @@
+"""The paper's figures, drawn from a session record only (``ground.record``).
+
+``make_figures(record, out_dir)`` writes PNG files:
+
+* ``trajectories.png`` -- UAV and UGV paths on the ground (ENU, m) with the
+  waypoints (numbered, in order), the obstacles and the start positions;
+* ``d_alpha.png`` -- d(t) and alpha(t) as sent to the UGV (and measured per frame),
+  each new waypoint marked by a vertical line, L and 0 as dashed references
+  (the paper's figures of the waypoint experiment);
+* ``attitude.png`` -- UAV roll and pitch over time, reported and desired, and the
+  altitude (the paper's pitch/roll figures);
+* ``tracking.png`` -- the time-constant claim: log e_X = d cos(alpha) - L per
+  waypoint with the fitted exponential and 1/K, and the UGV's offset from the image
+  centre on the ground (simulator truth).
+
+matplotlib is imported lazily with the Agg backend: no display is needed.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+from ground.record import RecordData, euler_from_quaternion, read_record, record_metrics
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _series(data: RecordData, topic: str, *keys: str) -> tuple[list[float], ...]:
+    msgs = data.messages(topic)
+    cols: list[list[float]] = [[m[0] for m in msgs]]
+    for k in keys:
+        cols.append([(m[1].get(k) if m[1].get(k) is not None else math.nan) for m in msgs])
+    return tuple(cols)
+
+
+def _waypoint_times(data: RecordData) -> list[tuple[float, dict[str, Any]]]:
+    return data.messages("/session/waypoint")
+
+
+def _mark_waypoints(ax, data: RecordData) -> None:
+    for i, (t, wp) in enumerate(_waypoint_times(data)):
+        ax.axvline(t, color="0.5", lw=0.8, ls=":", label="new waypoint" if i == 0 else None)
+
+
+def _draw_obstacles(ax, obstacles: list[dict[str, Any]]) -> None:
+    from matplotlib.patches import Circle, Polygon
+
+    for i, ob in enumerate(obstacles):
+        lab = "obstacles" if i == 0 else None
+        if "r" in ob:
+            ax.add_patch(Circle((ob["x"], ob["y"]), ob["r"], color="0.35", alpha=0.6, label=lab))
+        elif "corners" in ob:
+            ax.add_patch(Polygon(ob["corners"], closed=True, color="0.35", alpha=0.6, label=lab))
+
+
+def plot_trajectories(data: RecordData, path: Path) -> Path:
+    plt = _plt()
+    meta = data.meta
+    fig, ax = plt.subplots(figsize=(7.5, 6.5))
+    truth = data.messages("/sim/truth")
+    if truth:
+        ax.plot([m["uav"][0] for _, m in truth], [m["uav"][1] for _, m in truth],
+                color="tab:blue", lw=1.4, label="UAV (nadir)")
+        ax.plot([m["ugv"][0] for _, m in truth], [m["ugv"][1] for _, m in truth],
+                color="tab:red", lw=1.4, label="UGV (R_c)")
+    else:
+        uav = data.messages("/uav/pose")
+        ax.plot([m["pose"]["position"]["x"] for _, m in uav],
+                [m["pose"]["position"]["y"] for _, m in uav], color="tab:blue", lw=1.4,
+                label="UAV (reported)")
+    est = data.messages("/ugv/pose")
+    if est:
+        ax.plot([m["pose"]["position"]["x"] for _, m in est],
+                [m["pose"]["position"]["y"] for _, m in est], ".", color="tab:orange",
+                ms=1.0, alpha=0.5, label="UGV (from the video)")
+    _draw_obstacles(ax, meta.get("obstacles", []))
+    wps = meta.get("waypoints") or [[m["x"], m["y"]] for _, m in _waypoint_times(data)]
+    if wps:
+        ax.plot([w[0] for w in wps], [w[1] for w in wps], "k--", lw=0.7, alpha=0.6)
+        ax.plot([w[0] for w in wps], [w[1] for w in wps], "kx", ms=8, mew=2, label="waypoints")
+        for i, w in enumerate(wps):
+            ax.annotate(str(i + 1), (w[0], w[1]), textcoords="offset points", xytext=(6, 6))
+    if truth:
+        ax.plot(*truth[0][1]["uav"][:2], "o", color="tab:blue", ms=7, label="UAV start")
+        ax.plot(*truth[0][1]["ugv"][:2], "s", color="tab:red", ms=7, label="UGV start")
+    size = meta.get("world_size")
+    if size:
+        ax.set_xlim(-size[0] / 2, size[0] / 2)
+        ax.set_ylim(-size[1] / 2, size[1] / 2)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_title("Trajectories of the UAV and the UGV")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_d_alpha(data: RecordData, path: Path) -> Path:
+    plt = _plt()
+    meta = data.meta
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    t, d, alpha = _series(data, "/ugv/setpoint", "d", "alpha")
+    te, de, ae = _series(data, "/session/estimate", "d", "alpha")
+    ax1.plot(te, de, ".", color="0.6", ms=1.5, label="measured (per frame)")
+    ax1.plot(t, d, color="tab:blue", lw=1.2, label="sent to the UGV (DES, 50 Hz)")
+    if "L" in meta:
+        ax1.axhline(meta["L"], color="k", ls="--", lw=0.8, label=f"L = {meta['L']:.2f} m")
+    _mark_waypoints(ax1, data)
+    ax1.set_ylabel("d (m)")
+    ax1.set_title("Distance d and steering angle alpha to the current waypoint")
+    ax1.grid(True, alpha=0.3)
+    ax1.legend(loc="upper right", fontsize=8)
+    ax2.plot(te, [math.degrees(a) for a in ae], ".", color="0.6", ms=1.5)
+    ax2.plot(t, [math.degrees(a) for a in alpha], color="tab:green", lw=1.2)
+    ax2.axhline(0.0, color="k", ls="--", lw=0.8)
+    _mark_waypoints(ax2, data)
+    ax2.set_ylabel("alpha (deg)")
+    ax2.set_xlabel("t (s)")
+    ax2.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_attitude(data: RecordData, path: Path) -> Path:
+    plt = _plt()
+    fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
+    poses = data.messages("/uav/pose")
+    tp = [t for t, _ in poses]
+    eul = [euler_from_quaternion(m["pose"]["orientation"]) for _, m in poses]
+    tc, rc, pc, zc = _series(data, "/uav/command", "roll", "pitch", "z")
+    ax1.plot(tc, [math.degrees(v) for v in rc], color="0.6", lw=0.8, label="desired")
+    ax1.plot(tp, [math.degrees(e[0]) for e in eul], color="tab:purple", lw=1.2, label="UAV")
+    ax1.set_ylabel("roll (deg)")
+    ax1.set_title("UAV roll, pitch and altitude")
+    ax1.legend(loc="upper right", fontsize=8)
+    ax2.plot(tc, [math.degrees(v) for v in pc], color="0.6", lw=0.8, label="desired")
+    ax2.plot(tp, [math.degrees(e[1]) for e in eul], color="tab:brown", lw=1.2, label="UAV")
+    ax2.set_ylabel("pitch (deg)")
+    ax3.plot(tc, zc, color="0.6", lw=0.8, label="desired")
+    ax3.plot(tp, [m["pose"]["position"]["z"] for _, m in poses], color="tab:cyan", lw=1.2,
+             label="UAV")
+    ax3.set_ylabel("altitude (m)")
+    ax3.set_xlabel("t (s)")
+    for ax in (ax1, ax2, ax3):
+        _mark_waypoints(ax, data)
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_tracking(data: RecordData, path: Path, metrics: dict[str, Any] | None = None) -> Path:
+    plt = _plt()
+    metrics = metrics if metrics is not None else record_metrics(data)
+    meta = data.meta
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 7))
+    t, ex = _series(data, "/ugv/setpoint", "e_x")
+    ax1.semilogy(t, [abs(v) if v and math.isfinite(v) else math.nan for v in ex],
+                 color="tab:blue", lw=1.0, label="|e_X| = |d cos(alpha) - L| (sent)")
+    K = meta.get("K")
+    for i, seg in enumerate(metrics.get("tau_segments", [])):
+        if seg.get("tau") is None:
+            continue
+        t0, t1, e0, tau = seg["t0"], seg["t1"], seg["e0"], seg["tau"]
+        n = 30
+        ts = [t0 + (t1 - t0) * k / n for k in range(n + 1)]
+        ax1.semilogy(ts, [e0 * math.exp(-(x - t0) / tau) for x in ts], color="tab:red",
+                     lw=2.0, alpha=0.7, label="fit (unsaturated part)" if i == 0 else None)
+        ax1.annotate(f"tau={tau:.1f}s", (t0, e0), fontsize=7, color="tab:red",
+                     textcoords="offset points", xytext=(0, 6))
+    _mark_waypoints(ax1, data)
+    title = "Exponential decay of e_X after each waypoint"
+    if K:
+        title += f" (1/K = {1 / K:.1f} s)"
+    ax1.set_title(title)
+    ax1.set_ylabel("|e_X| (m)")
+    ax1.grid(True, which="both", alpha=0.3)
+    ax1.legend(loc="upper right", fontsize=8)
+    truth = data.messages("/sim/truth")
+    if truth:
+        tt = [x for x, _ in truth]
+        ax2.plot(tt, [m["offset_m"] if m.get("offset_m") is not None else math.nan
+                      for _, m in truth], color="tab:red", lw=1.0,
+                 label="UGV offset from the image centre, on the ground")
+        ax2.plot(tt, [m["offset_nadir_m"] for _, m in truth], color="tab:blue", lw=0.8,
+                 alpha=0.7, label="UGV offset from the UAV's nadir")
+        lost = [x for x, m in truth if not m["in_view"]]
+        if lost:
+            ax2.plot(lost, [0.0] * len(lost), "|", color="k", ms=8, label="UGV out of view")
+        ax2.legend(loc="upper right", fontsize=8)
+    ax2.set_ylabel("offset (m)")
+    ax2.set_xlabel("t (s)")
+    ax2.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def make_figures(record: RecordData | str | Path, out_dir: str | Path) -> list[Path]:
+    """Write every figure of a record into ``out_dir``; return the PNG paths."""
+    data = record if isinstance(record, RecordData) else read_record(record)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = record_metrics(data)
+    return [
+        plot_trajectories(data, out / "trajectories.png"),
+        plot_d_alpha(data, out / "d_alpha.png"),
+        plot_attitude(data, out / "attitude.png"),
+        plot_tracking(data, out / "tracking.png", metrics),
+    ]

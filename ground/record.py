@@ -1,0 +1,488 @@
+"""The session record: one MCAP file with JSON messages under Foxglove's schema names.
+
+Everything a session sees and sends goes into the record, so that the figures
+(``agc plot``) and any later analysis need nothing but the file.  Messages are JSON
+(``message_encoding = "json"``) with a JSON Schema per channel; the well-known
+channels use Foxglove's schema names, so the file opens in Foxglove Studio:
+
+=======================  =========================  ==========================================
+topic                    schema                     content
+=======================  =========================  ==========================================
+``/uav/pose``            foxglove.PoseInFrame       UAV position (ENU, m) and attitude, as the
+                                                    UAV link reported it
+``/ugv/pose``            foxglove.PoseInFrame       UGV pose estimated from the video (ENU)
+``/uav/camera``          foxglove.CompressedImage   UAV camera frames, JPEG, reduced rate
+``/log``                 foxglove.Log               session events (waypoints, stops, errors)
+``/vision/detection``    agc.Detection              marker pixels per processed frame
+``/session/estimate``    agc.Estimate               level-frame pose, d, alpha (raw, smoothed)
+``/ugv/setpoint``        agc.Setpoint               d (m), alpha (rad), e_X, waypoint id
+``/uav/command``         agc.AttitudeCommand        desired roll, pitch, yaw (rad), z (m)
+``/ugv/wire``            agc.WireFrame              every frame on the UGV link, hex
+``/ugv/telemetry``       agc.Telemetry              decoded TELEMETRY/ACK/HELLO (SI units)
+``/session/waypoint``    agc.Waypoint               each waypoint made current / reached (ENU)
+``/session/phase``       agc.Phase                  takeoff, acquire, track, stop (and why)
+``/sim/truth``           agc.SimTruth               simulator ground truth (poses, in view,
+                                                    image offset on the ground)
+``/session/meta``        agc.SessionMeta            scenario, gains, options (JSON), once
+=======================  =========================  ==========================================
+
+Times: ``log_time`` is the session clock in nanoseconds (simulated seconds in a
+simulation, Unix time in a real run); the ``timestamp`` fields carry the same time.
+A run's summary is stored as MCAP metadata ``summary`` when the record is closed.
+
+The writer flushes a chunk every ``flush_interval_s`` seconds of wall time, so a run
+that dies abruptly loses at most that much; ``close()`` (also on errors, via the
+session's ``finally``) writes the summary and the index.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+from ground.errors import AgcError
+
+FOXGLOVE_TIME = {
+    "type": "object",
+    "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+}
+
+_VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
+_QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
+
+
+def _obj(props: dict[str, Any], title: str) -> dict[str, Any]:
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
+            "type": "object", "properties": props}
+
+
+_NUM = {"type": "number"}
+_INT = {"type": "integer"}
+_STR = {"type": "string"}
+_BOOL = {"type": "boolean"}
+_NUM_OR_NULL = {"type": ["number", "null"]}
+
+SCHEMAS: dict[str, dict[str, Any]] = {
+    "foxglove.PoseInFrame": _obj({
+        "timestamp": FOXGLOVE_TIME, "frame_id": _STR,
+        "pose": {"type": "object", "properties": {"position": _VEC3, "orientation": _QUAT}},
+    }, "foxglove.PoseInFrame"),
+    "foxglove.CompressedImage": _obj({
+        "timestamp": FOXGLOVE_TIME, "frame_id": _STR,
+        "data": {"type": "string", "contentEncoding": "base64"}, "format": _STR,
+    }, "foxglove.CompressedImage"),
+    "foxglove.Log": _obj({
+        "timestamp": FOXGLOVE_TIME, "level": _INT, "message": _STR, "name": _STR,
+        "file": _STR, "line": _INT,
+    }, "foxglove.Log"),
+    "agc.Detection": _obj({
+        "t": _NUM, "t_capture": _NUM, "found": _BOOL, "rc": {"type": ["array", "null"]},
+        "rh": {"type": ["array", "null"]}, "quality": _NUM, "reason": {"type": ["string", "null"]},
+    }, "agc.Detection: marker centroids (px) in one UAV camera frame"),
+    "agc.Estimate": _obj({
+        "t": _NUM, "t_capture": _NUM, "rc": {"type": "array"}, "rh": {"type": "array"},
+        "beta": _NUM, "z": _NUM, "roll": _NUM, "pitch": _NUM, "wp_level": {"type": "array"},
+        "d": _NUM, "alpha": _NUM, "compensated": _BOOL,
+    }, "agc.Estimate: level-frame pose (m, rad) from one frame, d and alpha to the waypoint"),
+    "agc.Setpoint": _obj({
+        "t": _NUM, "d": _NUM, "alpha": _NUM, "e_x": _NUM, "e_y": _NUM, "wp_id": _INT,
+        "predicted": _BOOL, "stop": _BOOL,
+    }, "agc.Setpoint: what was sent to the UGV (m, rad)"),
+    "agc.AttitudeCommand": _obj({
+        "t": _NUM, "roll": _NUM, "pitch": _NUM, "yaw": _NUM, "z": _NUM,
+        "e_x": _NUM_OR_NULL, "e_y": _NUM_OR_NULL, "mode": _STR,
+    }, "agc.AttitudeCommand: desired attitude (rad) and altitude (m) sent to the UAV"),
+    "agc.WireFrame": _obj({
+        "t": _NUM, "dir": {"enum": ["tx", "rx"]}, "hex": _STR,
+    }, "agc.WireFrame: raw bytes on the UGV link"),
+    "agc.Telemetry": _obj({
+        "t": _NUM, "name": _STR, "seq": _INT, "fields": {"type": "object"},
+    }, "agc.Telemetry: one decoded message from the UGV (SI units)"),
+    "agc.Waypoint": _obj({
+        "t": _NUM, "index": _INT, "wp_id": _INT, "x": _NUM, "y": _NUM,
+        "event": {"enum": ["current", "reached"]}, "reason": _STR,
+    }, "agc.Waypoint: a waypoint (ENU, m) becoming current, or reached"),
+    "agc.Phase": _obj({"t": _NUM, "phase": _STR, "reason": _STR},
+                      "agc.Phase: the session's phase (takeoff, acquire, track, stop)"),
+    "agc.SimTruth": _obj({
+        "t": _NUM, "uav": {"type": "array"}, "uav_att": {"type": "array"},
+        "ugv": {"type": "array"}, "in_view": _BOOL, "offset_m": _NUM_OR_NULL,
+        "offset_nadir_m": _NUM,
+    }, "agc.SimTruth: simulator ground truth at a camera frame (ENU m, rad)"),
+    "agc.SessionMeta": _obj({"meta": {"type": "object"}}, "agc.SessionMeta"),
+}
+
+TOPICS: dict[str, str] = {
+    "/uav/pose": "foxglove.PoseInFrame",
+    "/ugv/pose": "foxglove.PoseInFrame",
+    "/uav/camera": "foxglove.CompressedImage",
+    "/log": "foxglove.Log",
+    "/vision/detection": "agc.Detection",
+    "/session/estimate": "agc.Estimate",
+    "/ugv/setpoint": "agc.Setpoint",
+    "/uav/command": "agc.AttitudeCommand",
+    "/ugv/wire": "agc.WireFrame",
+    "/ugv/telemetry": "agc.Telemetry",
+    "/session/waypoint": "agc.Waypoint",
+    "/session/phase": "agc.Phase",
+    "/sim/truth": "agc.SimTruth",
+    "/session/meta": "agc.SessionMeta",
+}
+
+LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
+
+
+def foxglove_time(t: float) -> dict[str, int]:
+    """Foxglove's {sec, nsec} for a time in seconds (>= 0)."""
+    ns = int(round(t * 1e9))
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> dict[str, float]:
+    """Quaternion (x, y, z, w) of the ZYX Euler angles of ``ground.frames`` (rad)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return {"x": sr * cp * cy - cr * sp * sy, "y": cr * sp * cy + sr * cp * sy,
+            "z": cr * cp * sy - sr * sp * cy, "w": cr * cp * cy + sr * sp * sy}
+
+
+def euler_from_quaternion(q: dict[str, float]) -> tuple[float, float, float]:
+    """Inverse of ``quaternion_from_euler``: (roll, pitch, yaw) in rad."""
+    x, y, z, w = q["x"], q["y"], q["z"], q["w"]
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def _default(o: Any) -> Any:
+    # numpy scalars and arrays reach the recorder from the math modules.
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    if hasattr(o, "_asdict"):
+        return o._asdict()
+    raise TypeError(f"cannot record {type(o).__name__}")
+
+
+class Recorder:
+    """Writes one session record (MCAP) at ``path``; use as a context manager.
+
+    ``write(topic, t, payload)`` takes a JSON-able dict for one of ``TOPICS``;
+    the helpers ``pose``, ``image`` and ``log`` build the Foxglove messages.
+    """
+
+    def __init__(self, path: str | Path, flush_interval_s: float = 2.0,
+                 chunk_size: int = 256 * 1024):
+        from mcap.writer import CompressionType, Writer
+
+        self.path = Path(path)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fh = open(self.path, "wb")
+        except OSError as exc:
+            raise AgcError(f"cannot write the session record {self.path}: {exc.strerror}; "
+                           "choose another --out folder") from exc
+        self._writer = Writer(self._fh, chunk_size=chunk_size,
+                              compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="agc")
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._seq = 0
+        self._flush_interval = flush_interval_s
+        self._last_flush = time.monotonic()
+        self.closed = False
+        self.counts: dict[str, int] = {}
+        self._dumps = json.JSONEncoder(separators=(",", ":"), default=_default,
+                                       allow_nan=False).encode
+
+    def _channel(self, topic: str) -> int:
+        ch = self._channels.get(topic)
+        if ch is not None:
+            return ch
+        schema_name = TOPICS.get(topic)
+        if schema_name is None:
+            raise ValueError(f"unknown record topic {topic!r}")
+        sid = self._schemas.get(schema_name)
+        if sid is None:
+            sid = self._writer.register_schema(
+                name=schema_name, encoding="jsonschema",
+                data=json.dumps(SCHEMAS[schema_name]).encode())
+            self._schemas[schema_name] = sid
+        ch = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        self._channels[topic] = ch
+        return ch
+
+    def write(self, topic: str, t: float, payload: dict[str, Any]) -> None:
+        """Record one message on ``topic`` at session time ``t`` (s)."""
+        if self.closed:
+            return
+        ns = int(round(t * 1e9))
+        try:
+            data = self._dumps(payload).encode()
+        except ValueError:
+            # NaN/inf are not JSON; record them as null rather than lose the message.
+            data = json.dumps(_nan_to_none(payload), separators=(",", ":"),
+                              default=_default).encode()
+        self._seq += 1
+        self._writer.add_message(self._channel(topic), log_time=ns, data=data,
+                                 publish_time=ns, sequence=self._seq)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        now = time.monotonic()
+        if now - self._last_flush > self._flush_interval:
+            self._writer.flush()
+            self._last_flush = now
+
+    def pose(self, topic: str, t: float, x: float, y: float, z: float,
+             roll: float, pitch: float, yaw: float, frame_id: str = "world") -> None:
+        """A foxglove.PoseInFrame (ENU position in m; attitude in rad, ``ground.frames``)."""
+        self.write(topic, t, {
+            "timestamp": foxglove_time(t), "frame_id": frame_id,
+            "pose": {"position": {"x": x, "y": y, "z": z},
+                     "orientation": quaternion_from_euler(roll, pitch, yaw)}})
+
+    def image(self, topic: str, t: float, jpeg: bytes, frame_id: str = "uav_camera") -> None:
+        """A foxglove.CompressedImage holding JPEG bytes."""
+        self.write(topic, t, {"timestamp": foxglove_time(t), "frame_id": frame_id,
+                              "data": base64.b64encode(jpeg).decode("ascii"),
+                              "format": "jpeg"})
+
+    def log(self, t: float, message: str, level: str = "info", name: str = "session") -> None:
+        """A foxglove.Log line."""
+        self.write("/log", t, {"timestamp": foxglove_time(t), "level": LOG_LEVELS[level],
+                               "message": message, "name": name, "file": "", "line": 0})
+
+    def close(self, summary: dict[str, Any] | None = None) -> None:
+        """Write the summary (as MCAP metadata) and the index; idempotent."""
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            if summary is not None:
+                self._writer.add_metadata(
+                    "summary", {k: json.dumps(_nan_to_none(v), default=_default)
+                                for k, v in summary.items()})
+            self._writer.finish()
+        finally:
+            self._fh.close()
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _nan_to_none(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _nan_to_none(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_nan_to_none(x) for x in v]
+    return v
+
+
+@dataclass
+class RecordData:
+    """A record read back: per topic a list of (t, message dict), plus metadata."""
+
+    path: Path
+    topics: dict[str, list[tuple[float, dict[str, Any]]]] = field(default_factory=dict)
+    metadata: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def messages(self, topic: str) -> list[tuple[float, dict[str, Any]]]:
+        return self.topics.get(topic, [])
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        msgs = self.messages("/session/meta")
+        return msgs[0][1].get("meta", {}) if msgs else {}
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        return self.metadata.get("summary", {})
+
+
+def read_record(path: str | Path, topics: Iterable[str] | None = None) -> RecordData:
+    """Read a session record written by ``Recorder`` (also one cut short by a crash).
+
+    Raises ``AgcError`` when the file is missing or is not an MCAP record.
+    """
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    p = Path(path)
+    if not p.is_file():
+        raise AgcError(f"no session record at {p}: give the record.mcap written by `agc sim`")
+    out = RecordData(path=p)
+    wanted = set(topics) if topics is not None else None
+    try:
+        with open(p, "rb") as fh:
+            reader = make_reader(fh)
+            try:
+                for _schema, channel, message in reader.iter_messages(topics=wanted):
+                    out.topics.setdefault(channel.topic, []).append(
+                        (message.log_time * 1e-9, json.loads(message.data)))
+            except (McapError, EOFError, json.JSONDecodeError, ValueError, KeyError) as exc:
+                # A record cut short (no footer/index): read it as a stream instead.
+                if not out.topics:
+                    _read_stream(p, out, wanted, exc)
+            try:
+                fh.seek(0)
+                for md in make_reader(fh).iter_metadata():
+                    out.metadata[md.name] = {k: json.loads(v) for k, v in md.metadata.items()}
+            except (McapError, EOFError, ValueError, KeyError):
+                pass
+    except OSError as exc:
+        raise AgcError(f"cannot read {p}: {exc.strerror}") from exc
+    for msgs in out.topics.values():
+        msgs.sort(key=lambda m: m[0])
+    return out
+
+
+def _read_stream(p: Path, out: RecordData, wanted: set[str] | None, first: Exception) -> None:
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    channels: dict[int, str] = {}
+    try:
+        with open(p, "rb") as fh:
+            for rec in StreamReader(fh, skip_magic=False).records:
+                if isinstance(rec, Channel):
+                    channels[rec.id] = rec.topic
+                elif isinstance(rec, Message):
+                    topic = channels.get(rec.channel_id)
+                    if topic is not None and (wanted is None or topic in wanted):
+                        out.topics.setdefault(topic, []).append(
+                            (rec.log_time * 1e-9, json.loads(rec.data)))
+    except (McapError, EOFError, ValueError, KeyError, json.JSONDecodeError) as exc:
+        if not out.topics:
+            raise AgcError(f"{p} is not a readable agc session record ({first or exc}); "
+                           "give the record.mcap written by `agc sim`") from exc
+
+
+# ---------------------------------------------------------------------------------------
+# Figures of merit, computed from a record alone (``agc sim`` summary, ``agc plot``,
+# ``agc bench sim`` and the tests all use these).
+
+
+def fit_time_constant(ts: list[float], es: list[float]) -> float | None:
+    """Least-squares fit of e(t) = e0 exp(-t / tau) on positive samples; tau (s) or None."""
+    pts = [(t, math.log(e)) for t, e in zip(ts, es) if e is not None and e > 0.0]
+    if len(pts) < 5:
+        return None
+    n = len(pts)
+    mt = sum(p[0] for p in pts) / n
+    ml = sum(p[1] for p in pts) / n
+    sxx = sum((p[0] - mt) ** 2 for p in pts)
+    if sxx <= 0.0:
+        return None
+    slope = sum((p[0] - mt) * (p[1] - ml) for p in pts) / sxx
+    return -1.0 / slope if slope < 0.0 else None
+
+
+def tau_segments(data: RecordData, floor_m: float = 0.02, min_span_s: float = 3.0,
+                 fit_tail_factor: float = 0.9) -> list[dict[str, Any]]:
+    """Per waypoint: the time constant of e_X = d cos(alpha) - L on its unsaturated part.
+
+    The segment of a waypoint runs from its "current" event to the next one.  Its
+    unsaturated part starts after the last TELEMETRY reporting a saturated wheel
+    command (``TF_SATURATED``) and ends where e_X falls below ``floor_m`` (the
+    measurement noise floor) or the waypoint changes.  Only e_X > 0 is fitted (the
+    law's first-order claim is on e_X; a waypoint behind starts with e_X < 0 and
+    crosses zero while turning).  ``fit_tail_factor`` drops the start of the part
+    until e_X is below that share of its value at the part's start (the wheel lag
+    and the DES settle there).
+    """
+    from protocol import messages as pm
+
+    wps = [m for _, m in data.messages("/session/waypoint") if m.get("event") == "current"]
+    sp = data.messages("/ugv/setpoint")
+    tel = [(t, m["fields"]) for t, m in data.messages("/ugv/telemetry")
+           if m.get("name") == "TELEMETRY"]
+    end_t = sp[-1][0] if sp else 0.0
+    out: list[dict[str, Any]] = []
+    for i, wp in enumerate(wps):
+        t_start = wp["t"]
+        t_end = wps[i + 1]["t"] if i + 1 < len(wps) else end_t
+        sat_times = [t for t, f in tel if t_start <= t < t_end
+                     and int(f.get("flags", 0)) & pm.TF_SATURATED]
+        t_unsat = max(sat_times) if sat_times else t_start
+        pts = [(t, m["e_x"]) for t, m in sp if t_unsat < t < t_end
+               and not m.get("stop") and m.get("e_x") is not None]
+        seg: dict[str, Any] = {"index": wp["index"], "t_wp": t_start, "t_unsat": t_unsat,
+                               "tau": None}
+        # e_X must be positive and above the floor; stop at the first sample below it.
+        tail: list[tuple[float, float]] = []
+        for t, e in pts:
+            if e <= floor_m:
+                if tail:
+                    break
+                continue
+            tail.append((t, e))
+        if tail:
+            e_first = tail[0][1]
+            tail = [p for p in tail if p[1] <= fit_tail_factor * e_first] or tail
+        if len(tail) >= 5 and tail[-1][0] - tail[0][0] >= min_span_s:
+            tau = fit_time_constant([p[0] for p in tail], [p[1] for p in tail])
+            seg.update(t0=tail[0][0], t1=tail[-1][0], e0=tail[0][1], tau=tau)
+        out.append(seg)
+    return out
+
+
+def record_metrics(data: RecordData) -> dict[str, Any]:
+    """Waypoints, duration, in-view share, image offset RMS and tau fit of a record."""
+    meta = data.meta
+    phases = data.messages("/session/phase")
+    t_acquire = next((t for t, m in phases if m["phase"] == "acquire"), None)
+    t_track = next((t for t, m in phases if m["phase"] == "track"), None)
+    settle = float(meta.get("settle_s", 10.0))
+    times = [msgs[-1][0] for msgs in data.topics.values() if msgs]
+    firsts = [msgs[0][0] for msgs in data.topics.values() if msgs]
+    reached = [m for _, m in data.messages("/session/waypoint") if m.get("event") == "reached"]
+    out: dict[str, Any] = {
+        "waypoints_total": int(meta.get("waypoints_total", len(meta.get("waypoints", [])))),
+        "waypoints_reached": len(reached),
+        "duration_s": (max(times) - min(firsts)) if times else 0.0,
+    }
+    truth = data.messages("/sim/truth")
+    after = [m for t, m in truth if t_acquire is not None and t >= t_acquire]
+    out["in_view_fraction"] = (sum(1 for m in after if m["in_view"]) / len(after)
+                               if after else None)
+    dets = [m for t, m in data.messages("/vision/detection")
+            if t_acquire is not None and t >= t_acquire]
+    out["detected_fraction"] = (sum(1 for m in dets if m["found"]) / len(dets)
+                                if dets else None)
+    settled = [m for t, m in truth if t_track is not None and t >= t_track + settle]
+    offs = [m["offset_m"] for m in settled if m.get("offset_m") is not None]
+    out["image_offset_rms_m"] = (math.sqrt(sum(o * o for o in offs) / len(offs))
+                                 if offs else None)
+    nad = [m["offset_nadir_m"] for m in settled]
+    out["nadir_offset_rms_m"] = (math.sqrt(sum(o * o for o in nad) / len(nad))
+                                 if nad else None)
+    if not truth:
+        # A real run has no ground truth: the offset the session itself measured.
+        est = [m for t, m in data.messages("/session/estimate")
+               if t_track is not None and t >= t_track + settle]
+        if est:
+            out["image_offset_rms_m"] = math.sqrt(
+                sum(m["rc"][0] ** 2 + m["rc"][1] ** 2 for m in est) / len(est))
+    segs = tau_segments(data)
+    out["tau_segments"] = segs
+    K = meta.get("K")
+    taus = [s["tau"] for s in segs if s.get("tau")]
+    if K and taus:
+        errs = [abs(tau * K - 1.0) for tau in taus]
+        out["tau_fit_s"] = taus
+        out["tau_fit_error"] = max(errs)
+        out["tau_fit_error_mean"] = sum(errs) / len(errs)
+    else:
+        out["tau_fit_error"] = None
+    return out
