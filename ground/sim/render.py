@@ -1,0 +1,404 @@
+"""The simulated cameras: the UAV's down-looking camera and the UGV's forward camera.
+
+UAV camera: the pinhole ``ground.camera.CameraModel`` of the scenario, fixed under
+the UAV looking down (image top = UAV nose), tilting with the UAV's roll and pitch,
+with the mounting and angle conventions of ``ground.frames``.  A ground point is
+drawn exactly where ``CameraModel.level_to_pixel`` puts it, so the renderer and the
+tilt compensation ``pixel_to_level`` agree to floating-point precision (pixel
+centres at integer coordinates, OpenCV's convention).
+
+How a frame is made (about 1 ms at 640x480):
+- a ground texture is generated once per (seed, extent, resolution): multi-octave
+  value noise mapped to muted greens, greys and browns (saturation <= 0.3, hues far
+  from the marker paint), 100 px/m by default;
+- each frame is one ``cv2.warpPerspective`` of that texture by the homography from
+  texture pixels to image pixels (ground plane -> level frame -> camera -> pixels);
+- obstacles (boxes, cylinders: side walls and a lit top face at their height) and
+  the UGV (body, wheels, the red R_c disc at the axle centre and the blue R_h disc
+  ``marker_spacing`` ahead, at ``marker_height``) are projected with the same
+  3x4 matrix and filled as anti-aliased polygons with 1/16 px vertex precision;
+- lens distortion, if the camera has any, is one ``cv2.remap`` of a padded ideal
+  image; sensor noise adds a randomly offset window of a precomputed noise tile
+  (no fresh Gaussian draws per frame); blur and JPEG are optional.
+
+The UGV's forward camera is a simple perspective view from ``camera_height`` above
+the axle centre along the heading: textured ground below the horizon, a sky
+gradient above, obstacles as filled projected solids drawn far to near.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from ground.camera import CameraModel
+from ground.frames import R_BODY_CAM, body_to_level
+
+from ground.sim.scenario import PAINT_RC_BGR, PAINT_RH_BGR, Scenario
+
+BODY_BGR = (52, 55, 58)         # charcoal chassis
+WHEEL_BGR = (24, 24, 24)
+SKY_TOP_BGR = np.array([205, 190, 170], np.float32)     # pale, desaturated sky
+SKY_HORIZON_BGR = np.array([225, 222, 215], np.float32)
+MIN_CAMERA_HEIGHT = 0.05        # m: the lens sits this far above the ground at rest
+_CIRCLE_N = 24                  # vertices of a marker disc polygon
+_SHIFT = 4                      # fillPoly fractional bits (1/16 px)
+_SCALE = float(1 << _SHIFT)
+
+
+# ----------------------------------------------------------------------------- texture
+
+@lru_cache(maxsize=4)
+def ground_texture(seed: int, extent: tuple[float, float, float, float],
+                   px_per_m: float) -> np.ndarray:
+    """The procedural ground texture (BGR uint8, row 0 = north edge, col 0 = west edge).
+
+    Deterministic in ``seed``; muted colours only (see the module docstring).
+    The array is shared between callers: treat it as read-only.
+    """
+    x0, y0, x1, y1 = extent
+    w = max(16, int(round((x1 - x0) * px_per_m)))
+    h = max(16, int(round((y1 - y0) * px_per_m)))
+    rng = np.random.default_rng(seed)
+
+    def octave(cell_m: float) -> np.ndarray:
+        cell = max(2.0, cell_m * px_per_m)
+        gw, gh = int(w / cell) + 3, int(h / cell) + 3
+        g = rng.random((gh, gw), dtype=np.float32)
+        big = cv2.resize(g, (int(gw * cell), int(gh * cell)), interpolation=cv2.INTER_CUBIC)
+        return big[:h, :w]
+
+    def fbm(cells: tuple[float, ...], weights: tuple[float, ...]) -> np.ndarray:
+        acc = np.zeros((h, w), np.float32)
+        for c, wt in zip(cells, weights):
+            acc += wt * octave(c)
+        acc -= acc.min()
+        acc /= max(1e-6, float(acc.max()))
+        return acc
+
+    veg = fbm((6.0, 2.0, 0.7), (0.55, 0.3, 0.15))          # grass vs bare ground
+    bright = fbm((1.5, 0.3, 0.08, 0.03), (0.35, 0.3, 0.2, 0.15))
+    gravel = fbm((3.0, 0.5), (0.6, 0.4))                  # grey gravel patches
+    grass = np.array([78, 118, 98], np.float32)           # BGR, hue ~85 deg, s 0.34
+    grass_dark = np.array([62, 92, 80], np.float32)
+    dirt = np.array([98, 116, 128], np.float32)           # BGR, hue ~35 deg, s 0.23
+    grey = np.array([122, 124, 124], np.float32)
+    t = np.clip((veg - 0.35) * 3.0, 0.0, 1.0)[..., None]
+    gmix = np.clip((gravel - 0.62) * 5.0, 0.0, 1.0)[..., None]
+    base = dirt * (1 - t) + (grass * 0.6 + grass_dark * 0.4) * t
+    base = base * (1 - gmix) + grey * gmix
+    shade = (0.72 + 0.56 * bright)[..., None]
+    img = np.clip(base * shade, 0, 255).astype(np.uint8)
+    # Cap saturation (never paint-like) without touching hue.
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    np.minimum(hsv[..., 1], 76, out=hsv[..., 1])
+    img = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+    img.setflags(write=False)
+    return img
+
+
+# ----------------------------------------------------------------------------- geometry
+
+def _world_to_level(x: float, y: float, z: float, yaw: float) -> np.ndarray:
+    """3x4 matrix: homogeneous world point (X, Y, Z, 1) -> level-frame vector from the
+    camera at (x, y, z) with yaw ``yaw`` (m; x forward, y left, z up)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, s, 0.0, -(c * x + s * y)],
+                     [-s, c, 0.0, s * x - c * y],
+                     [0.0, 0.0, 1.0, -z]])
+
+
+def uav_projection(cam: CameraModel, position, attitude, k: np.ndarray | None = None) -> np.ndarray:
+    """3x4 projection (undistorted) of world points into the UAV camera's pixels.
+
+    Same chain as ``CameraModel.level_to_pixel``: world -> level (yaw) -> body
+    (roll, pitch) -> camera (``R_BODY_CAM``) -> intrinsics.
+    """
+    x, y, z = position
+    roll, pitch, yaw = attitude
+    z = max(float(z), MIN_CAMERA_HEIGHT)
+    a = R_BODY_CAM.T @ body_to_level(roll, pitch).T
+    kk = cam.K if k is None else k
+    return kk @ a @ _world_to_level(x, y, z, yaw)
+
+
+def _project(p34: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (N, 2) and depths (N,) of world points ``pts`` (N, 3)."""
+    q = pts @ p34[:, :3].T + p34[:, 3]
+    depth = q[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = q[:, :2] / depth[:, None]
+    return uv, depth
+
+
+def _fill(img: np.ndarray, uv: np.ndarray, color, aa: bool = True) -> None:
+    pts = np.round(uv * _SCALE).astype(np.int32)
+    cv2.fillPoly(img, [pts], color, lineType=cv2.LINE_AA if aa else cv2.LINE_8, shift=_SHIFT)
+
+
+def _shade(color, f: float) -> tuple[int, int, int]:
+    return tuple(int(max(0, min(255, c * f))) for c in color)
+
+
+class _Solid:
+    """An obstacle as a prism: footprint polygon (world, m) extruded to ``height``."""
+
+    def __init__(self, footprint: np.ndarray, height: float, color):
+        self.foot = footprint
+        self.height = height
+        self.color = tuple(int(c) for c in color)
+        n = len(footprint)
+        self.pts = np.zeros((2 * n, 3))
+        self.pts[:n, :2] = footprint
+        self.pts[n:, :2] = footprint
+        self.pts[n:, 2] = height
+        self.n = n
+        self.center = footprint.mean(axis=0)
+        self.radius = float(np.max(np.hypot(*(footprint - self.center).T)))
+
+
+def _obstacle_solids(sc: Scenario) -> list[_Solid]:
+    out = []
+    for ob in sc.world.obstacles:
+        cx, cy = ob.center
+        if ob.kind == "cylinder":
+            a = np.linspace(0.0, 2 * math.pi, 32, endpoint=False)
+            foot = np.stack([cx + ob.radius * np.cos(a), cy + ob.radius * np.sin(a)], axis=1)
+        else:
+            hx, hy = ob.size[0] / 2.0, ob.size[1] / 2.0
+            c, s = math.cos(ob.yaw), math.sin(ob.yaw)
+            corners = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
+            foot = np.stack([cx + c * corners[:, 0] - s * corners[:, 1],
+                             cy + s * corners[:, 0] + c * corners[:, 1]], axis=1)
+        out.append(_Solid(foot, ob.height, ob.color))
+    return out
+
+
+def _ugv_shapes(sc: Scenario) -> tuple[np.ndarray, list[tuple[slice, tuple]]]:
+    """UGV outline points in the body frame (x forward, y left; m) and the polygons
+    (slices into them, colour) in drawing order."""
+    u = sc.ugv
+    pts: list[np.ndarray] = []
+    polys: list[tuple[slice, tuple]] = []
+
+    def add(arr: np.ndarray, color) -> None:
+        start = sum(len(p) for p in pts)
+        pts.append(arr)
+        polys.append((slice(start, start + len(arr)), color))
+
+    front, rear, hw = u.body_length - u.body_rear, -u.body_rear, u.body_width / 2.0
+    add(np.array([[front, hw], [rear, hw], [rear, -hw], [front, -hw]]), BODY_BGR)
+    wr, ww = u.wheel_radius, min(0.04, u.track_width * 0.2)
+    for side in (1.0, -1.0):
+        yc = side * u.track_width / 2.0
+        add(np.array([[wr, yc + ww / 2], [-wr, yc + ww / 2], [-wr, yc - ww / 2], [wr, yc - ww / 2]]),
+            WHEEL_BGR)
+    a = np.linspace(0.0, 2 * math.pi, _CIRCLE_N, endpoint=False)
+    rad = u.marker_diameter / 2.0
+    disc = np.stack([rad * np.cos(a), rad * np.sin(a)], axis=1)
+    add(disc, PAINT_RC_BGR)
+    add(disc + np.array([u.marker_spacing, 0.0]), PAINT_RH_BGR)
+    return np.concatenate(pts, axis=0), polys
+
+
+# ----------------------------------------------------------------------------- renderer
+
+class Renderer:
+    """Renders the scenario's world as seen by the UAV camera and by the UGV camera.
+
+    ``camera`` overrides the scenario's UAV camera (e.g. another resolution);
+    ``seed`` seeds the noise (used when ``render`` gets no ``rng``).
+    """
+
+    def __init__(self, scenario: Scenario, camera: CameraModel | None = None, seed: int = 0,
+                 noise: bool = True):
+        self.scenario = scenario
+        self.cam = camera if camera is not None else scenario.camera.model()
+        self.fps = scenario.camera.fps
+        w = scenario.world
+        self.extent = tuple(float(v) for v in w.extent)
+        self.ppm = float(w.texture_px_per_m)
+        self.texture = ground_texture(int(w.texture_seed), self.extent, self.ppm)
+        x0, _, _, y1 = self.extent
+        # texture pixel (col, row, 1) -> world (X, Y, 1); pixel centres at integers
+        self._tex_to_world = np.array([[1.0 / self.ppm, 0.0, x0 + 0.5 / self.ppm],
+                                       [0.0, -1.0 / self.ppm, y1 - 0.5 / self.ppm],
+                                       [0.0, 0.0, 1.0]])
+        self.solids = _obstacle_solids(scenario)
+        self._ugv_pts, self._ugv_polys = _ugv_shapes(scenario)
+        self._ugv_h = float(scenario.ugv.marker_height)
+        self._rng = np.random.default_rng(seed)
+        nz = scenario.noise
+        self.sensor_sigma = float(nz.sensor_sigma) if noise else 0.0
+        self.blur_sigma = float(nz.blur_sigma_px) if noise else 0.0
+        self.jpeg_quality = int(nz.jpeg_quality) if noise else 0
+        self._noise_pos = self._noise_neg = None
+        if self.sensor_sigma > 0.0:
+            self._make_noise(seed)
+        self._distort_setup()
+        self._ugv_cam = self._ugv_camera()
+
+    # ---- setup helpers
+    def _make_noise(self, seed: int) -> None:
+        h, w = self.cam.height, self.cam.width
+        pad = 64
+        g = np.random.default_rng(seed + 0x5EED).normal(0.0, self.sensor_sigma, (h + pad, w + pad, 3))
+        g = np.clip(np.round(g), -255, 255)
+        self._noise_pos = np.clip(g, 0, 255).astype(np.uint8)
+        self._noise_neg = np.clip(-g, 0, 255).astype(np.uint8)
+        self._noise_pad = pad
+
+    def _distort_setup(self) -> None:
+        cam = self.cam
+        self._maps = None
+        self._k_ideal = cam.K
+        self._ideal_size = (cam.width, cam.height)
+        if not cam.has_distortion():
+            return
+        # For each distorted output pixel, the ideal (undistorted) pixel it shows.
+        uu, vv = np.meshgrid(np.arange(cam.width, dtype=np.float64),
+                             np.arange(cam.height, dtype=np.float64))
+        xn, yn = (uu - cam.cx) / cam.fx, (vv - cam.cy) / cam.fy
+        k1, k2, p1, p2, k3 = (list(cam.dist) + [0.0] * 5)[:5]
+        x, y = xn.copy(), yn.copy()
+        for _ in range(12):  # same fixed-point iteration as CameraModel.undistort
+            r2 = x * x + y * y
+            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+            dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+            x, y = (xn - dx) / radial, (yn - dy) / radial
+        iu, iv = cam.fx * x + cam.cx, cam.fy * y + cam.cy
+        pad_l = int(math.ceil(max(0.0, -iu.min()))) + 2
+        pad_t = int(math.ceil(max(0.0, -iv.min()))) + 2
+        pad_r = int(math.ceil(max(0.0, iu.max() - (cam.width - 1)))) + 2
+        pad_b = int(math.ceil(max(0.0, iv.max() - (cam.height - 1)))) + 2
+        k = cam.K.copy()
+        k[0, 2] += pad_l
+        k[1, 2] += pad_t
+        self._k_ideal = k
+        self._ideal_size = (cam.width + pad_l + pad_r, cam.height + pad_t + pad_b)
+        self._maps = cv2.convertMaps((iu + pad_l).astype(np.float32), (iv + pad_t).astype(np.float32),
+                                     cv2.CV_16SC2)
+
+    def _ugv_camera(self) -> CameraModel:
+        c = self.scenario.camera
+        return CameraModel(c.ugv_fx, c.ugv_fx, (c.ugv_width - 1) / 2.0, (c.ugv_height - 1) / 2.0,
+                           c.ugv_width, c.ugv_height)
+
+    # ---- UAV camera
+    def projection(self, uav_position, uav_attitude) -> np.ndarray:
+        """3x4 matrix taking world points (m, ENU) to ideal UAV-camera pixels."""
+        return uav_projection(self.cam, uav_position, uav_attitude)
+
+    def render(self, uav_position, uav_attitude, ugv_pose, rng: np.random.Generator | None = None,
+               noise: bool = True) -> np.ndarray:
+        """The UAV camera's frame (BGR uint8, height x width x 3).
+
+        ``uav_position`` (x, y, z) m ENU, ``uav_attitude`` (roll, pitch, yaw) rad
+        (``ground.frames``), ``ugv_pose`` (x, y, yaw) of the axle centre, or None for
+        a frame without the UGV.  ``rng`` draws the noise window (defaults to the
+        renderer's own seeded generator); ``noise=False`` gives the clean frame.
+        """
+        p34 = uav_projection(self.cam, uav_position, uav_attitude, self._k_ideal)
+        hom = p34[:, [0, 1, 3]] @ self._tex_to_world
+        img = cv2.warpPerspective(self.texture, hom, self._ideal_size, flags=cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_REFLECT_101)
+        self._draw_solids_down(img, p34, uav_position)
+        if ugv_pose is not None:
+            self._draw_ugv(img, p34, ugv_pose)
+        if self._maps is not None:
+            img = cv2.remap(img, self._maps[0], self._maps[1], cv2.INTER_LINEAR)
+        if noise:
+            img = self._post(img, rng if rng is not None else self._rng)
+        return img
+
+    def _draw_solids_down(self, img: np.ndarray, p34: np.ndarray, uav_position) -> None:
+        if not self.solids:
+            return
+        cam_xy = np.array(uav_position[:2], dtype=float)
+        zc = max(float(uav_position[2]), MIN_CAMERA_HEIGHT)
+        reach = zc * math.hypot(img.shape[1] / self.cam.fx, img.shape[0] / self.cam.fy) * 1.5 + 2.0
+        for s in self.solids:
+            if np.hypot(*(s.center - cam_xy)) > reach + s.radius:
+                continue
+            uv, depth = _project(p34, s.pts)
+            if np.any(depth <= 1e-3):
+                continue  # at or above the camera: not drawable from here
+            n = s.n
+            if s.height > 0.0:
+                hull = cv2.convexHull(np.round(uv * _SCALE).astype(np.int32))
+                cv2.fillPoly(img, [hull], _shade(s.color, 0.7), lineType=cv2.LINE_AA, shift=_SHIFT)
+            _fill(img, uv[n:], s.color)
+
+    def _draw_ugv(self, img: np.ndarray, p34: np.ndarray, ugv_pose) -> None:
+        x, y, yaw = ugv_pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        b = self._ugv_pts
+        pts = np.empty((len(b), 3))
+        pts[:, 0] = x + c * b[:, 0] - s * b[:, 1]
+        pts[:, 1] = y + s * b[:, 0] + c * b[:, 1]
+        pts[:, 2] = self._ugv_h
+        uv, depth = _project(p34, pts)
+        if np.any(depth <= 1e-3):
+            return
+        for sl, color in self._ugv_polys:
+            _fill(img, uv[sl], color)
+
+    def _post(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        if self.blur_sigma > 0.0:
+            img = cv2.GaussianBlur(img, (0, 0), self.blur_sigma)
+        if self._noise_pos is not None:
+            h, w = img.shape[:2]
+            ox, oy = (int(v) for v in rng.integers(0, self._noise_pad, 2))
+            cv2.add(img, self._noise_pos[oy:oy + h, ox:ox + w], dst=img)
+            cv2.subtract(img, self._noise_neg[oy:oy + h, ox:ox + w], dst=img)
+        if self.jpeg_quality > 0:
+            ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+            if ok:
+                img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        return img
+
+    # ---- UGV camera
+    def ugv_projection(self, ugv_pose) -> np.ndarray:
+        """3x4 matrix taking world points to the UGV forward camera's pixels.
+
+        Camera at ``camera_height`` above the axle centre, looking along the heading:
+        x_c = right (-y_body), y_c = down (-z), z_c = forward (x_body).
+        """
+        x, y, yaw = ugv_pose
+        h = self.scenario.ugv.camera_height
+        r_cam_level = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+        return self._ugv_cam.K @ r_cam_level @ _world_to_level(x, y, h, yaw)
+
+    def render_ugv_view(self, ugv_pose) -> np.ndarray:
+        """The UGV's forward camera frame (BGR uint8, ``ugv_height`` x ``ugv_width``)."""
+        cam = self._ugv_cam
+        w, h = cam.width, cam.height
+        p34 = self.ugv_projection(ugv_pose)
+        hom = p34[:, [0, 1, 3]] @ self._tex_to_world
+        img = cv2.warpPerspective(self.texture, hom, (w, h), flags=cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_CONSTANT, borderValue=(150, 155, 150))
+        # Above the horizon (and a row below it, where the ground is a smear of far
+        # texture) draw sky: rows v <= cy see no ground for a level camera.
+        hz = int(math.floor(cam.cy)) + 1
+        if hz > 0:
+            t = np.linspace(0.0, 1.0, hz, dtype=np.float32)[:, None]
+            sky = (SKY_TOP_BGR * (1 - t) + SKY_HORIZON_BGR * t).astype(np.uint8)
+            img[:hz] = sky[:, None, :]
+        # Obstacles far to near (painter's algorithm), only those fully in front.
+        cam_xy = np.array(ugv_pose[:2], dtype=float)
+        order = sorted(self.solids, key=lambda s: -float(np.hypot(*(s.center - cam_xy))))
+        for s in order:
+            uv, depth = _project(p34, s.pts)
+            if np.any(depth <= 0.05) or np.any(np.abs(uv) > 1e5):
+                continue
+            hull = cv2.convexHull(np.round(uv * _SCALE).astype(np.int32))
+            cv2.fillPoly(img, [hull], _shade(s.color, 0.85), lineType=cv2.LINE_AA, shift=_SHIFT)
+            if s.height < self.scenario.ugv.camera_height:
+                _fill(img, uv[s.n:], s.color)
+            cv2.polylines(img, [np.round(uv[s.n:] * _SCALE).astype(np.int32)], True,
+                          _shade(s.color, 0.55), 1, cv2.LINE_AA, _SHIFT)
+        return img

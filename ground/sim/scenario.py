@@ -1,0 +1,528 @@
+"""Scenarios: TOML files describing a simulated run, loaded into a plain dataclass tree.
+
+``load_scenario(name_or_path)`` accepts a built-in name (a file ``<name>.toml`` in
+``ground/sim/scenarios/``, e.g. ``paper`` or ``short``) or a path to a TOML file.
+A scenario file may start with ``extends = "paper"`` (a built-in name or a path
+relative to the file) and then give only what differs; tables merge key by key,
+arrays and scalars replace.
+
+Units: metres, seconds, radians unless a key's name says otherwise (``*_deg`` in
+degrees, ``*_px`` in pixels, ``*_mm_s`` in mm/s).  Positions are ENU world
+coordinates (``ground.frames``); yaw is CCW from +x (east).
+
+Every defect of a file (TOML syntax, unknown key, wrong type, value out of range) is
+reported as one ``ConfigError`` naming the file, the key and its line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ground.camera import CameraModel
+from ground.errors import ConfigError
+
+SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
+
+# Marker paint of the contract (BGR), used by the renderer.  Obstacle colours are
+# checked against these hues so a scenario cannot paint a fake marker.
+PAINT_RC_BGR = (40, 40, 220)
+PAINT_RH_BGR = (220, 80, 30)
+
+
+def _f(default: float, *, lo: float | None = None, hi: float | None = None,
+       lo_open: bool = False, doc: str = "") -> Any:
+    return field(default=default, metadata={"lo": lo, "hi": hi, "lo_open": lo_open, "doc": doc})
+
+
+@dataclass
+class Obstacle:
+    """An obstacle on the ground: ``kind`` "box" (``size`` = x, y extent before yaw)
+    or "cylinder" (``radius``); ``height`` in m; ``color`` BGR 0..255."""
+
+    kind: str = "box"
+    center: tuple[float, float] = (0.0, 0.0)
+    size: tuple[float, float] = (1.0, 1.0)
+    radius: float = _f(0.5, lo=0.0, lo_open=True)
+    yaw_deg: float = 0.0
+    height: float = _f(0.5, lo=0.0)
+    color: tuple[int, int, int] = (120, 120, 120)
+
+    @property
+    def yaw(self) -> float:
+        return math.radians(self.yaw_deg)
+
+
+@dataclass
+class WorldConfig:
+    """The ground: ``extent`` = (x_min, y_min, x_max, y_max) in m (ENU); the texture is
+    procedural from ``texture_seed`` at ``texture_px_per_m``."""
+
+    extent: tuple[float, float, float, float] = (-10.0, -10.0, 10.0, 10.0)
+    texture_seed: int = 1
+    texture_px_per_m: float = _f(100.0, lo=10.0, hi=400.0)
+    obstacles: list[Obstacle] = field(default_factory=list)
+
+
+@dataclass
+class UgvConfig:
+    """The wheeled robot: initial pose, geometry and drive.
+
+    ``track_width`` (m) is the distance between the wheel contact points,
+    ``wheel_radius`` (m); ``wheel_lag_s`` the first-order time constant of each
+    wheel's speed response; ``max_wheel_speed`` (m/s) the drive's limit (the
+    firmware's ``vmax``).  ``marker_spacing`` is the distance R_c (red, at the axle
+    centre) to R_h (blue, ahead on the centre line); ``marker_height`` the height
+    of the marker plane above the ground (0 = markers modelled in the ground plane).
+    """
+
+    start: tuple[float, float] = (0.0, 0.0)
+    yaw_deg: float = 0.0
+    track_width: float = _f(0.2, lo=0.0, lo_open=True)
+    wheel_radius: float = _f(0.035, lo=0.0, lo_open=True)
+    wheel_lag_s: float = _f(0.05, lo=0.0)
+    max_wheel_speed: float = _f(0.5, lo=0.0, lo_open=True)
+    body_length: float = _f(0.36, lo=0.0, lo_open=True)
+    body_width: float = _f(0.16, lo=0.0, lo_open=True)
+    body_rear: float = _f(0.1, lo=0.0)
+    marker_spacing: float = _f(0.2, lo=0.0, lo_open=True)
+    marker_diameter: float = _f(0.06, lo=0.0, lo_open=True)
+    marker_height: float = _f(0.0, lo=0.0)
+    camera_height: float = _f(0.15, lo=0.0, lo_open=True)
+
+    @property
+    def yaw(self) -> float:
+        return math.radians(self.yaw_deg)
+
+
+@dataclass
+class UavConfig:
+    """The quadcopter: start position (on the ground unless ``start_z`` > 0), hover
+    altitude, yaw, the model parameters of the paper's table and the inner loop.
+
+    ``arm_length``: the paper's table gives L = 1 m, which looks like a unit slip for
+    a 1.4 kg airframe whose inertia (Ix = 0.026 kg m^2) implies arms of about
+    0.2-0.25 m.  The inner loop below commands angular accelerations and the mixer
+    divides by the arm length, so attitude tracking is the same for either value as
+    long as no rotor saturates; the table value is kept as the default and a file may
+    override it.
+    """
+
+    start: tuple[float, float] = (0.0, 0.0)
+    start_z: float = _f(0.0, lo=0.0)
+    hover_altitude: float = _f(3.0, lo=0.1)
+    yaw_deg: float = 0.0
+    mass: float = _f(1.4, lo=0.0, lo_open=True)
+    thrust_coeff: float = _f(1.3e-5, lo=0.0, lo_open=True)
+    drag_coeff: float = _f(1e-9, lo=0.0, lo_open=True)
+    rotor_inertia: float = _f(6e-7, lo=0.0)
+    arm_length: float = _f(1.0, lo=0.0, lo_open=True)
+    ix: float = _f(0.02582, lo=0.0, lo_open=True)
+    iy: float = _f(0.02616, lo=0.0, lo_open=True)
+    iz: float = _f(0.04543, lo=0.0, lo_open=True)
+    linear_drag: float = _f(0.0, lo=0.0)
+    omega_max: float = _f(800.0, lo=0.0, lo_open=True)
+    omega_min: float = _f(0.0, lo=0.0)
+    # Inner loop (stands in for the autopilot): natural frequency (rad/s) and
+    # damping ratio of the attitude, yaw and altitude loops.
+    attitude_wn: float = _f(15.0, lo=0.0, lo_open=True)
+    attitude_zeta: float = _f(0.9, lo=0.0, lo_open=True)
+    yaw_wn: float = _f(3.0, lo=0.0, lo_open=True)
+    yaw_zeta: float = _f(1.0, lo=0.0, lo_open=True)
+    altitude_wn: float = _f(2.0, lo=0.0, lo_open=True)
+    altitude_zeta: float = _f(1.0, lo=0.0, lo_open=True)
+    max_vertical_accel: float = _f(4.0, lo=0.0, lo_open=True)
+    max_tilt_deg: float = _f(35.0, lo=0.0, lo_open=True, hi=80.0)
+    substep_s: float = _f(0.005, lo=0.0, lo_open=True, hi=0.01)
+
+    @property
+    def yaw(self) -> float:
+        return math.radians(self.yaw_deg)
+
+
+@dataclass
+class CameraConfig:
+    """The UAV camera: image size, frame rate, pinhole intrinsics (pixels; ``cx``/``cy``
+    < 0 mean the image centre) and distortion (k1, k2, p1, p2, k3)."""
+
+    width: int = _f(640, lo=16, hi=8192)
+    height: int = _f(480, lo=16, hi=8192)
+    fps: float = _f(30.0, lo=0.0, lo_open=True, hi=1000.0)
+    fx: float = _f(320.0, lo=0.0, lo_open=True)
+    fy: float = _f(320.0, lo=0.0, lo_open=True)
+    cx: float = -1.0
+    cy: float = -1.0
+    dist: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    ugv_width: int = _f(320, lo=16, hi=4096)
+    ugv_height: int = _f(240, lo=16, hi=4096)
+    ugv_fx: float = _f(200.0, lo=0.0, lo_open=True)
+
+    def model(self) -> CameraModel:
+        """The ``ground.camera.CameraModel`` of this camera."""
+        cx = (self.width - 1) / 2.0 if self.cx < 0 else self.cx
+        cy = (self.height - 1) / 2.0 if self.cy < 0 else self.cy
+        return CameraModel(self.fx, self.fy, cx, cy, self.width, self.height,
+                           tuple(self.dist), calibrated=True)
+
+
+@dataclass
+class NoiseConfig:
+    """Sensor imperfections: ``sensor_sigma`` (grey levels, Gaussian, per channel),
+    ``blur_sigma_px`` (Gaussian blur, 0 = none), ``jpeg_quality`` (1..100, 0 = no JPEG
+    round trip), ``wheel_slip`` (relative 1-sigma noise on each wheel's ground speed)."""
+
+    sensor_sigma: float = _f(0.0, lo=0.0, hi=64.0)
+    blur_sigma_px: float = _f(0.0, lo=0.0, hi=10.0)
+    jpeg_quality: int = _f(0, lo=0, hi=100)
+    wheel_slip: float = _f(0.0, lo=0.0, hi=0.5)
+
+
+@dataclass
+class RouteConfig:
+    """Waypoints (ENU, m) given to the UGV one by one; the next is sent when d drops
+    below ``reach_distance`` (m; it must exceed the control offset L, since d -> L)."""
+
+    waypoints: list[tuple[float, float]] = field(default_factory=list)
+    reach_distance: float = _f(0.25, lo=0.0, lo_open=True)
+
+
+@dataclass
+class DesChannel:
+    """Double exponential smoothing parameters of one channel (paper's gamma, lambda)."""
+
+    gamma: float = _f(0.5, lo=0.0, lo_open=True, hi=1.0)
+    lam: float = _f(0.3, lo=0.0, lo_open=True, hi=1.0)
+
+
+@dataclass
+class DesConfig:
+    """DES channels for d, alpha and the red marker's position, and the time (s) after
+    which a track with no detection is considered lost."""
+
+    d: DesChannel = field(default_factory=DesChannel)
+    alpha: DesChannel = field(default_factory=DesChannel)
+    x_rc: DesChannel = field(default_factory=DesChannel)
+    y_rc: DesChannel = field(default_factory=DesChannel)
+    lost_after_s: float = _f(0.5, lo=0.0, lo_open=True)
+
+
+@dataclass
+class GainsConfig:
+    """Control gains: UGV law ``L`` (m) and ``K`` (1/s); UAV servo ``K1`` (1/s^2),
+    ``K2`` (1/s), ``max_tilt_deg``; DES parameters."""
+
+    L: float = _f(0.15, lo=0.0, lo_open=True)
+    K: float = _f(0.1, lo=0.0, lo_open=True)
+    K1: float = _f(1.5, lo=0.0, lo_open=True)
+    K2: float = _f(3.0, lo=0.0, lo_open=True)
+    max_tilt_deg: float = _f(20.0, lo=0.0, lo_open=True, hi=60.0)
+    des: DesConfig = field(default_factory=DesConfig)
+
+
+@dataclass
+class LimitsConfig:
+    """Time limits: ``duration_s`` ends the run; ``takeoff_s`` is the time allowed for
+    the climb to hover before the route starts; ``settle_s`` the time after each new
+    waypoint ignored by "after settling" figures; ``step_s`` the dynamics step."""
+
+    duration_s: float = _f(300.0, lo=0.0, lo_open=True)
+    takeoff_s: float = _f(6.0, lo=0.0)
+    settle_s: float = _f(3.0, lo=0.0)
+    step_s: float = _f(0.01, lo=0.0, lo_open=True, hi=0.05)
+
+
+@dataclass
+class Scenario:
+    """A whole simulated run.  ``firmware`` holds config overrides passed unchanged to
+    the firmware (``ground.sil.FirmwareProcess(config=...)``)."""
+
+    name: str = "unnamed"
+    description: str = ""
+    world: WorldConfig = field(default_factory=WorldConfig)
+    ugv: UgvConfig = field(default_factory=UgvConfig)
+    uav: UavConfig = field(default_factory=UavConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    route: RouteConfig = field(default_factory=RouteConfig)
+    gains: GainsConfig = field(default_factory=GainsConfig)
+    firmware: dict[str, Any] = field(default_factory=dict)
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
+    source: str = ""
+
+    def camera_model(self) -> CameraModel:
+        return self.camera.model()
+
+
+# ----------------------------------------------------------------------------- loading
+
+def builtin_scenarios() -> list[str]:
+    """Names of the scenarios shipped with agc."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def _resolve(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
+    s = str(name_or_path)
+    if s and not s.endswith(".toml") and "/" not in s and "\\" not in s:
+        p = SCENARIO_DIR / f"{s}.toml"
+        if p.is_file():
+            return p
+        raise ConfigError(f"unknown scenario {s!r}: built-in scenarios are "
+                          f"{', '.join(builtin_scenarios())}, or give a path to a .toml file")
+    p = Path(s).expanduser()
+    if not p.is_absolute() and relative_to is not None and not p.exists():
+        p = relative_to / p
+    if not p.is_file():
+        raise ConfigError(f"scenario file {s} not found: give a built-in name "
+                          f"({', '.join(builtin_scenarios())}) or an existing .toml file")
+    return p
+
+
+class _Src:
+    """One TOML file's text, to locate keys by line for error messages."""
+
+    def __init__(self, path: Path, text: str):
+        self.path = path
+        self.lines = text.splitlines()
+
+    def line_of(self, keypath: tuple) -> int | None:
+        """1-based line where ``keypath`` (e.g. ('world', 'obstacles', 2, 'kind')) is set."""
+        tables = [k for k in keypath[:-1] if isinstance(k, str)]
+        key = keypath[-1]
+        if isinstance(key, int):  # an array element: report the array's key
+            return self.line_of(keypath[:-1])
+        idx = [k for k in keypath if isinstance(k, int)]
+        # Find the table header region [a.b] or [[a.b]] (nth occurrence for arrays),
+        # then the key; fall back to dotted keys and inline tables anywhere.
+        start, end = 0, len(self.lines)
+        for depth in range(len(tables), 0, -1):
+            name = ".".join(tables[:depth])
+            hdr = re.compile(r"^\s*\[\[?\s*" + re.escape(name) + r"\s*\]\]?\s*(#.*)?$")
+            hits = [i for i, ln in enumerate(self.lines) if hdr.match(ln)]
+            if hits:
+                n = idx[0] if (idx and depth == len(tables)) else 0
+                n = min(n, len(hits) - 1)
+                start = hits[n]
+                end = next((i for i in range(start + 1, len(self.lines))
+                            if re.match(r"^\s*\[", self.lines[i])), len(self.lines))
+                rest = tables[depth:]
+                break
+        else:
+            rest = tables
+        pat = re.compile(r"(^|[\s{,.])" + re.escape(str(key)) + r"\s*=")
+        for i in range(start, end):
+            ln = self.lines[i].split("#", 1)[0]
+            if pat.search(ln) and all(r in ln for r in rest):
+                return i + 1
+        for i in range(start, end):
+            if pat.search(self.lines[i].split("#", 1)[0]):
+                return i + 1
+        if start or end != len(self.lines):
+            return start + 1
+        return None
+
+    def error(self, keypath: tuple, what: str) -> ConfigError:
+        dotted = ".".join(f"[{k}]" if isinstance(k, int) else k for k in keypath).replace(".[", "[")
+        line = self.line_of(keypath)
+        where = f"{self.path}" + (f", line {line}" if line else "")
+        return ConfigError(f"scenario {where}: key '{dotted}' {what}")
+
+
+def _type_name(tp: Any) -> str:
+    if tp is float:
+        return "a number"
+    if tp is int:
+        return "an integer"
+    if tp is str:
+        return "a string"
+    if tp is bool:
+        return "true or false"
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        return f"an array of {len(args)} {_type_name(args[0]).split(' ', 1)[1]}s"
+    if origin is list:
+        return "an array"
+    return "a table"
+
+
+def _convert(value: Any, tp: Any, keypath: tuple, src: _Src, meta: dict | None = None) -> Any:
+    """Check ``value`` against the annotation ``tp`` and convert it (tuples, dataclasses)."""
+    bad = lambda: src.error(keypath, f"must be {_type_name(tp)}, got {value!r}")  # noqa: E731
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise bad()
+        return _build(tp, value, keypath, src)
+    origin = typing.get_origin(tp)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad()
+        out: Any = float(value)
+        if not math.isfinite(out):
+            raise src.error(keypath, f"must be a finite number, got {value!r}")
+    elif tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad()
+        out = value
+    elif tp is str:
+        if not isinstance(value, str):
+            raise bad()
+        out = value
+    elif tp is bool:
+        if not isinstance(value, bool):
+            raise bad()
+        out = value
+    elif origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, list) or len(value) != len(args):
+            raise bad()
+        out = tuple(_convert(v, a, keypath + (i,), src) for i, (v, a) in enumerate(zip(value, args)))
+    elif origin is list:
+        (arg,) = typing.get_args(tp)
+        if not isinstance(value, list):
+            raise bad()
+        out = [_convert(v, arg, keypath + (i,), src) for i, v in enumerate(value)]
+    elif origin is dict or tp is dict:
+        if not isinstance(value, dict):
+            raise bad()
+        out = dict(value)
+    else:  # pragma: no cover - a schema annotation this loader does not know
+        raise TypeError(f"unsupported scenario field type {tp!r}")
+    if meta:
+        lo, hi = meta.get("lo"), meta.get("hi")
+        if lo is not None and (out < lo or (meta.get("lo_open") and out <= lo)):
+            raise src.error(keypath, f"must be {'>' if meta.get('lo_open') else '>='} {lo}, got {value!r}")
+        if hi is not None and out > hi:
+            raise src.error(keypath, f"must be <= {hi}, got {value!r}")
+    return out
+
+
+def _build(cls: type, raw: dict, keypath: tuple, src: _Src) -> Any:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.name != "source"}
+    for key in raw:
+        if key not in fields:
+            known = ", ".join(sorted(fields))
+            raise src.error(keypath + (key,), f"is not a known setting (known here: {known})")
+    kwargs = {}
+    for name, f in fields.items():
+        if name in raw:
+            kwargs[name] = _convert(raw[name], hints[name], keypath + (name,), src, dict(f.metadata))
+    return cls(**kwargs)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def _read(path: Path, seen: tuple = ()) -> tuple[dict, _Src]:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read scenario file {path}: {exc}") from None
+    src = _Src(path, text)
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"scenario {path}: not valid TOML: {exc}; fix the syntax there") from None
+    parent = raw.pop("extends", None)
+    if parent is not None:
+        if not isinstance(parent, str):
+            raise src.error(("extends",), f"must be a string (a built-in scenario name or a path), got {parent!r}")
+        ppath = _resolve(parent, path.parent)
+        if ppath.resolve() in seen:
+            raise src.error(("extends",), f"makes a cycle ({parent!r} extends this file again)")
+        # Check this file's own keys first, so an error points into this file.
+        _build(Scenario, raw, (), src)
+        base, _ = _read(ppath, seen + (path.resolve(),))
+        raw = _merge(base, raw)
+    return raw, src
+
+
+def _check(sc: Scenario, src: _Src) -> None:
+    """Cross-field checks that a per-key type check cannot make."""
+    x0, y0, x1, y1 = sc.world.extent
+    if not (x1 > x0 and y1 > y0):
+        raise src.error(("world", "extent"), "must be [x_min, y_min, x_max, y_max] with max > min")
+
+    def inside(p: tuple[float, float]) -> bool:
+        return x0 <= p[0] <= x1 and y0 <= p[1] <= y1
+
+    for i, ob in enumerate(sc.world.obstacles):
+        if ob.kind not in ("box", "cylinder"):
+            raise src.error(("world", "obstacles", i, "kind"), f"must be \"box\" or \"cylinder\", got {ob.kind!r}")
+        if min(ob.size) <= 0.0:
+            raise src.error(("world", "obstacles", i, "size"), "must be two positive lengths (m)")
+        if any(not 0 <= c <= 255 for c in ob.color):
+            raise src.error(("world", "obstacles", i, "color"), "must be three integers 0..255 (B, G, R)")
+        if _looks_like_marker(ob.color):
+            raise src.error(("world", "obstacles", i, "color"),
+                            f"{list(ob.color)} is too close to the marker paint (saturated red or blue); "
+                            "use a muted colour")
+    if not inside(sc.ugv.start):
+        raise src.error(("ugv", "start"), f"{list(sc.ugv.start)} is outside world.extent {list(sc.world.extent)}")
+    if not inside(sc.uav.start):
+        raise src.error(("uav", "start"), f"{list(sc.uav.start)} is outside world.extent {list(sc.world.extent)}")
+    for i, wp in enumerate(sc.route.waypoints):
+        if not inside(wp):
+            raise src.error(("route", "waypoints", i), f"{list(wp)} is outside world.extent {list(sc.world.extent)}")
+    if sc.route.reach_distance <= sc.gains.L:
+        raise src.error(("route", "reach_distance"),
+                        f"must exceed gains.L = {sc.gains.L} m (the law drives d to L, never below)")
+    if sc.ugv.marker_spacing >= sc.ugv.body_length:
+        raise src.error(("ugv", "marker_spacing"), "must be shorter than ugv.body_length")
+    if sc.camera.cx >= sc.camera.width or sc.camera.cy >= sc.camera.height:
+        raise src.error(("camera", "cx"), "principal point must lie inside the image (or -1 for the centre)")
+    if sc.uav.omega_max ** 2 * 4 * sc.uav.thrust_coeff <= sc.uav.mass * 9.81:
+        raise src.error(("uav", "omega_max"), "gives less total thrust than the weight: the UAV cannot hover")
+
+
+def _looks_like_marker(bgr: tuple[int, int, int]) -> bool:
+    """True for colours a marker detector could take for paint: saturated red or blue."""
+    import colorsys
+    b, g, r = (c / 255.0 for c in bgr)
+    h, s, v = colorsys.rgb_to_hsv(r, g, b)
+    hue_deg = h * 360.0
+    red = hue_deg < 25.0 or hue_deg > 320.0
+    blue = 190.0 < hue_deg < 260.0
+    return s > 0.45 and v > 0.25 and (red or blue)
+
+
+def load_scenario(name_or_path: str | Path = "paper") -> Scenario:
+    """Load a built-in scenario by name (``paper``, ``short``) or a TOML file by path.
+
+    Raises ``ConfigError`` (naming file, key and line) for any defect.
+    """
+    path = _resolve(name_or_path)
+    raw, src = _read(path)
+    sc = _build(Scenario, raw, (), src)
+    if not sc.name or sc.name == "unnamed":
+        sc.name = path.stem
+    sc.source = str(path)
+    _check(sc, src)
+    return sc
+
+
+def scenario_to_dict(sc: Scenario) -> dict:
+    """The scenario as plain data (tuples as lists), e.g. to store in a session record."""
+    def conv(v: Any) -> Any:
+        if dataclasses.is_dataclass(v):
+            return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, (list, tuple)):
+            return [conv(x) for x in v]
+        if isinstance(v, dict):
+            return {k: conv(x) for k, x in v.items()}
+        return v
+    return conv(sc)
+
