@@ -185,6 +185,53 @@ class DESBank:
         (a duplicate or out-of-order timestamp); True otherwise.
         """
         dt = t - self.t_meas
+        if self.n < 2 or not 0.0 < dt <= self.lost_after:
+            return self._start(t, dt, d, alpha, x_rc, y_rc)
+        # Error-correction form of eq. 16-17 (same numbers, fewer operations):
+        #   P = S + b dt;  S' = P + gamma (m - P);  b' = b + lambda ((S' - S)/dt - b).
+        k = 1.0 / dt
+        s0 = self.sd
+        b = self.bd
+        s = s0 + b * dt
+        s += self.gd * (d - s)
+        self.bd = b + self.ld * ((s - s0) * k - b)
+        self.sd = s
+        s0 = self.sx
+        b = self.bx
+        s = s0 + b * dt
+        s += self.gx * (x_rc - s)
+        self.bx = b + self.lx * ((s - s0) * k - b)
+        self.sx = s
+        s0 = self.sy
+        b = self.by
+        s = s0 + b * dt
+        s += self.gy * (y_rc - s)
+        self.by = b + self.ly * ((s - s0) * k - b)
+        self.sy = s
+        # The angle channel: wrapped innovation, wrapped level and level difference.
+        # The range test skips fmod in the usual case (already inside (-pi, pi]).
+        s0 = self.sa
+        b = self.ba
+        p = s0 + b * dt
+        inn = alpha - p
+        if not -_PI < inn <= _PI:
+            inn = _wrap(inn)
+        s = p + self.ga * inn
+        if not -_PI < s <= _PI:
+            s = _wrap(s)
+        ds = s - s0
+        if not -_PI < ds <= _PI:
+            ds = _wrap(ds)
+        self.ba = b + self.la * (ds * k - b)
+        self.sa = s
+        self.t_meas = t
+        if t > self.now:
+            self.now = t
+        return True
+
+    def _start(self, t: float, dt: float, d: float, alpha: float, x_rc: float,
+               y_rc: float) -> bool:
+        # The first two measurements of a track, and frames out of order.
         if self.n == 0 or dt > self.lost_after:
             # m_1: a new track (the first one, or after a loss).
             self.sd, self.sa, self.sx, self.sy = d, _wrap(alpha), x_rc, y_rc
@@ -192,7 +239,7 @@ class DESBank:
             self.n = 1
         elif dt <= 0.0:
             return False
-        elif self.n == 1:
+        else:
             # m_2: S = m_2, b = (m_2 - m_1) per second (see the module docstring).
             k = 1.0 / dt
             self.bd = (d - self.sd) * k
@@ -201,46 +248,6 @@ class DESBank:
             self.by = (y_rc - self.sy) * k
             self.sd, self.sa, self.sx, self.sy = d, _wrap(alpha), x_rc, y_rc
             self.n = 2
-        else:
-            k = 1.0 / dt
-            g = self.gd
-            lm = self.ld
-            s0 = self.sd
-            b = self.bd
-            s = g * d + (1.0 - g) * (s0 + b * dt)
-            self.bd = lm * (s - s0) * k + (1.0 - lm) * b
-            self.sd = s
-            g = self.gx
-            lm = self.lx
-            s0 = self.sx
-            b = self.bx
-            s = g * x_rc + (1.0 - g) * (s0 + b * dt)
-            self.bx = lm * (s - s0) * k + (1.0 - lm) * b
-            self.sx = s
-            g = self.gy
-            lm = self.ly
-            s0 = self.sy
-            b = self.by
-            s = g * y_rc + (1.0 - g) * (s0 + b * dt)
-            self.by = lm * (s - s0) * k + (1.0 - lm) * b
-            self.sy = s
-            # The angle channel: wrapped innovation and wrapped level difference.
-            s0 = self.sa
-            b = self.ba
-            pred = s0 + b * dt
-            inn = math.fmod(alpha - pred + _PI, _TWO_PI)
-            if inn <= 0.0:
-                inn += _TWO_PI
-            s = math.fmod(pred + self.ga * (inn - _PI) + _PI, _TWO_PI)
-            if s <= 0.0:
-                s += _TWO_PI
-            s -= _PI
-            ds = math.fmod(s - s0 + _PI, _TWO_PI)
-            if ds <= 0.0:
-                ds += _TWO_PI
-            lm = self.la
-            self.ba = lm * (ds - _PI) * k + (1.0 - lm) * b
-            self.sa = s
         self.t_meas = t
         if t > self.now:
             self.now = t
