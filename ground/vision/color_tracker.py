@@ -120,69 +120,83 @@ class ColorTracker:
         return math.sqrt(max(m.area, 4.0) / math.pi)
 
     def _track(self, frame: np.ndarray, m: _Marker, center=None, half: int | None = None):
-        px, py = center if center is not None else m.predict()
+        """Find marker ``m`` in a square ROI; ``(u, v, area)`` in full-image pixels or None."""
+        if center is None:
+            px, py = m.pos[0] + m.vel[0], m.pos[1] + m.vel[1]
+        else:
+            px, py = center
         if half is None:
-            speed = abs(m.vel[0]) + abs(m.vel[1])
-            half = int(2.0 * self._radius(m) + 4 + 1.5 * speed)
-            half = min(max(half, 8), 96)
+            # The ROI is centred on the constant-velocity prediction, so its margin
+            # covers the prediction error (acceleration, centroid noise), not the speed.
+            vu, vv = m.vel
+            half = int(1.5 * math.sqrt(m.area * (1.0 / math.pi)) + 4.0 + 0.5 * (abs(vu) + abs(vv)))
+            half = 8 if half < 8 else (96 if half > 96 else half)
         H, W = frame.shape[:2]
-        cx, cy = int(round(px)), int(round(py))
-        x0, y0 = max(cx - half, 0), max(cy - half, 0)
-        x1, y1 = min(cx + half + 1, W), min(cy + half + 1, H)
+        cx, cy = int(px + 0.5), int(py + 0.5)
+        x0 = cx - half if cx > half else 0
+        y0 = cy - half if cy > half else 0
+        x1 = min(cx + half + 1, W)
+        y1 = min(cy + half + 1, H)
         if x1 - x0 < 3 or y1 - y0 < 3:
             return None
         roi = frame[y0:y1, x0:x1]
         mask = cv2.inRange(cv2.cvtColor(roi, m.code), m.lo, m.hi)
-        n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_16U)
         if n < 2:
             return None
-        areas = stats[1:, cv2.CC_STAT_AREA]
-        k = int(areas.argmax()) + 1
-        area = float(areas[k - 1])
+        if n == 2:
+            k = 1
+        else:
+            k = int(stats[1:, 4].argmax()) + 1
+        bx, by, bw, bh, area = stats[k].tolist()
         if area < self.min_area:
             return None
-        bx, by, bw, bh = (int(t) for t in stats[k, :4])
         # A blob cut by the ROI border (but not by the image border) means the ROI was
         # too small for this frame's motion: look again, centred on the partial blob.
         if ((bx == 0 and x0 > 0) or (by == 0 and y0 > 0) or (bx + bw == x1 - x0 and x1 < W)
                 or (by + bh == y1 - y0 and y1 < H)):
-            if center is None or half < 96:
-                return self._track(frame, m, (x0 + cents[k][0], y0 + cents[k][1]),
-                                   min(2 * half, 96)) if half < 96 else None
-        if self.subpixel:
-            u, v = self._refine(roi, labels, k, bx, by, bw, bh, m)
-            if u is None:
-                u, v = cents[k]
-        else:
-            u, v = cents[k]
-        return (x0 + float(u), y0 + float(v), area)
+            if half >= 96:
+                return None
+            c = cents[k]
+            return self._track(frame, m, (x0 + c[0], y0 + c[1]), min(2 * half, 96))
+        uv = self._refine(roi, labels, k, bx, by, bw, bh, m, n == 2) if self.subpixel else None
+        if uv is None:
+            uv = cents[k]
+        return (x0 + float(uv[0]), y0 + float(uv[1]), float(area))
 
-    def _refine(self, roi, labels, k, bx, by, bw, bh, m: _Marker):
-        """Coverage-weighted centroid of blob ``k`` inside ``roi`` (ROI coordinates)."""
+    def _refine(self, roi, labels, k, bx, by, bw, bh, m: _Marker, alone: bool):
+        """Coverage-weighted centroid of blob ``k`` inside ``roi`` (ROI coordinates) or None."""
         H, W = roi.shape[:2]
-        xa, ya = max(bx - 2, 0), max(by - 2, 0)
+        xa = bx - 2 if bx > 2 else 0
+        ya = by - 2 if by > 2 else 0
         xb, yb = min(bx + bw + 2, W), min(by + bh + 2, H)
         patch = roi[ya:yb, xa:xb].astype(np.int16)
         c = m.score_channel
-        # Linear colour score: own channel minus the larger of the other two. For the
-        # marker's paint it is large; for the grey-ish ground near zero.
-        o1, o2 = (c + 1) % 3, (c + 2) % 3
-        score = patch[..., 2 - c] - np.maximum(patch[..., 2 - o1], patch[..., 2 - o2])
-        blob = (labels[ya:yb, xa:xb] == k).view(np.uint8)
-        core = blob.astype(bool)
-        near = cv2.dilate(blob, self._kernel).astype(bool)
-        ring = ~near
-        fg = float(np.median(score[core]))
-        bg = float(np.median(score[ring])) if ring.any() else 0.0
-        if fg - bg < 10:
-            return None, None
-        w = np.clip((score - bg) * (1.0 / (fg - bg)), 0.0, 1.0)
-        w[~near] = 0.0
-        tot = float(w.sum())
-        if tot <= 0:
-            return None, None
-        ys, xs = np.indices(w.shape)
-        return xa + float((w * xs).sum()) / tot, ya + float((w * ys).sum()) / tot
+        # Linear colour score: own channel minus the larger of the other two.  For the
+        # marker's paint it is large, for the ground (kept clear of marker hues) near
+        # zero; a pixel partly covered by the marker scores in proportion.
+        score = patch[..., 2 - c] - np.maximum(patch[..., 2 - (c + 1) % 3], patch[..., 2 - (c + 2) % 3])
+        lab = labels[ya:yb, xa:xb]
+        blob = ((lab != 0) if alone else (lab == k)).view(np.uint8)
+        near = cv2.dilate(blob, self._kernel)
+        fg = cv2.mean(score, blob)[0]
+        ring = score[near == 0]
+        if ring.size:
+            mid = ring.size // 2
+            ring.partition(mid)
+            bg = float(ring[mid])
+        else:
+            bg = 0.0
+        if fg - bg < 10.0:
+            return None
+        w = (score - bg).astype(np.float32)
+        w *= 1.0 / (fg - bg)
+        np.clip(w, 0.0, 1.0, out=w)
+        w *= near
+        mo = cv2.moments(w)
+        if mo["m00"] <= 0:
+            return None
+        return xa + mo["m10"] / mo["m00"], ya + mo["m01"] / mo["m00"]
 
     def _acquire(self, frame: np.ndarray):
         """Whole-frame search on a downscaled copy, then full-resolution refinement."""
@@ -230,7 +244,7 @@ class ColorTracker:
 
     def _refine_at(self, frame, m: _Marker, coarse):
         r = math.sqrt(coarse[2] / math.pi)
-        half = min(max(int(2.0 * r + 6), 8), 96)
+        half = min(max(int(1.5 * r + 8), 8), 96)
         return self._track(frame, m, (coarse[0], coarse[1]), half)
 
     def _finish(self, res, acquired: bool) -> Detection:

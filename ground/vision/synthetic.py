@@ -273,3 +273,34 @@ def sequence(n: int, width: int = 1280, height: int = 720, condition: str | Cond
     cam = SyntheticCamera(width, height, cond, seed=seed, **camera_opts)
     for rc, rh in trajectory(n, width, height, cam.spacing, kind, seed):
         yield cam.render(rc, rh)
+
+
+def render_aruco(background: np.ndarray, centre: tuple[float, float], heading: float,
+                 side_px: float, tag_id: int = 7, dictionary: int | None = None) -> np.ndarray:
+    """The ground with one ArUco tag (white quiet zone of one module) pasted in.
+
+    ``centre`` (px, OpenCV convention) is the tag centre, ``heading`` (rad, image
+    frame: atan2(dv, du)) the direction from the centre to the midpoint of the tag's
+    top edge, ``side_px`` the black square's side.  The tag is warped with bilinear
+    interpolation of a 16x supersampled image, so its geometry is sub-pixel exact.
+    """
+    d = cv2.aruco.getPredefinedDictionary(dictionary if dictionary is not None else cv2.aruco.DICT_4X4_50)
+    modules = 6  # 4x4 bits plus the black border
+    scale = 16
+    tag = cv2.aruco.generateImageMarker(d, tag_id, modules * scale)
+    q = scale  # quiet zone of one module
+    tag = cv2.copyMakeBorder(tag, q, q, q, q, cv2.BORDER_CONSTANT, value=255)
+    n = tag.shape[0]
+    s = side_px / (modules * scale)  # output px per tag image px
+    # Tag image "up" is -v; rotate it so that up points along ``heading``.
+    rot = heading + math.pi / 2.0
+    ca, sa = math.cos(rot) * s, math.sin(rot) * s
+    c_src = (n - 1) / 2.0
+    M = np.array([[ca, -sa, centre[0] - (ca * c_src - sa * c_src)],
+                  [sa, ca, centre[1] - (sa * c_src + ca * c_src)]])
+    H, W = background.shape[:2]
+    warped = cv2.warpAffine(tag, M, (W, H), flags=cv2.INTER_AREA, borderValue=0)
+    alpha = cv2.warpAffine(np.full_like(tag, 255), M, (W, H), flags=cv2.INTER_AREA, borderValue=0)
+    a = (alpha.astype(np.float32) / 255.0)[..., None]
+    out = background.astype(np.float32) * (1 - a) + warped.astype(np.float32)[..., None] * a
+    return np.clip(out + 0.5, 0, 255).astype(np.uint8)

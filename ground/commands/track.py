@@ -1,0 +1,163 @@
+"""``agc track``: markers, pose and DES on a video; one CSV row per frame.
+
+CSV columns (header exactly ``frame,t_s,found,x_rc,y_rc,x_rh,y_rh,beta_rad,z_m,quality``):
+frame index, time (s), found (1/0), the two markers' pixels in the full image (OpenCV
+centroid convention; empty when not found), beta = the UGV heading in the level frame
+(rad, CCW, ``ground.frames``; ``ground.pose.PoseEstimator``), z = the camera height
+above the markers from their known spacing (m), both smoothed by DES
+(``ground.des.AngleDES`` / ``DES``), and the detection quality (0..1).
+The UAV's attitude is not known from a bare video, so the frames are taken as level.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import sys
+
+import click
+
+from ground.errors import AgcError, ConfigError
+
+HEADER = ["frame", "t_s", "found", "x_rc", "y_rc", "x_rh", "y_rh", "beta_rad", "z_m", "quality"]
+
+
+def _camera_for(path: str | None, width: int, height: int):
+    from ground.camera import default_camera
+    if path is None:
+        click.echo(f"agc: warning: no camera calibration given (--camera); using the default "
+                   f"phone camera (fx = fy = 1000 px at 1280x720) scaled to {width}x{height}; "
+                   "altitudes are approximate. Run `agc calibrate` to make one.", err=True)
+        return default_camera(width, height)
+    try:
+        from ground.camera import load_camera
+    except ImportError:  # pragma: no cover - until the camera module has its TOML loader
+        raise ConfigError("this build cannot read camera files yet (ground.camera.load_camera)") from None
+    cam = load_camera(path)
+    if (cam.width, cam.height) != (width, height):
+        cam = cam.scaled(width, height)
+    return cam
+
+
+def _fmt(x: float | None, nd: int = 3) -> str:
+    return "" if x is None or not math.isfinite(x) else f"{x:.{nd}f}"
+
+
+def annotate(frame, det, beta: float | None, z: float | None):
+    """Draw the detection on ``frame`` (in place): markers, heading line, figures."""
+    import cv2
+    h = frame.shape[0]
+    if det.rc is not None:
+        cv2.circle(frame, (int(round(det.rc[0] * 16)), int(round(det.rc[1] * 16))), 12 * 16,
+                   (0, 255, 255), 2, cv2.LINE_AA, 4)
+    if det.rh is not None:
+        cv2.circle(frame, (int(round(det.rh[0] * 16)), int(round(det.rh[1] * 16))), 12 * 16,
+                   (255, 255, 0), 2, cv2.LINE_AA, 4)
+    if det.found:
+        cv2.line(frame, (int(round(det.rc[0] * 16)), int(round(det.rc[1] * 16))),
+                 (int(round(det.rh[0] * 16)), int(round(det.rh[1] * 16))), (0, 255, 0), 2, cv2.LINE_AA, 4)
+    text = (f"beta {math.degrees(beta):+.1f} deg  z {z:.2f} m  q {det.quality:.2f}"
+            if det.found and beta is not None and z is not None else (det.reason or "lost"))
+    cv2.putText(frame, text, (10, h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(frame, text, (10, h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+    return frame
+
+
+def run_track(source: str, csv_path: str, video_path: str | None = None, camera_path: str | None = None,
+              colors_path: str | None = None, spacing_m: float = 0.15, backend: str = "color",
+              tag_size_m: float = 0.10, max_frames: int | None = None, progress: bool = True) -> dict:
+    """Track a whole source; returns a summary (frames, found, fps of the source)."""
+    import cv2
+    from tqdm import tqdm
+
+    from ground.des import AngleDES, DES, DESParams
+    from ground.pose import PoseEstimator
+    from ground.vision import load_colors, make_tracker
+    from ground.vision.source import VideoSource
+
+    colors = load_colors(colors_path) if colors_path else None
+    if backend == "aruco":
+        tracker = make_tracker("aruco", tag_size_m=tag_size_m, spacing_m=spacing_m)
+    else:
+        tracker = make_tracker(backend, colors)
+    try:
+        out = open(csv_path, "w", newline="", encoding="utf-8")
+    except OSError as exc:
+        raise AgcError(f"cannot write CSV {csv_path}: {exc.strerror}") from None
+    src = VideoSource(source)
+    writer = None
+    found = n = 0
+    try:
+        w = csv.writer(out)
+        w.writerow(HEADER)
+        params = DESParams()
+        beta_f, z_f = AngleDES(*params.alpha), DES(*params.d)
+        pose_est = None
+        last_t = -math.inf
+        bar = None
+        total = src.frame_count if max_frames is None else min(max_frames, src.frame_count or max_frames)
+        for i, t, frame in src.frames(max_frames):
+            if pose_est is None:
+                cam = _camera_for(camera_path, frame.shape[1], frame.shape[0])
+                pose_est = PoseEstimator(cam, spacing_m)
+                # Created after the camera warning so the bar does not swallow it.
+                bar = tqdm(total=total, unit="frame", file=sys.stderr, leave=False,
+                           disable=not (progress and src.kind == "file"))
+                if video_path:
+                    writer = cv2.VideoWriter(video_path, cv2.VideoWriter_fourcc(*"mp4v"), src.fps,
+                                             (frame.shape[1], frame.shape[0]))
+                    if not writer.isOpened():
+                        raise AgcError(f"cannot write video {video_path}: give a writable .mp4 path")
+            det = tracker.update(frame)
+            pose = pose_est.estimate(det) if det.found else None
+            beta = z = None
+            if pose is not None:
+                # A gap longer than the DES's loss time starts a new track (S_1 = m_1).
+                if t - last_t > params.lost_after:
+                    beta_f.reset()
+                    z_f.reset()
+                beta, z = beta_f.update(pose.beta), z_f.update(pose.z)
+                last_t = t
+            n += 1
+            found += bool(det.found)
+            w.writerow([i, f"{t:.4f}", int(det.found),
+                        _fmt(det.rc[0] if det.found else None), _fmt(det.rc[1] if det.found else None),
+                        _fmt(det.rh[0] if det.found else None), _fmt(det.rh[1] if det.found else None),
+                        _fmt(beta, 5), _fmt(z, 4), f"{det.quality:.3f}"])
+            if writer is not None:
+                writer.write(annotate(frame, det, beta, z))
+            bar.update(1)
+        if bar is not None:
+            bar.close()
+    finally:
+        out.close()
+        src.close()
+        if writer is not None:
+            writer.release()
+    return {"frames": n, "found": found, "fps": src.fps}
+
+
+@click.command()
+@click.argument("source")
+@click.option("--csv", "csv_path", required=True, type=click.Path(dir_okay=False, writable=True),
+              help="Write one row per frame to this CSV file.")
+@click.option("--video", "video_path", type=click.Path(dir_okay=False, writable=True),
+              help="Also write an annotated video (mp4v) to this file.")
+@click.option("--camera", "camera_path", type=click.Path(dir_okay=False),
+              help="Camera intrinsics TOML (from `agc calibrate`); default: a phone camera.")
+@click.option("--colors", "colors_path", type=click.Path(dir_okay=False),
+              help="Marker colours TOML (from `agc colors`); default: the built-in ranges.")
+@click.option("--marker-spacing", "spacing_m", type=click.FloatRange(min=0.001), default=0.15,
+              show_default=True, help="True distance between R_c and R_h on the UGV (m); gives the altitude.")
+@click.option("--backend", type=click.Choice(["color", "aruco"]), default="color", show_default=True,
+              help="Marker backend: two colour discs, or one ArUco tag (DICT_4X4_50).")
+@click.option("--tag-size", "tag_size_m", type=click.FloatRange(min=0.001), default=0.10,
+              show_default=True, help="ArUco backend: side of the tag's black square (m).")
+@click.option("--frames", "max_frames", type=click.IntRange(min=1), default=None,
+              help="Stop after this many frames (useful for cameras and streams).")
+def track(source, csv_path, video_path, camera_path, colors_path, spacing_m, backend, tag_size_m, max_frames):
+    """Track the UGV's markers in SOURCE (video file, camera index or stream URL)."""
+    summary = run_track(source, csv_path, video_path, camera_path, colors_path, spacing_m, backend,
+                        tag_size_m, max_frames)
+    click.echo(f"{summary['frames']} frames, markers found in {summary['found']}; wrote {csv_path}"
+               + (f" and {video_path}" if video_path else ""))
