@@ -34,7 +34,6 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-import tomli_w
 
 from ground.errors import ConfigError
 
@@ -173,13 +172,24 @@ def load_colors(path: str | Path) -> ColorConfig:
     return colors_from_dict(data, where=str(p))
 
 
+def colors_to_toml(cfg: ColorConfig) -> str:
+    """The TOML text of ``cfg`` (inline [low, high] pairs, one table per marker)."""
+    out = []
+    for marker, label in (("rc", "red, wheel-axle centre"), ("rh", "blue, head")):
+        d = cfg.get(marker).to_dict()
+        out.append(f"[{marker}]  # {label}")
+        out.extend(f"{k} = [{d[k][0]}, {d[k][1]}]" for k in ("h", "s", "v"))
+        out.append("")
+    return "\n".join(out)
+
+
 def save_colors(cfg: ColorConfig, path: str | Path) -> None:
     """Write ``cfg`` as TOML (overwrites ``path``)."""
     p = Path(path)
     header = ("# agc marker colours, OpenCV HSV units: hue 0..179 (wraps when low > high),\n"
               "# saturation and value 0..255.  rc = red axle marker, rh = blue head marker.\n")
     try:
-        p.write_text(header + tomli_w.dumps(cfg.to_dict()), encoding="utf-8")
+        p.write_text(header + colors_to_toml(cfg), encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot write colour file {p}: {exc.strerror}") from None
 

@@ -1,0 +1,143 @@
+"""``agc bench vision``: marker tracking speed and accuracy against the naive baseline.
+
+Synthetic frames with exact ground truth (``ground.vision.synthetic``) at 640x480 and
+1280x720, one moving-UGV sequence per condition (clean, noise 4 and 12, blur, JPEG 50
+and 70, gain 0.7 and 1.1, distractors).  Per resolution and condition it measures:
+
+- tracking time per frame (both markers, once acquired), best of ``--repeats`` runs
+  (six helpers share two cores: the best run is the least disturbed one);
+- whole-frame acquisition time (reset, then one frame), best of the runs;
+- the naive baseline (full-frame HSV + inRange + whole-mask moments, both markers) in
+  the same run, for speed and accuracy;
+- mean centroid error (px, against the exact disc centres) and the miss rate (frames
+  with both markers fully in view where a marker was not reported).
+
+Figures are printed; with ``--json`` the last line is one JSON object.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import click
+import numpy as np
+
+RESOLUTIONS = ((640, 480), (1280, 720))
+
+
+def _errors(tracker, frames, truths):
+    errs, miss, n = [], 0, 0
+    tracker.reset()
+    for f, t in zip(frames, truths):
+        d = tracker.update(f)
+        if not t.visible:
+            continue
+        n += 1
+        if not d.found:
+            miss += 1
+            continue
+        errs.append(math.dist(d.rc, t.rc))
+        errs.append(math.dist(d.rh, t.rh))
+    return errs, miss, n
+
+
+def _best_per_frame(fn, frames, repeats: int) -> float:
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn(frames)
+        best = min(best, (time.perf_counter() - t0) / len(frames))
+    return best
+
+
+def run(n_frames: int = 120, repeats: int = 5, echo=print) -> dict:
+    from ground.vision import make_tracker
+    from ground.vision.naive import NaiveTracker
+    from ground.vision.synthetic import CONDITIONS, sequence
+
+    out: dict = {"frames_per_condition": n_frames, "repeats": repeats, "conditions": {}}
+    all_err, all_miss, all_n, all_naive_err = [], 0, 0, []
+    for (w, h) in RESOLUTIONS:
+        tag = f"{h}p"
+        tr = make_tracker("color")
+        naive = NaiveTracker()
+        track_s, acq_s, naive_s = [], [], []
+        echo(f"-- {w}x{h} --")
+        echo(f"{'condition':12s} {'track us':>9s} {'acq ms':>7s} {'naive us':>9s} "
+             f"{'err px':>7s} {'max px':>7s} {'miss':>6s} {'naive err':>9s} {'naive miss':>10s}")
+        for ci, (name, _cond) in enumerate(CONDITIONS.items()):
+            pairs = list(sequence(n_frames, w, h, name, kind="loop", seed=11 + ci))
+            frames = [p[0] for p in pairs]
+            truths = [p[1] for p in pairs]
+            errs, miss, n = _errors(tr, frames, truths)
+            nerrs, nmiss, _ = _errors(naive, frames, truths)
+
+            def tracking(fr):
+                for f in fr:
+                    tr.update(f)
+
+            def acquiring(fr):
+                for f in fr:
+                    tr.reset()
+                    tr.update(f)
+
+            def naive_run(fr):
+                for f in fr:
+                    naive.update(f)
+
+            tr.reset()
+            tr.update(frames[0])
+            acq_before = tr.acquisitions
+            t_track = _best_per_frame(tracking, frames[1:], repeats)
+            # The sequence is replayed from its start: one jump back per repeat.
+            reacq = tr.acquisitions - acq_before - (repeats - 1)
+            t_acq = _best_per_frame(acquiring, frames[: max(5, n_frames // 6)], repeats)
+            t_naive = _best_per_frame(naive_run, frames[: max(5, n_frames // 4)], max(2, repeats // 2))
+            track_s.append(t_track)
+            acq_s.append(t_acq)
+            naive_s.append(t_naive)
+            e = float(np.mean(errs)) if errs else math.nan
+            ne = float(np.mean(nerrs)) if nerrs else math.nan
+            out["conditions"][f"{name}_{tag}"] = {
+                "track_us": t_track * 1e6, "acquire_ms": t_acq * 1e3, "naive_us": t_naive * 1e6,
+                "mean_err_px": e, "max_err_px": float(np.max(errs)) if errs else math.nan,
+                "miss_rate": miss / max(n, 1), "naive_mean_err_px": ne,
+                "naive_miss_rate": nmiss / max(n, 1), "reacquisitions": int(max(reacq, 0))}
+            all_err += errs
+            all_naive_err += nerrs
+            all_miss += miss
+            all_n += n
+            echo(f"{name:12s} {t_track * 1e6:9.1f} {t_acq * 1e3:7.3f} {t_naive * 1e6:9.0f} "
+                 f"{e:7.3f} {out['conditions'][f'{name}_{tag}']['max_err_px']:7.3f} "
+                 f"{miss:3d}/{n:<3d} {ne:9.2f} {nmiss:6d}/{n:<3d}")
+        t_track = float(np.mean(track_s))
+        t_naive = float(np.mean(naive_s))
+        out[f"track_fps_{tag}"] = 1.0 / t_track
+        out[f"acquire_ms_{tag}"] = float(np.mean(acq_s)) * 1e3
+        out[f"naive_fps_{tag}"] = 1.0 / t_naive
+        out[f"speedup_{tag}"] = t_naive / t_track
+        echo(f"{w}x{h}: tracking {1 / t_track:.0f} fps (both markers), acquisition "
+             f"{np.mean(acq_s) * 1e3:.3f} ms, naive {1 / t_naive:.0f} fps -> x{t_naive / t_track:.1f}")
+    out["mean_err_px"] = float(np.mean(all_err))
+    out["worst_condition_err_px"] = max(c["mean_err_px"] for c in out["conditions"].values())
+    out["miss_rate"] = all_miss / max(all_n, 1)
+    out["naive_mean_err_px"] = float(np.mean(all_naive_err)) if all_naive_err else math.nan
+    echo(f"all conditions: mean error {out['mean_err_px']:.3f} px (worst condition "
+         f"{out['worst_condition_err_px']:.3f} px), miss rate {out['miss_rate']:.4f}; "
+         f"naive mean error {out['naive_mean_err_px']:.2f} px")
+    return out
+
+
+@click.command("vision")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object as the last line.")
+@click.option("--frames", "n_frames", type=click.IntRange(min=5), default=120, show_default=True,
+              help="Frames per condition and resolution.")
+@click.option("--repeats", type=click.IntRange(min=1), default=5, show_default=True,
+              help="Timed runs per measurement; the best one is reported.")
+def bench_vision(as_json: bool, n_frames: int, repeats: int) -> None:
+    """Marker tracking: speed (ROI tracking, acquisition, naive baseline) and accuracy."""
+    res = run(n_frames, repeats, echo=click.echo)
+    if as_json:
+        click.echo(json.dumps(res, sort_keys=True))

@@ -1,0 +1,146 @@
+"""``agc colors``: propose a marker's HSV range from a picture and write a colours TOML.
+
+With ``--at X,Y`` the marker's pixels are the connected region around the point whose
+hue is within a few units of the point's own (and saturated enough to be paint), inside
+a window of ``--radius`` pixels; with ``--rect X,Y,W,H`` they are the saturated pixels
+of the rectangle near its dominant hue.  The range is proposed by
+``ground.vision.colors.propose_range`` (circular hue statistics, so red's wrap around
+180 is handled).  ``--marker`` defaults to the one the hue looks like (red -> rc,
+blue -> rh).  An existing ``--out`` file keeps the other marker's range.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import click
+
+from ground.errors import SourceError
+
+
+class PointType(click.ParamType):
+    """``X,Y``: a pixel position (integers >= 0)."""
+
+    name = "X,Y"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, tuple):
+            return value
+        parts = str(value).replace(" ", "").split(",")
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            x, y = (int(p) for p in parts)
+        except ValueError:
+            self.fail(f"{value!r} is not a pixel position: write X,Y with two integers, e.g. 412,230",
+                      param, ctx)
+        if x < 0 or y < 0:
+            self.fail(f"{value!r}: pixel coordinates must be >= 0", param, ctx)
+        return (x, y)
+
+
+class RectType(click.ParamType):
+    """``X,Y,W,H``: a rectangle of pixels (top-left corner, width and height > 0)."""
+
+    name = "X,Y,W,H"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, tuple):
+            return value
+        parts = str(value).replace(" ", "").split(",")
+        try:
+            if len(parts) != 4:
+                raise ValueError
+            x, y, w, h = (int(p) for p in parts)
+        except ValueError:
+            self.fail(f"{value!r} is not a rectangle: write X,Y,W,H with four integers, e.g. 400,220,24,24",
+                      param, ctx)
+        if x < 0 or y < 0 or w <= 0 or h <= 0:
+            self.fail(f"{value!r}: need X, Y >= 0 and W, H > 0", param, ctx)
+        return (x, y, w, h)
+
+
+POINT = PointType()
+RECT = RectType()
+
+
+def marker_pixels(hsv, at=None, rect=None, radius: int = 20, hue_tol: int = 14, min_sat: int = 60):
+    """HSV pixels (N x 3) of the marker at point ``at`` or inside ``rect``."""
+    import cv2
+    import numpy as np
+    from ground.errors import AgcError
+
+    H, W = hsv.shape[:2]
+    if rect is not None:
+        x, y, w, h = rect
+        if x + w > W or y + h > H:
+            raise AgcError(f"rectangle {x},{y},{w},{h} is outside the {W}x{H} image")
+        region = hsv[y:y + h, x:x + w].reshape(-1, 3)
+        sat = region[region[:, 1] >= min_sat]
+        if len(sat) < 4:
+            raise AgcError("no saturated (painted) pixels in the rectangle; draw it over the marker")
+        ang = sat[:, 0].astype(float) * (math.pi / 90.0)
+        h0 = (math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) * 90.0 / math.pi) % 180.0
+        dev = np.abs(((sat[:, 0].astype(float) - h0 + 90.0) % 180.0) - 90.0)
+        return sat[dev <= hue_tol]
+    x, y = at
+    if x >= W or y >= H:
+        raise AgcError(f"point {x},{y} is outside the {W}x{H} image")
+    seed = hsv[y, x]
+    if seed[1] < min_sat:
+        raise AgcError(f"the pixel at {x},{y} is not saturated enough to be marker paint "
+                       f"(HSV {tuple(int(v) for v in seed)}); click on the marker itself")
+    x0, y0, x1, y1 = max(0, x - radius), max(0, y - radius), min(W, x + radius + 1), min(H, y + radius + 1)
+    win = hsv[y0:y1, x0:x1]
+    dh = np.abs(((win[..., 0].astype(int) - int(seed[0]) + 90) % 180) - 90)
+    mask = ((dh <= hue_tol) & (win[..., 1] >= min_sat)).astype(np.uint8)
+    _, labels = cv2.connectedComponents(mask, connectivity=8)
+    lab = labels[y - y0, x - x0]
+    px = win[labels == lab]
+    return px
+
+
+@click.command()
+@click.argument("image", type=click.Path(dir_okay=False))
+@click.option("--at", "at", type=POINT, help="A pixel on the marker (X,Y).")
+@click.option("--rect", "rect", type=RECT, help="A rectangle over the marker (X,Y,W,H) instead of --at.")
+@click.option("--marker", type=click.Choice(["auto", "rc", "rh"]), default="auto", show_default=True,
+              help="Which marker: rc (red, axle) or rh (blue, head); auto = from the hue.")
+@click.option("--radius", type=click.IntRange(min=2, max=200), default=20, show_default=True,
+              help="With --at: search window half-size (px) around the point.")
+@click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
+              help="Write/update this colours TOML (default: print the TOML).")
+def colors(image, at, rect, marker, radius, out):
+    """Propose an HSV range for a marker from the pixels around --at (or in --rect) of IMAGE."""
+    import cv2
+    from ground.vision.colors import colors_to_toml, default_colors, load_colors, propose_range, save_colors
+
+    if (at is None) == (rect is None):
+        raise click.UsageError("give exactly one of --at X,Y or --rect X,Y,W,H")
+    if not Path(image).exists():
+        raise SourceError(f"image {image} not found")
+    img = cv2.imread(image, cv2.IMREAD_COLOR)
+    if img is None:
+        raise SourceError(f"cannot read image {image}: give a PNG or JPEG picture")
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    px = marker_pixels(hsv, at, rect, radius)
+    rng = propose_range(px)
+    if marker == "auto":
+        import numpy as np
+        ang = px[:, 0].astype(float) * (math.pi / 90.0)
+        h0 = (math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) * 90.0 / math.pi) % 180.0
+        red_d = min(h0, 180 - h0)
+        blue_d = abs(h0 - 112)
+        marker = "rc" if red_d < blue_d else "rh"
+    cfg = load_colors(out) if out and Path(out).exists() else default_colors()
+    cfg = cfg.with_marker(marker, rng)
+    name = {"rc": "red R_c", "rh": "blue R_h"}[marker]
+    click.echo(f"{name}: {len(px)} pixels -> hue {rng.h_lo}..{rng.h_hi}"
+               f"{' (wraps through 0)' if rng.wraps else ''}, saturation {rng.s_lo}..{rng.s_hi}, "
+               f"value {rng.v_lo}..{rng.v_hi}")
+    if out:
+        save_colors(cfg, out)
+        click.echo(f"wrote {out}")
+    else:
+        click.echo(colors_to_toml(cfg), nl=False)
