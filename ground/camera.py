@@ -9,15 +9,35 @@ through a pixel is rotated from the camera to the UAV body, de-rotated by the UA
 roll and pitch at the frame's capture time, and intersected with the ground plane
 ``z`` metres below the camera.  ``level_to_pixel`` is its exact inverse (used by the
 simulator's renderer and by the tests).
+
+Camera files (TOML, written by ``agc calibrate``)::
+
+    [camera]
+    width = 1280            # pixels, the resolution the intrinsics belong to
+    height = 720
+    fx = 1000.0             # pixels
+    fy = 1000.0
+    cx = 640.0
+    cy = 360.0
+    distortion = [0.0, 0.0, 0.0, 0.0, 0.0]   # OpenCV k1, k2, p1, p2, k3 (optional)
+    rms_px = 0.21           # optional: calibration RMS reprojection error
+
+``load_camera`` refuses a malformed file with a ``ConfigError`` naming the key;
+``camera_or_default`` gives the default phone camera (fx = fy = 1000 px at 1280x720)
+with an ``UncalibratedCameraWarning`` when no file is given.
 """
 
 from __future__ import annotations
 
 import math
+import tomllib
+import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
+from ground.errors import ConfigError
 from ground.frames import R_BODY_CAM, body_to_level
 
 
@@ -44,6 +64,22 @@ class CameraModel:
         sx, sy = width / self.width, height / self.height
         return CameraModel(self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy,
                            width, height, tuple(self.dist), self.calibrated)
+
+    def for_frame(self, width: int, height: int) -> "CameraModel":
+        """This camera for frames of ``width`` x ``height`` pixels.
+
+        The same model when the size matches; the intrinsics scaled when the frames are
+        the same image at another resolution (same aspect ratio, within 1 %); a
+        ``ConfigError`` otherwise (a crop or another camera: the intrinsics do not apply).
+        """
+        if (width, height) == (self.width, self.height):
+            return self
+        if abs((width / height) / (self.width / self.height) - 1.0) > 0.01:
+            raise ConfigError(
+                f"the camera model is for {self.width}x{self.height} images but the frames are "
+                f"{width}x{height} (another aspect ratio); calibrate at this resolution with "
+                "`agc calibrate`")
+        return self.scaled(width, height)
 
     def has_distortion(self) -> bool:
         return any(abs(c) > 0.0 for c in self.dist)
@@ -109,8 +145,121 @@ class CameraModel:
 
 
 def default_camera(width: int = 1280, height: int = 720) -> CameraModel:
-    """A phone camera at 1280x720 (fx = fy = 1000 px), scaled to ``width`` x ``height``."""
-    return CameraModel().scaled(width, height) if (width, height) != (1280, 720) else CameraModel()
+    """A phone camera at 1280x720 (fx = fy = 1000 px) for ``width`` x ``height`` frames.
+
+    Keeps the horizontal field of view (fx = 1000 width/1280) and square pixels, with
+    the principal point at the image centre: frames of another aspect ratio (640x480)
+    come from another crop of the sensor, not from stretching it.  ``calibrated`` is
+    False: ``camera_or_default`` warns about it.
+    """
+    if (width, height) == (1280, 720):
+        return CameraModel()
+    f = 1000.0 * width / 1280.0
+    return CameraModel(f, f, width / 2.0, height / 2.0, int(width), int(height))
+
+
+DISTORTION_LENGTHS = (4, 5, 8, 12, 14)   # the coefficient counts OpenCV accepts
+
+
+class UncalibratedCameraWarning(UserWarning):
+    """No camera file was given: the default phone camera's intrinsics are assumed."""
+
+
+def _number(table: dict, key: str, where: str, positive: bool = True) -> float:
+    if key not in table:
+        raise ConfigError(f"{where}: missing key '{key}' in [camera] (see `agc calibrate`)")
+    v = table[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ConfigError(f"{where}: key '{key}' must be a number, got {v!r}")
+    if positive and not v > 0:
+        raise ConfigError(f"{where}: key '{key}' must be > 0, got {v!r}")
+    return float(v)
+
+
+def camera_from_dict(data: dict, where: str = "camera") -> CameraModel:
+    """A ``CameraModel`` from the parsed TOML document (see the module docstring)."""
+    table = data.get("camera")
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: no [camera] table (expected keys width, height, fx, fy, cx, cy)")
+    known = {"width", "height", "fx", "fy", "cx", "cy", "distortion", "rms_px", "views", "board",
+             "square_m"}
+    unknown = sorted(set(table) - known)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key '{unknown[0]}' in [camera] "
+                          f"(known: {', '.join(sorted(known))})")
+    w, h = _number(table, "width", where), _number(table, "height", where)
+    if w != int(w) or h != int(h):
+        raise ConfigError(f"{where}: keys 'width' and 'height' must be whole pixels, got {w}, {h}")
+    fx, fy = _number(table, "fx", where), _number(table, "fy", where)
+    cx, cy = _number(table, "cx", where), _number(table, "cy", where)
+    if not cx < w:
+        raise ConfigError(f"{where}: key 'cx' = {cx} is outside the image (width {int(w)})")
+    if not cy < h:
+        raise ConfigError(f"{where}: key 'cy' = {cy} is outside the image (height {int(h)})")
+    dist = table.get("distortion", [0.0] * 5)
+    if (not isinstance(dist, list) or len(dist) not in DISTORTION_LENGTHS
+            or not all(isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
+                       for c in dist)):
+        raise ConfigError(f"{where}: key 'distortion' must be a list of 4, 5, 8, 12 or 14 numbers "
+                          f"(OpenCV k1, k2, p1, p2[, k3, ...]), got {dist!r}")
+    dist5 = tuple(float(c) for c in (list(dist) + [0.0] * 5)[:5])
+    if len(dist) > 5 and any(c != 0.0 for c in dist[5:]):
+        raise ConfigError(f"{where}: key 'distortion': only k1, k2, p1, p2, k3 are supported; "
+                          "recalibrate without the rational/thin-prism model")
+    return CameraModel(fx, fy, cx, cy, int(w), int(h), dist5, calibrated=True)
+
+
+def load_camera(path: str | Path) -> CameraModel:
+    """Read a camera TOML file; ``ConfigError`` (naming the file and key) if it is bad."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"camera file {p} not found; make one with `agc calibrate`") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read camera file {p}: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    return camera_from_dict(data, str(p))
+
+
+def camera_to_dict(cam: CameraModel, **extra) -> dict:
+    """The TOML document of a camera; ``extra`` keys (rms_px, views, ...) go in [camera]."""
+    table = {"width": int(cam.width), "height": int(cam.height), "fx": float(cam.fx),
+             "fy": float(cam.fy), "cx": float(cam.cx), "cy": float(cam.cy),
+             "distortion": [float(c) for c in (list(cam.dist) + [0.0] * 5)[:5]]}
+    table.update(extra)
+    return {"camera": table}
+
+
+def save_camera(cam: CameraModel, path: str | Path, **extra) -> None:
+    """Write ``cam`` as a camera TOML file (``extra``: rms_px, views, board, square_m)."""
+    import tomli_w
+    p = Path(path)
+    try:
+        p.write_text("# agc camera intrinsics (pixels); see ground/camera.py\n"
+                     + tomli_w.dumps(camera_to_dict(cam, **extra)), encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot write camera file {p}: {exc}") from None
+
+
+def camera_or_default(path: str | Path | None, width: int | None = None,
+                      height: int | None = None) -> CameraModel:
+    """The camera of ``path`` (fitted to ``width`` x ``height`` frames when given), or
+    the default phone camera with an ``UncalibratedCameraWarning`` when path is None."""
+    if path is None:
+        w = width if width is not None else 1280
+        h = height if height is not None else 720
+        warnings.warn(f"no camera calibration given: assuming a phone camera (fx = fy = 1000 px "
+                      f"at 1280x720) scaled to {w}x{h}; distances and altitudes are approximate "
+                      "(run `agc calibrate`)", UncalibratedCameraWarning, stacklevel=2)
+        return default_camera(w, h)
+    cam = load_camera(path)
+    if width is not None and height is not None:
+        cam = cam.for_frame(width, height)
+    return cam
 
 
 def _selfcheck() -> None:  # pragma: no cover - quick manual check
