@@ -322,6 +322,12 @@ class _Src:
         for i in range(start, end):
             if pat.search(self.lines[i].split("#", 1)[0]):
                 return i + 1
+        # The key may itself be a table: [a.key] or [[a.key]] (or a dotted prefix of one).
+        full = ".".join(tables + [str(key)])
+        hdr = re.compile(r"^\s*\[\[?\s*" + re.escape(full) + r"\s*[\].]")
+        for i, ln in enumerate(self.lines):
+            if hdr.match(ln):
+                return i + 1
         if start or end != len(self.lines):
             return start + 1
         return None
@@ -435,12 +441,19 @@ def _read(path: Path, seen: tuple = ()) -> tuple[dict, _Src]:
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"scenario {path}: not valid TOML: {exc}; fix the syntax there") from None
+        msg = str(exc)
+        m = re.search(r"line (\d+)", msg)
+        line = int(m.group(1)) if m else max(1, len(src.lines))
+        raise ConfigError(f"scenario {path}, line {line}: not valid TOML ({msg}); "
+                          "fix the syntax there") from None
     parent = raw.pop("extends", None)
     if parent is not None:
         if not isinstance(parent, str):
             raise src.error(("extends",), f"must be a string (a built-in scenario name or a path), got {parent!r}")
-        ppath = _resolve(parent, path.parent)
+        try:
+            ppath = _resolve(parent, path.parent)
+        except ConfigError as exc:
+            raise src.error(("extends",), f"= {parent!r}: {exc}") from None
         if ppath.resolve() in seen:
             raise src.error(("extends",), f"makes a cycle ({parent!r} extends this file again)")
         # Check this file's own keys first, so an error points into this file.

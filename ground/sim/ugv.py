@@ -48,6 +48,7 @@ class DiffDrive:
         self._rng = random.Random(seed)
         self._lag_dt = -1.0
         self._lag_k = 1.0
+        self._lag_m = 0.0
 
     @classmethod
     def from_scenario(cls, sc, seed: int | None = 0) -> "DiffDrive":
@@ -68,19 +69,23 @@ class DiffDrive:
         self.cmd_left = self.cmd_right = 0.0
 
     def step(self, dt: float) -> None:
-        """Advance by ``dt`` seconds (exact first-order lag, arc-exact pose update)."""
+        """Advance by ``dt`` seconds (exact first-order lag; pose on the arc of the
+        step's mean wheel speeds, exact for constant speeds)."""
         if dt <= 0.0:
             return
         if dt != self._lag_dt:
             self._lag_dt = dt
             self._lag_k = 1.0 - math.exp(-dt / self.tau) if self.tau > 0.0 else 1.0
-        k = self._lag_k
+            # mean of the exponential response over the step, as a fraction of the gap
+            self._lag_m = self.tau / dt * self._lag_k if self.tau > 0.0 else 0.0
+        k, km = self._lag_k, self._lag_m
+        cl, cr = self.cmd_left, self.cmd_right
         vl0, vr0 = self.v_left, self.v_right
-        vl = vl0 + (self.cmd_left - vl0) * k
-        vr = vr0 + (self.cmd_right - vr0) * k
-        self.v_left, self.v_right = vl, vr
-        # The pose integrates the mean wheel speed over the step (trapezoid of the lag).
-        gl, gr = 0.5 * (vl0 + vl), 0.5 * (vr0 + vr)
+        self.v_left = vl0 + (cl - vl0) * k
+        self.v_right = vr0 + (cr - vr0) * k
+        # The pose integrates each wheel's exact mean speed over the step.
+        gl = cl - (cl - vl0) * km
+        gr = cr - (cr - vr0) * km
         if self.slip > 0.0:
             g = self._rng.gauss
             gl *= 1.0 + self.slip * g(0.0, 1.0)

@@ -1,0 +1,110 @@
+"""Scenario files: the built-in paper scenario's values, inheritance, and one clear
+ConfigError naming the key and its line for every kind of defect."""
+
+import math
+
+import pytest
+
+from ground.errors import ConfigError
+from ground.sim.scenario import builtin_scenarios, load_scenario, scenario_to_dict
+
+
+def test_paper_scenario_is_the_papers_setup():
+    sc = load_scenario("paper")
+    assert sc.name == "paper"
+    assert sc.uav.start == (-6.0, -9.0) and sc.uav.start_z == 0.0
+    assert sc.uav.hover_altitude == 3.0
+    assert sc.ugv.start == (-8.0, -8.0)
+    g = sc.gains
+    assert (g.L, g.K, g.K1, g.K2) == (0.15, 0.1, 1.5, 3.0)
+    u = sc.uav
+    assert (u.mass, u.thrust_coeff, u.drag_coeff, u.rotor_inertia) == (1.4, 1.3e-5, 1e-9, 6e-7)
+    assert (u.ix, u.iy, u.iz) == (0.02582, 0.02616, 0.04543)
+    # a closed rectangle: four legs, axis-aligned, back to the start
+    wps = sc.route.waypoints
+    assert len(wps) == 4 and wps[-1] == sc.ugv.start
+    pts = [sc.ugv.start] + wps
+    for a, b in zip(pts, pts[1:]):
+        assert (a[0] == b[0]) != (a[1] == b[1])
+    assert sc.world.obstacles, "obstacles beside the path"
+    # obstacles stay clear of the path (the UGV's body never overlaps them)
+    for ob in sc.world.obstacles:
+        r = ob.radius if ob.kind == "cylinder" else math.hypot(*ob.size) / 2
+        for a, b in zip(pts, pts[1:]):
+            ax, ay, bx, by = *a, *b
+            t = max(0.0, min(1.0, ((ob.center[0] - ax) * (bx - ax) + (ob.center[1] - ay) * (by - ay))
+                             / ((bx - ax) ** 2 + (by - ay) ** 2)))
+            dist = math.hypot(ob.center[0] - (ax + t * (bx - ax)), ob.center[1] - (ay + t * (by - ay)))
+            assert dist - r > 0.3
+    cam = sc.camera_model()
+    assert (cam.width, cam.height) == (640, 480) and sc.camera.fps == 30.0
+    assert sc.ugv.marker_spacing == 0.2 and sc.ugv.marker_spacing != sc.gains.L
+
+
+def test_short_extends_paper_and_replaces_the_route():
+    paper, short = load_scenario("paper"), load_scenario("short")
+    assert {"paper", "short"} <= set(builtin_scenarios())
+    assert short.name == "short"
+    assert 1 <= len(short.route.waypoints) <= 2
+    assert short.route.waypoints != paper.route.waypoints
+    assert short.ugv == paper.ugv and short.uav == paper.uav and short.gains == paper.gains
+    assert short.limits.duration_s < paper.limits.duration_s
+    assert scenario_to_dict(short)["route"]["waypoints"] == [list(w) for w in short.route.waypoints]
+
+
+def test_a_path_loads_and_defaults_fill_the_rest(tmp_path):
+    p = tmp_path / "mine.toml"
+    p.write_text('[ugv]\nstart = [1.0, 2.0]\n[route]\nwaypoints = [[3.0, 2.0]]\n')
+    sc = load_scenario(p)
+    assert sc.name == "mine" and sc.ugv.start == (1.0, 2.0) and sc.route.waypoints == [(3.0, 2.0)]
+    assert sc.gains.K == 0.1
+
+
+def _err(tmp_path, text: str) -> str:
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as ei:
+        load_scenario(p)
+    msg = str(ei.value)
+    assert "\n" not in msg and str(p) in msg
+    return msg
+
+
+@pytest.mark.parametrize("text, key, line", [
+    ('extends = "paper"\n[ugv]\nstart = [-8.0, -8.0]\nwheel_lag_s = "fast"\n', "ugv.wheel_lag_s", 4),
+    ('extends = "paper"\n\n[gains]\nK = -0.1\n', "gains.K", 4),
+    ('[world]\n[[world.obstacles]]\nkind = "box"\n[[world.obstacles]]\nkind = "cylinder"\nradus = 0.3\n',
+     "world.obstacles[1].radus", 6),
+    ('[world]\n[[world.obstacles]]\nkind = "box"\n[[world.obstacles]]\nkind = "cone"\n',
+     "world.obstacles[1].kind", 5),
+    ('extends = "paper"\n[ugvv]\nx = 1\n', "ugvv", 2),
+    ('extends = "paper"\n[route]\nwaypoints = [[1.0, 2.0], [3.0, "a"]]\n', "route.waypoints[1][1]", 3),
+    ('extends = "paper"\n[route]\nwaypoints = [[-4.0, -8.0], [50.0, 0.0]]\n', "route.waypoints[1]", 3),
+    ('extends = "paper"\n[camera]\nwidth = 640.5\n', "camera.width", 3),
+    ('extends = "paper"\n[route]\nreach_distance = 0.1\n', "route.reach_distance", 3),
+    ('[world]\n[[world.obstacles]]\ncolor = [30, 30, 230]\n', "world.obstacles[0].color", 3),
+    ('extends = "paper"\n[gains.des.d]\ngamma = 1.5\n', "gains.des.d.gamma", 3),
+    ('[uav]\nomega_max = 200.0\n', "uav.omega_max", 2),
+])
+def test_malformed_file_names_key_and_line(tmp_path, text, key, line):
+    msg = _err(tmp_path, text)
+    assert f"'{key}'" in msg
+    assert f"line {line}:" in msg
+
+
+def test_toml_syntax_error_names_the_line(tmp_path):
+    msg = _err(tmp_path, '[ugv]\nstart = [1.0 2.0]\n')
+    assert "line 2" in msg and "TOML" in msg
+
+
+def test_unknown_name_and_missing_file_and_bad_extends(tmp_path):
+    with pytest.raises(ConfigError, match="built-in scenarios are"):
+        load_scenario("no_such_scenario")
+    with pytest.raises(ConfigError, match="not found"):
+        load_scenario(tmp_path / "missing.toml")
+    msg = _err(tmp_path, 'extends = "nope"\n')
+    assert "unknown scenario 'nope'" in msg or "nope" in msg
+    p = tmp_path / "loop.toml"
+    p.write_text(f'extends = "{p}"\n')
+    with pytest.raises(ConfigError, match="cycle"):
+        load_scenario(p)
