@@ -212,6 +212,7 @@ class Law:
     def __init__(self, k_e4=1000, l_mm=150, track_mm=200, vmax_mm_s=500):
         self.left = 0
         self.right = 0
+        self.saturated = False  # the last compute() scaled both wheels down
         self.configure(k_e4, l_mm, track_mm, vmax_mm_s)
 
     def configure(self, k_e4, l_mm, track_mm, vmax_mm_s):
@@ -239,11 +240,13 @@ class Law:
         elif -vr > m:
             m = -vr
         if m <= self.vmax_f:
+            self.saturated = False
             self.left = (vl + _HALF_LSB) >> _F
             self.right = (vr + _HALF_LSB) >> _F
             return
         # Same factor for both wheels keeps the curvature; normalise first so the
         # products of the final division stay small.
+        self.saturated = True
         sh = _shift_for(m)
         if sh:
             r = 1 << (sh - 1)  # round to nearest, not floor, on the way down
