@@ -92,10 +92,10 @@ def plot_trajectories(data: RecordData, path: Path) -> Path:
     if truth:
         ax.plot(*truth[0][1]["uav"][:2], "o", color="tab:blue", ms=7, label="UAV start")
         ax.plot(*truth[0][1]["ugv"][:2], "s", color="tab:red", ms=7, label="UGV start")
-    size = meta.get("world_size")
-    if size:
-        ax.set_xlim(-size[0] / 2, size[0] / 2)
-        ax.set_ylim(-size[1] / 2, size[1] / 2)
+    ext = meta.get("extent")
+    if ext:
+        ax.set_xlim(ext[0], ext[2])
+        ax.set_ylim(ext[1], ext[3])
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")

@@ -397,9 +397,8 @@ def tau_segments(data: RecordData, floor_m: float = 0.02, min_span_s: float = 3.
     command (``TF_SATURATED``) and ends where e_X falls below ``floor_m`` (the
     measurement noise floor) or the waypoint changes.  Only e_X > 0 is fitted (the
     law's first-order claim is on e_X; a waypoint behind starts with e_X < 0 and
-    crosses zero while turning).  ``fit_tail_factor`` drops the start of the part
-    until e_X is below that share of its value at the part's start (the wheel lag
-    and the DES settle there).
+    crosses zero while turning).  The fit starts after the peak of e_X, once e_X is
+    below ``fit_tail_factor`` of it (the wheel lag and the DES settle there).
     """
     from protocol import messages as pm
 
@@ -416,20 +415,20 @@ def tau_segments(data: RecordData, floor_m: float = 0.02, min_span_s: float = 3.
                      and int(f.get("flags", 0)) & pm.TF_SATURATED]
         t_unsat = max(sat_times) if sat_times else t_start
         pts = [(t, m["e_x"]) for t, m in sp if t_unsat < t < t_end
-               and not m.get("stop") and m.get("e_x") is not None]
+               and m.get("wp_id") == wp["wp_id"] and not m.get("stop")
+               and m.get("e_x") is not None]
         seg: dict[str, Any] = {"index": wp["index"], "t_wp": t_start, "t_unsat": t_unsat,
                                "tau": None}
-        # e_X must be positive and above the floor; stop at the first sample below it.
         tail: list[tuple[float, float]] = []
-        for t, e in pts:
-            if e <= floor_m:
-                if tail:
+        if pts:
+            # From the peak of e_X (a turn first raises it) down to the noise floor.
+            k = max(range(len(pts)), key=lambda i: pts[i][1])
+            e_peak = pts[k][1]
+            for t, e in pts[k:]:
+                if e <= floor_m:
                     break
-                continue
-            tail.append((t, e))
-        if tail:
-            e_first = tail[0][1]
-            tail = [p for p in tail if p[1] <= fit_tail_factor * e_first] or tail
+                if e <= fit_tail_factor * e_peak:
+                    tail.append((t, e))
         if len(tail) >= 5 and tail[-1][0] - tail[0][0] >= min_span_s:
             tau = fit_time_constant([p[0] for p in tail], [p[1] for p in tail])
             seg.update(t0=tail[0][0], t1=tail[-1][0], e0=tail[0][1], tau=tau)
@@ -443,7 +442,15 @@ def record_metrics(data: RecordData) -> dict[str, Any]:
     phases = data.messages("/session/phase")
     t_acquire = next((t for t, m in phases if m["phase"] == "acquire"), None)
     t_track = next((t for t, m in phases if m["phase"] == "track"), None)
-    settle = float(meta.get("settle_s", 10.0))
+    settle = float(meta.get("settle_s", 3.0))
+    settle0 = max(settle, float(meta.get("initial_settle_s", 10.0)))
+    wp_times = [t for t, m in data.messages("/session/waypoint") if m.get("event") == "current"]
+
+    def is_settled(t: float) -> bool:
+        # After the first convergence, and not within settle_s of a waypoint change.
+        if t_track is None or t < t_track + settle0:
+            return False
+        return not any(tw <= t < tw + settle for tw in wp_times)
     times = [msgs[-1][0] for msgs in data.topics.values() if msgs]
     firsts = [msgs[0][0] for msgs in data.topics.values() if msgs]
     reached = [m for _, m in data.messages("/session/waypoint") if m.get("event") == "reached"]
@@ -460,7 +467,7 @@ def record_metrics(data: RecordData) -> dict[str, Any]:
             if t_acquire is not None and t >= t_acquire]
     out["detected_fraction"] = (sum(1 for m in dets if m["found"]) / len(dets)
                                 if dets else None)
-    settled = [m for t, m in truth if t_track is not None and t >= t_track + settle]
+    settled = [m for t, m in truth if is_settled(t)]
     offs = [m["offset_m"] for m in settled if m.get("offset_m") is not None]
     out["image_offset_rms_m"] = (math.sqrt(sum(o * o for o in offs) / len(offs))
                                  if offs else None)
@@ -469,8 +476,7 @@ def record_metrics(data: RecordData) -> dict[str, Any]:
                                  if nad else None)
     if not truth:
         # A real run has no ground truth: the offset the session itself measured.
-        est = [m for t, m in data.messages("/session/estimate")
-               if t_track is not None and t >= t_track + settle]
+        est = [m for t, m in data.messages("/session/estimate") if is_settled(t)]
         if est:
             out["image_offset_rms_m"] = math.sqrt(
                 sum(m["rc"][0] ** 2 + m["rc"][1] ** 2 for m in est) / len(est))

@@ -1,0 +1,338 @@
+"""The simulated world behind the session's edges, and the clock that drives it.
+
+``SimRig(scenario, seed, mode)`` builds, for one run of ``ground.session.Session``:
+
+* the world (``ground.sim.world.World``: the UGV and the quadcopter);
+* the UGV link: in ``mode="sil"`` the real firmware in the real ``micropython``
+  interpreter (``ground.sil.FirmwareProcess``, lockstep) behind
+  ``SerialUgvLink(fw.port)`` -- its wheel outputs drive the simulated UGV; in
+  ``mode="dynamics"`` the in-process ``LawBoard`` (the firmware's law module on
+  CPython) behind ``InProcessUgvLink`` -- for tests and sweeps where the firmware
+  is not the subject;
+* the UAV link: ``SimUavLink`` on the world's quadcopter, sampled every step;
+* the video: ``SimVideo``, the renderer's frames at the camera's rate (``sil``), or
+  in ``dynamics`` mode the true markers projected through the same camera model
+  with the true attitude (``level_to_pixel``) plus pixel noise, as a ready
+  ``Detection`` (no image drawn, no tracker run); frames arrive ``latency_s`` after
+  their capture, which is why the session looks the attitude up at capture time;
+* ``SimClock``: the session's clock.  ``wait_until(t)`` advances the world in steps
+  of ``limits.step_s`` (firmware step, wheel commands, dynamics, UAV sample, frame
+  capture), so the run is deterministic for a seed and as fast as the host allows;
+  ``realtime=True`` also paces it to the wall clock.
+
+At every captured frame the rig records the simulator's truth (``/sim/truth``): both
+poses, whether both markers are inside the image, and the UGV's offset on the
+ground from the point the image centre sees (and from the UAV's nadir).
+
+``run_simulation(...)`` puts it all together for ``agc sim`` and the benchmark.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ground.errors import AgcError
+from ground.frames import world_to_level_xy
+from ground.links.board import InProcessUgvLink, LawBoard
+from ground.links.uav import SimUavLink
+from ground.links.ugv import SerialUgvLink, UgvLink
+from ground.session import Frame, Session, SessionConfig, SessionResult
+
+MODES = ("sil", "dynamics")
+
+
+class _GeometricDetection:
+    """A ``Detection``-shaped result computed from the true marker positions."""
+
+    __slots__ = ("found", "rc", "rh", "area_rc", "area_rh", "quality", "reason", "acquired")
+
+    def __init__(self, rc, rh, reason=None):
+        self.found = rc is not None and rh is not None
+        self.rc, self.rh = rc, rh
+        self.area_rc = self.area_rh = 0.0
+        self.quality = 1.0 if self.found else 0.0
+        self.reason = reason
+        self.acquired = False
+
+
+class SimVideo:
+    """Frames of the rig's camera, delivered ``latency_s`` after capture."""
+
+    def __init__(self) -> None:
+        self.queue: deque[tuple[float, Frame]] = deque()
+        self.dropped = 0
+
+    def push(self, available_at: float, frame: Frame) -> None:
+        self.queue.append((available_at, frame))
+
+    def read(self, now: float) -> Frame | None:
+        out = None
+        while self.queue and self.queue[0][0] <= now + 1e-9:
+            if out is not None:
+                self.dropped += 1
+            out = self.queue.popleft()[1]
+        return out
+
+
+class SimRig:
+    """World, board, links, video and clock for one simulated session."""
+
+    def __init__(self, scenario: Any, seed: int = 0, mode: str = "sil",
+                 latency_s: float = 0.05, pixel_noise_px: float = 0.3,
+                 record: Any = None, render_noise: bool = True):
+        from ground.sim.world import World
+
+        if mode not in MODES:
+            raise AgcError(f"unknown simulation mode {mode!r}: use one of {', '.join(MODES)}")
+        self.sc = scenario
+        self.mode = mode
+        self.world = World(scenario, seed)
+        self.camera = self.world.camera
+        self.dt = float(scenario.limits.step_s)
+        self.fps = float(scenario.camera.fps)
+        self.latency = float(latency_s)
+        self.pixel_noise = float(pixel_noise_px)
+        self.render_noise = render_noise
+        self.rng = np.random.default_rng(seed + 1000)
+        self.rec = record
+        self.video = SimVideo()
+        self.uav_link = SimUavLink(self.world.uav)
+        self.uav_link.sample(0.0)
+        self.frame_index = 0
+        self._next_frame_t = 0.0
+        self.render_s = 0.0
+        self.firmware_s = 0.0
+        self.fw = None
+        if mode == "sil":
+            try:
+                from ground.sil import FirmwareProcess
+            except ImportError as exc:
+                raise AgcError(f"the firmware-in-the-loop runner is not available ({exc}); "
+                               "run with the dynamics-only mode") from exc
+            self.fw = FirmwareProcess(config=dict(scenario.firmware) or None, lockstep=True)
+            self.board = self.fw
+            self.ugv_link: UgvLink = SerialUgvLink(self.fw.port, 9600)
+        else:
+            self.board = LawBoard(dict(scenario.firmware) or None,
+                                  track_mm=int(round(scenario.ugv.track_width * 1000)))
+            self.ugv_link = InProcessUgvLink(self.board)
+        self.clock = SimClock(self)
+
+    @property
+    def t(self) -> float:
+        return self.world.t
+
+    def advance(self) -> None:
+        """One dynamics step: firmware, wheels, robots, UAV report, camera."""
+        w = self.world
+        t0 = time.perf_counter()
+        out = self.board.step(w.t)
+        self.firmware_s += time.perf_counter() - t0
+        w.ugv.command(out.left_mm_s * 1e-3, out.right_mm_s * 1e-3)
+        w.step(self.dt)
+        # Rounding keeps the step grid exact over long runs (10 ms steps, 30 fps frames).
+        w.t = round(w.t, 9)
+        self.uav_link.sample(w.t)
+        if w.t >= self._next_frame_t - 1e-9:
+            self._capture()
+            self.frame_index += 1
+            self._next_frame_t = self.frame_index / self.fps
+
+    def _capture(self) -> None:
+        w = self.world
+        t = w.t
+        pos = w.uav.position
+        att = w.uav.attitude
+        cam = self.camera
+        (rcx, rcy), (rhx, rhy) = w.ugv.markers()
+        yaw = att[2]
+        rc_l = world_to_level_xy(rcx - pos[0], rcy - pos[1], yaw)
+        rh_l = world_to_level_xy(rhx - pos[0], rhy - pos[1], yaw)
+        z = pos[2]
+        in_view = False
+        px = []
+        if z > 0.05:
+            for p in (rc_l, rh_l):
+                try:
+                    u, v = cam.level_to_pixel(p[0], p[1], z, att[0], att[1])
+                except ValueError:
+                    px.append(None)
+                    continue
+                px.append((u, v) if (0.0 <= u <= cam.width - 1 and 0.0 <= v <= cam.height - 1)
+                          else None)
+            in_view = px[0] is not None and px[1] is not None
+        if self.mode == "sil":
+            t0 = time.perf_counter()
+            img = w.render(noise=self.render_noise)
+            self.render_s += time.perf_counter() - t0
+            frame = Frame(t, image=img, index=self.frame_index)
+        else:
+            if len(px) == 2 and px[0] is not None and px[1] is not None:
+                n = self.rng.normal(0.0, self.pixel_noise, 4) if self.pixel_noise > 0 else (0,) * 4
+                det = _GeometricDetection((px[0][0] + n[0], px[0][1] + n[1]),
+                                          (px[1][0] + n[2], px[1][1] + n[3]))
+            else:
+                det = _GeometricDetection(None, None, "out of view")
+            frame = Frame(t, detection=det, index=self.frame_index)
+        self.video.push(t + self.latency, frame)
+        if self.rec is not None:
+            offset = None
+            if z > 0.05:
+                try:
+                    cx, cy = cam.pixel_to_level(cam.cx, cam.cy, z, att[0], att[1])
+                    offset = math.hypot(rc_l[0] - cx, rc_l[1] - cy)
+                except ValueError:
+                    offset = None
+            self.rec.write("/sim/truth", t, {
+                "t": t, "uav": list(pos), "uav_att": list(att), "ugv": list(w.ugv.pose),
+                "in_view": in_view, "offset_m": offset,
+                "offset_nadir_m": math.hypot(rc_l[0], rc_l[1])})
+
+    def session_config(self, compensate: bool = True, **over: Any) -> SessionConfig:
+        """The session configuration of the scenario (gains, route, camera, limits)."""
+        from ground.des import DESParams
+        from ground.servo import ServoGains
+
+        sc = self.sc
+        g = sc.gains
+        des = DESParams(d=(g.des.d.gamma, g.des.d.lam), alpha=(g.des.alpha.gamma, g.des.alpha.lam),
+                        x_rc=(g.des.x_rc.gamma, g.des.x_rc.lam),
+                        y_rc=(g.des.y_rc.gamma, g.des.y_rc.lam), lost_after=g.des.lost_after_s)
+        kw = dict(
+            waypoints=[tuple(w) for w in sc.route.waypoints], camera=self.camera,
+            marker_spacing=sc.ugv.marker_spacing, L=g.L, K=g.K, vmax=sc.ugv.max_wheel_speed,
+            gains=ServoGains(k1=g.K1, k2=g.K2, max_tilt=math.radians(g.max_tilt_deg)),
+            des=des, hover_altitude=sc.uav.hover_altitude, yaw=sc.uav.yaw,
+            reach_distance=sc.route.reach_distance, compensate=compensate,
+            takeoff_timeout_s=max(sc.limits.takeoff_s * 3.0, 10.0),
+            duration_s=sc.limits.duration_s, settle_s=sc.limits.settle_s,
+            image_hz=2.0 if self.mode == "sil" else 0.0)
+        kw.update(over)
+        return SessionConfig(**kw)
+
+    def meta(self) -> dict[str, Any]:
+        """What the figures need from the scenario: obstacles, world size, mode."""
+        from ground.sim.scenario import scenario_to_dict
+
+        sc = self.sc
+        obstacles = []
+        for ob in sc.world.obstacles:
+            if ob.kind == "cylinder":
+                obstacles.append({"x": ob.center[0], "y": ob.center[1], "r": ob.radius})
+            else:
+                c, s = math.cos(ob.yaw), math.sin(ob.yaw)
+                hx, hy = ob.size[0] / 2, ob.size[1] / 2
+                corners = [[ob.center[0] + c * a - s * b, ob.center[1] + s * a + c * b]
+                           for a, b in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy))]
+                obstacles.append({"x": ob.center[0], "y": ob.center[1], "corners": corners})
+        x0, y0, x1, y1 = sc.world.extent
+        return {"scenario": sc.name, "mode": self.mode, "seed": self.world.seed,
+                "obstacles": obstacles, "extent": [x0, y0, x1, y1],
+                "latency_s": self.latency, "step_s": self.dt, "fps": self.fps,
+                "scenario_data": scenario_to_dict(sc)}
+
+    def close(self) -> None:
+        try:
+            self.ugv_link.close()
+        finally:
+            if self.fw is not None:
+                self.fw.close()
+                self.fw = None
+
+    def __enter__(self) -> "SimRig":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class SimClock:
+    """The session clock of a ``SimRig``: simulated seconds, advanced by the session."""
+
+    def __init__(self, rig: SimRig, realtime: bool = False):
+        self.rig = rig
+        self.realtime = realtime
+        self._wall0: float | None = None
+
+    def now(self) -> float:
+        return self.rig.world.t
+
+    def wait_until(self, t: float) -> None:
+        rig = self.rig
+        half = 0.5 * rig.dt
+        while rig.world.t + half <= t:
+            rig.advance()
+        if self.realtime:
+            if self._wall0 is None:
+                self._wall0 = time.monotonic() - rig.world.t
+            lag = self._wall0 + rig.world.t - time.monotonic()
+            if lag > 0:
+                time.sleep(lag)
+
+    def pump(self) -> float:
+        self.rig.advance()
+        return self.rig.world.t
+
+
+@dataclass
+class SimRun:
+    """The outcome of ``run_simulation``."""
+
+    result: SessionResult
+    record_path: Path | None
+    metrics: dict[str, Any]
+    wall_s: float
+    sim_s: float
+    render_s: float
+    firmware_s: float
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.sim_s / self.wall_s if self.wall_s > 0 else math.inf
+
+
+def run_simulation(scenario: Any = "paper", out_dir: str | Path | None = None, *, seed: int = 0,
+                   mode: str = "sil", realtime: bool = False, compensate: bool = True,
+                   record: bool = True, on_tick: Callable[[Session, float], None] | None = None,
+                   duration_s: float | None = None, **session_over: Any) -> SimRun:
+    """Run one scenario end to end; write ``record.mcap`` into ``out_dir`` when given."""
+    from ground.record import Recorder, read_record, record_metrics
+    from ground.sim.scenario import Scenario, load_scenario
+    from ground.vision import make_tracker
+
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    rec = None
+    rec_path = None
+    if record and out_dir is not None:
+        rec_path = Path(out_dir) / "record.mcap"
+        rec = Recorder(rec_path)
+    wall0 = time.perf_counter()
+    try:
+        rig = SimRig(sc, seed=seed, mode=mode, record=rec)
+    except BaseException:
+        if rec is not None:
+            rec.close({"reason": "could not start the simulation"})
+        raise
+    with rig:
+        rig.clock.realtime = realtime
+        if duration_s is not None:
+            session_over["duration_s"] = duration_s
+        cfg = rig.session_config(compensate=compensate, **session_over)
+        tracker = make_tracker("color") if mode == "sil" else None
+        session = Session(cfg, rig.video, tracker, rig.ugv_link, rig.uav_link, rig.clock,
+                          record=rec, on_tick=on_tick, meta=rig.meta())
+        result = session.run()
+        wall = time.perf_counter() - wall0
+        sim_s = rig.world.t
+        render_s, fw_s = rig.render_s, rig.firmware_s
+    metrics: dict[str, Any] = {}
+    if rec_path is not None:
+        metrics = record_metrics(read_record(rec_path))
+    return SimRun(result, rec_path, metrics, wall, sim_s, render_s, fw_s)

@@ -1,0 +1,582 @@
+"""The ground session: ONE loop for simulated and real runs.
+
+Each control tick (50 Hz, the paper's real-time interrupt) the session
+
+1. takes in what the UAV link reported (attitude, position; kept with timestamps)
+   and what the UGV sent (TELEMETRY, ACK);
+2. takes the newest video frame, if one arrived: marker tracking (``tracker``), then
+   the pose in the level frame, de-rotated by the UAV's roll and pitch *at the
+   frame's capture time* (``UavLink.attitude_at``; ``compensate=False`` skips the
+   de-rotation, for the comparison), then d and alpha to the current waypoint, and
+   feeds the DES filters;
+3. sends the UGV a SETPOINT (d, alpha), the DES prediction to the tick's time (so
+   50 Hz setpoints come from 30 fps video; flagged ``SP_PREDICTED`` when no new
+   frame came this tick);
+4. sends the UAV the servo law's desired roll and pitch (PD on the UGV's level-frame
+   offset from the nadir and its DES trend), with yaw held and the hover altitude.
+
+Waypoints are ENU points on the ground (a waypoint file; the paper's operator
+clicks on the image instead).  To use one the session places it in the level frame
+of the frame being processed, from the UAV's reported position and yaw at the
+frame's capture time: w_level = R(-yaw) (w_enu - p_uav).  d and alpha are then
+computed between the UGV's markers and that point, both in the level frame.
+
+Waypoint sequencing (decided here, documented for users): the next waypoint is sent
+when the DES-smoothed d has stayed at or below ``reach_distance`` (the scenario's
+``route.reach_distance``, > L since d -> L) for ``reach_hold_s`` seconds.  The
+UGV's own report is not used: the firmware only knows d and alpha, so "reached" is a
+ground-side decision, as in the paper, where the operator clicks the next waypoint
+when the UGV has reached the last one.
+
+Phases: ``takeoff`` (climb to the hover altitude, level), ``acquire`` (hover until
+the UGV is tracked), ``track`` (the loop above), ``stop``.  The orderly stop --
+STOP to the UGV, a level hover to the UAV, the record closed with its summary --
+happens at the end of the route, at the duration limit, on Ctrl-C and on any
+error; the error is then re-raised.
+
+Time comes from a ``Clock``: ``WallClock`` for real runs; the simulator's clock
+advances the simulated world in lockstep (``ground.links.simworld``), so the same
+loop runs deterministically and faster than real time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol
+
+from ground.camera import CameraModel
+from ground.des import DESBank, DESParams
+from ground.errors import AgcError, LinkError
+from ground.frames import level_to_world_xy, world_to_level_xy
+from ground.links.uav import UavLink
+from ground.links.ugv import UgvLink
+from ground.pose import PoseEstimator, alpha_d
+from ground.servo import ServoGains, servo_law
+from protocol import messages as pm
+
+
+# ------------------------------------------------------------------------------ edges
+
+@dataclass
+class Frame:
+    """One video frame: capture time ``t`` (s, session clock), BGR ``image`` or, in the
+    simulator's dynamics-only mode, a ready ``detection`` instead (no pixels drawn)."""
+
+    t: float
+    image: Any = None
+    detection: Any = None
+    index: int = 0
+
+
+class VideoSource(Protocol):
+    """Where frames come from: ``read(now)`` returns the newest frame that has arrived
+    by session time ``now`` and was not returned before, or None."""
+
+    def read(self, now: float) -> Frame | None: ...
+
+
+class Clock(Protocol):
+    """The session's time base (s)."""
+
+    def now(self) -> float: ...
+
+    def wait_until(self, t: float) -> None: ...
+
+    def pump(self) -> float:
+        """Let the peers run a little (waiting for an answer); return the new time."""
+        ...
+
+
+class WallClock:
+    """Real time (``time.monotonic``), for runs with real robots."""
+
+    def __init__(self) -> None:
+        self._t0 = time.monotonic()
+
+    def now(self) -> float:
+        return time.monotonic() - self._t0
+
+    def wait_until(self, t: float) -> None:
+        dt = t - self.now()
+        if dt > 0:
+            time.sleep(dt)
+
+    def pump(self) -> float:
+        time.sleep(0.005)
+        return self.now()
+
+
+# ------------------------------------------------------------------------------ config
+
+@dataclass
+class SessionConfig:
+    """Everything the loop needs besides its edges (SI units).
+
+    ``L`` (m) and ``K`` (1/s): the UGV law's parameters, sent to the board in CONFIG
+    with ``vmax`` (m/s), ``accel`` (m/s^2), ``link_timeout`` (s) and ``telem_hz``.
+    ``gains``: the UAV servo's PD gains and tilt limit.  ``des``: DES parameters of
+    the servo channels (x_rc, y_rc) and of the waypoint channels (d, alpha).
+    ``hover_altitude`` (m); ``yaw`` (rad) to hold, None = the UAV's yaw at start.
+    """
+
+    waypoints: list[tuple[float, float]]
+    camera: CameraModel
+    marker_spacing: float = 0.2
+    L: float = 0.15
+    K: float = 0.1
+    vmax: float = 0.5
+    accel: float = 0.0
+    link_timeout: float = 0.1
+    telem_hz: float = 10.0
+    gains: ServoGains = field(default_factory=ServoGains)
+    des: DESParams = field(default_factory=DESParams)
+    hover_altitude: float = 3.0
+    yaw: float | None = None
+    reach_distance: float = 0.25
+    reach_hold_s: float = 0.5
+    control_hz: float = 50.0
+    compensate: bool = True
+    configure_ugv: bool = True
+    takeoff_timeout_s: float = 20.0
+    takeoff_fraction: float = 0.95
+    acquire_timeout_s: float = 10.0
+    lost_abort_s: float = 10.0
+    duration_s: float = 600.0
+    settle_s: float = 3.0
+    image_hz: float = 2.0
+    view_margin_px: float = 24.0
+    record_wire: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.waypoints:
+            raise AgcError("the route has no waypoints: give at least one (ENU, m)")
+        if self.reach_distance <= self.L:
+            raise AgcError(f"reach_distance ({self.reach_distance} m) must exceed L "
+                           f"({self.L} m): d converges to L, never below it")
+        if not self.control_hz > 0:
+            raise AgcError("control_hz must be > 0")
+
+
+@dataclass
+class SessionResult:
+    """What a run did; ``summary`` holds the figures also written into the record."""
+
+    reason: str
+    waypoints_reached: int
+    waypoints_total: int
+    duration_s: float
+    frames: int
+    frames_detected: int
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+# ------------------------------------------------------------------------------ session
+
+TAKEOFF, ACQUIRE, TRACK, STOPPED = "takeoff", "acquire", "track", "stop"
+
+
+class Session:
+    """The session loop; ``run()`` until the route ends (see the module docstring).
+
+    ``record``: a ``ground.record.Recorder`` or None; the session closes it.
+    ``on_tick``: optional ``callable(session, t)`` after each tick (progress bars,
+    the simulator's truth recording).
+    """
+
+    def __init__(self, config: SessionConfig, video: VideoSource, tracker: Any,
+                 ugv: UgvLink, uav: UavLink, clock: Clock, record: Any = None,
+                 on_tick: Callable[["Session", float], None] | None = None,
+                 meta: dict[str, Any] | None = None):
+        self.cfg = config
+        self.video, self.tracker = video, tracker
+        self.ugv, self.uav, self.clock = ugv, uav, clock
+        self.rec = record
+        self.on_tick = on_tick
+        self.meta = dict(meta or {})
+        self.estimator = PoseEstimator(config.camera, config.marker_spacing)
+        d = config.des
+        # Two banks: the servo channels are continuous over the whole run, while d and
+        # alpha belong to one waypoint and start afresh when it changes.
+        self.des_servo = DESBank(DESParams(d=d.d, alpha=d.alpha, x_rc=d.x_rc, y_rc=d.y_rc,
+                                           lost_after=d.lost_after))
+        self.des_wp = DESBank(DESParams(d=d.d, alpha=d.alpha, x_rc=d.x_rc, y_rc=d.y_rc,
+                                        lost_after=d.lost_after))
+        self.phase = TAKEOFF
+        self.t_phase = 0.0
+        self.wp_index = 0
+        self.reached = 0
+        self._reach_since: float | None = None
+        self._yaw = config.yaw
+        self._fresh = False
+        self._lost_since: float | None = None
+        self._last_image_t = -math.inf
+        self.frames = 0
+        self.frames_detected = 0
+        self.frames_dropped = 0
+        self.ticks = 0
+        self.view_limited = 0
+        self.last_pose = None
+        self.last_setpoint: tuple[float, float] | None = None
+        self.stop_reason = ""
+        self.t = 0.0
+        self.t_start = 0.0
+        if record is not None and config.record_wire:
+            ugv.tap = self._tap
+
+    # -- recording helpers ----------------------------------------------------------
+    def _tap(self, direction: str, data: bytes) -> None:
+        self.rec.write("/ugv/wire", self.t, {"t": self.t, "dir": direction, "hex": data.hex()})
+
+    def _log(self, msg: str, level: str = "info") -> None:
+        if self.rec is not None:
+            self.rec.log(self.t, msg, level)
+
+    def _set_phase(self, phase: str, reason: str) -> None:
+        self.phase = phase
+        self.t_phase = self.t
+        if self.rec is not None:
+            self.rec.write("/session/phase", self.t, {"t": self.t, "phase": phase,
+                                                      "reason": reason})
+            self._log(f"phase {phase}: {reason}")
+
+    @property
+    def waypoint(self) -> tuple[float, float]:
+        return self.cfg.waypoints[min(self.wp_index, len(self.cfg.waypoints) - 1)]
+
+    @property
+    def wp_id(self) -> int:
+        # The wire's waypoint id is 4 bits (it wraps); the board only compares it.
+        return self.wp_index & 0x0F
+
+    def _waypoint_event(self, event: str, reason: str) -> None:
+        if self.rec is not None:
+            x, y = self.waypoint
+            self.rec.write("/session/waypoint", self.t, {
+                "t": self.t, "index": self.wp_index, "wp_id": self.wp_id, "x": x, "y": y,
+                "event": event, "reason": reason})
+        self._log(f"waypoint {self.wp_index + 1}/{len(self.cfg.waypoints)} "
+                  f"({self.waypoint[0]:.2f}, {self.waypoint[1]:.2f}) {event}: {reason}")
+
+    # -- start -----------------------------------------------------------------------------
+    def start(self) -> None:
+        """Bring the links up: UAV state, HELLO handshake and CONFIG with the UGV."""
+        c = self.cfg
+        self.t = self.t_start = self.clock.now()
+        if self.rec is not None:
+            self.rec.write("/session/meta", self.t, {"meta": self.meta_record()})
+        self.uav.poll(self.t)
+        t_wait = self.t
+        while self.uav.latest_attitude is None:
+            t_wait = self.clock.pump()
+            self.uav.poll(t_wait)
+            if t_wait - self.t > 5.0:
+                raise LinkError("the UAV has sent no attitude for 5 s: check the UAV link")
+        if self._yaw is None:
+            self._yaw = self.uav.latest_attitude.yaw
+        peer = self.ugv.handshake(timeout=2.0, pump=self.clock.pump)
+        self._log(f"UGV board: {peer.role_name}, protocol {peer.major}.{peer.minor}, "
+                  f"software {'.'.join(map(str, peer.software))}")
+        if c.configure_ugv:
+            applied = self.ugv.configure(c.K, c.L, c.vmax, c.accel, c.link_timeout,
+                                         c.telem_hz, pump=self.clock.pump)
+            self._log(f"UGV configured: {applied}")
+        self.t = self.clock.now()
+        self._set_phase(TAKEOFF, f"climbing to {c.hover_altitude:g} m")
+
+    def meta_record(self) -> dict[str, Any]:
+        c = self.cfg
+        m = {"waypoints": [list(w) for w in c.waypoints], "waypoints_total": len(c.waypoints),
+             "L": c.L, "K": c.K, "K1": c.gains.k1, "K2": c.gains.k2,
+             "max_tilt": c.gains.max_tilt, "vmax": c.vmax, "hover_altitude": c.hover_altitude,
+             "reach_distance": c.reach_distance, "reach_hold_s": c.reach_hold_s,
+             "control_hz": c.control_hz, "compensate": c.compensate, "settle_s": c.settle_s,
+             "camera": {"fx": c.camera.fx, "fy": c.camera.fy, "cx": c.camera.cx,
+                        "cy": c.camera.cy, "width": c.camera.width, "height": c.camera.height},
+             "marker_spacing": c.marker_spacing}
+        m.update(self.meta)
+        return m
+
+    # -- one tick ---------------------------------------------------------------------
+    def tick(self, t: float) -> bool:
+        """One control tick at session time ``t``; False once the session is over."""
+        self.t = t
+        self.ticks += 1
+        c = self.cfg
+        self.uav.poll(t)
+        for msg in self.ugv.poll():
+            if self.rec is not None:
+                self.rec.write("/ugv/telemetry", t, {"t": t, "name": msg.name, "seq": msg.seq,
+                                                     "fields": msg.fields})
+            if msg.name == "TELEMETRY" and msg.values[0] == pm.ST_ERROR:
+                self._log("the UGV board reports an error state", "warning")
+        pos = self.uav.latest_position
+        if self.rec is not None and pos is not None and self.ticks % 2 == 0:
+            att = self.uav.latest_attitude
+            self.rec.pose("/uav/pose", t, pos.x, pos.y, pos.z, att.roll, att.pitch, att.yaw)
+
+        frame = self.video.read(t)
+        self._fresh = False
+        if frame is not None:
+            self._process_frame(frame)
+
+        if t - self.t_start > c.duration_s:
+            self._finish("duration limit reached", "warning")
+            return False
+        if self.phase == TAKEOFF:
+            self._hover(t, "takeoff")
+            if pos is not None and pos.z >= c.takeoff_fraction * c.hover_altitude:
+                self._set_phase(ACQUIRE, f"at {pos.z:.2f} m")
+            elif t - self.t_phase > c.takeoff_timeout_s:
+                raise AgcError(f"the UAV did not reach {c.hover_altitude:g} m within "
+                               f"{c.takeoff_timeout_s:g} s: check the UAV")
+        elif self.phase == ACQUIRE:
+            self._hover(t, "acquire")
+            if not self.des_servo.is_lost(t) and not self.des_wp.is_lost(t):
+                self._set_phase(TRACK, "UGV in view")
+                self._waypoint_event("current", "first waypoint")
+            elif t - self.t_phase > c.acquire_timeout_s:
+                raise AgcError(f"the UGV was not seen within {c.acquire_timeout_s:g} s after "
+                               "take-off: check the marker colours and that the UGV is "
+                               "below the UAV")
+        elif self.phase == TRACK:
+            if not self._track(t):
+                return False
+        if self.on_tick is not None:
+            self.on_tick(self, t)
+        return True
+
+    def _hover(self, t: float, mode: str) -> None:
+        self._command(t, 0.0, 0.0, None, mode)
+
+    def _command(self, t: float, roll: float, pitch: float, e: tuple[float, float] | None,
+                 mode: str) -> None:
+        c = self.cfg
+        self.uav.send_attitude_target(t, roll, pitch, self._yaw, c.hover_altitude)
+        if self.rec is not None:
+            self.rec.write("/uav/command", t, {
+                "t": t, "roll": roll, "pitch": pitch, "yaw": self._yaw, "z": c.hover_altitude,
+                "e_x": e[0] if e else None, "e_y": e[1] if e else None, "mode": mode})
+
+    def _process_frame(self, frame: Frame) -> None:
+        c = self.cfg
+        self.frames += 1
+        det = frame.detection if frame.detection is not None else self.tracker.update(frame.image)
+        if self.rec is not None:
+            self.rec.write("/vision/detection", self.t, {
+                "t": self.t, "t_capture": frame.t, "found": bool(det.found),
+                "rc": list(det.rc) if det.rc is not None else None,
+                "rh": list(det.rh) if det.rh is not None else None,
+                "quality": float(det.quality), "reason": det.reason})
+            if frame.image is not None and c.image_hz > 0 and \
+                    frame.t - self._last_image_t >= 1.0 / c.image_hz - 1e-9:
+                self._last_image_t = frame.t
+                import cv2
+
+                ok, jpg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, 80])
+                if ok:
+                    self.rec.image("/uav/camera", frame.t, jpg.tobytes())
+        if not det.found:
+            return
+        self.frames_detected += 1
+        att = self.uav.attitude_at(frame.t)
+        pos = self.uav.position_at(frame.t)
+        roll, pitch = (att.roll, att.pitch) if c.compensate else (0.0, 0.0)
+        pose = self.estimator.estimate(det, roll, pitch, pos.z if pos.z > 0.05 else None)
+        if pose is None:
+            return
+        self.last_pose = pose
+        wx, wy = self.waypoint
+        wp_level = world_to_level_xy(wx - pos.x, wy - pos.y, att.yaw)
+        alpha, d = alpha_d(pose.rc, pose.rh, wp_level)
+        self.des_servo.update(frame.t, 0.0, 0.0, pose.rc[0], pose.rc[1])
+        self.des_wp.update(frame.t, d, alpha, 0.0, 0.0)
+        self._fresh = True
+        if self.rec is not None:
+            self.rec.write("/session/estimate", self.t, {
+                "t": self.t, "t_capture": frame.t, "rc": list(pose.rc), "rh": list(pose.rh),
+                "beta": pose.beta, "z": pose.z, "roll": roll, "pitch": pitch,
+                "wp_level": list(wp_level), "d": d, "alpha": alpha,
+                "compensated": c.compensate})
+            ex, ey = level_to_world_xy(pose.rc[0], pose.rc[1], att.yaw)
+            self.rec.pose("/ugv/pose", frame.t, pos.x + ex, pos.y + ey, 0.0, 0.0, 0.0,
+                          pose.beta + att.yaw)
+
+    def _track(self, t: float) -> bool:
+        c = self.cfg
+        ps = self.des_servo.predict_to(t)
+        pw = self.des_wp.predict_to(t)
+        if ps is None:
+            # The UGV is out of sight: it must not drive blind, and the UAV holds level.
+            if self._lost_since is None:
+                self._lost_since = t
+                self._log("UGV lost: stopping it until it is seen again", "warning")
+            self.ugv.send_stop(pm.STOP_NOW)
+            self._setpoint_record(t, math.nan, math.nan, stop=True)
+            self._hover(t, "lost")
+            if t - self._lost_since > c.lost_abort_s:
+                raise AgcError(f"the UGV has been out of view for {c.lost_abort_s:g} s: "
+                               "session aborted")
+            return True
+        if self._lost_since is not None:
+            self._log(f"UGV seen again after {t - self._lost_since:.2f} s")
+            self._lost_since = None
+        _, _, ex, ey = ps
+        roll, pitch = servo_law((ex, ey), self.des_servo.e_dot, c.gains)
+        roll, pitch = self._keep_in_view(roll, pitch, ex, ey)
+        self._command(t, roll, pitch, (ex, ey), "servo")
+        if pw is None:
+            # A new waypoint and no frame since: hold the UGV, keep following it.
+            self.ugv.send_stop(pm.STOP_NOW)
+            self._setpoint_record(t, math.nan, math.nan, stop=True)
+            return True
+        d, alpha = pw[0], pw[1]
+        if d < 0.0:
+            d = 0.0
+        flags = (0 if self._fresh else pm.SP_PREDICTED) | \
+            (pm.SP_LAST_WP if self.wp_index == len(c.waypoints) - 1 else 0)
+        self.ugv.send_setpoint(d, alpha, self.wp_id, flags)
+        self.last_setpoint = (d, alpha)
+        self._setpoint_record(t, d, alpha, predicted=not self._fresh)
+        if d <= c.reach_distance:
+            if self._reach_since is None:
+                self._reach_since = t
+            elif t - self._reach_since >= c.reach_hold_s:
+                self.reached += 1
+                self._waypoint_event("reached", f"d = {d:.3f} m for {c.reach_hold_s:g} s")
+                self._reach_since = None
+                if self.wp_index + 1 >= len(c.waypoints):
+                    self._finish("route complete")
+                    return False
+                self.wp_index += 1
+                self.des_wp.reset()
+                self._waypoint_event("current", "previous waypoint reached")
+        else:
+            self._reach_since = None
+        return True
+
+    def _keep_in_view(self, roll: float, pitch: float, ex: float, ey: float) -> tuple[float, float]:
+        """Scale the commanded tilt down so that both markers stay inside the image.
+
+        The camera tilts with the UAV: accelerating towards a UGV near the edge of the
+        image points the camera away from it (the paper's take-off, UGV 2.2 m behind,
+        needs 18 deg of pitch at the gains K1, K2).  The servo's direction is kept and
+        its magnitude reduced (bisection on the factor) until the UGV, seen at the
+        commanded attitude, is ``view_margin_px`` inside the image -- or, when even a
+        level UAV would not see it that far inside, no further out than level would.
+        """
+        c = self.cfg
+        pos = self.uav.latest_position
+        pose = self.last_pose
+        if pos is None or pose is None or c.view_margin_px < 0:
+            return roll, pitch
+        cam = c.camera
+        z = pos.z if pos.z > 0.05 else pose.z
+        hx, hy = pose.rh[0] - pose.rc[0], pose.rh[1] - pose.rc[1]
+        pts = ((ex, ey), (ex + hx, ey + hy))
+        m = c.view_margin_px
+        u_hi, v_hi = cam.width - 1 - m, cam.height - 1 - m
+
+        def outside(k: float) -> float:
+            # How far (px) the worse marker is beyond the margin box at k * the command.
+            worst = 0.0
+            for x, y in pts:
+                try:
+                    u, v = cam.level_to_pixel(x, y, z, k * roll, k * pitch)
+                except ValueError:
+                    return math.inf
+                worst = max(worst, m - u, u - u_hi, m - v, v - v_hi)
+            return worst
+
+        full = outside(1.0)
+        if full <= 0.0:
+            return roll, pitch
+        allowed = max(0.0, outside(0.0))
+        if full <= allowed:
+            return roll, pitch
+        lo, hi = 0.0, 1.0
+        for _ in range(7):
+            mid = 0.5 * (lo + hi)
+            if outside(mid) <= allowed:
+                lo = mid
+            else:
+                hi = mid
+        self.view_limited += 1
+        return lo * roll, lo * pitch
+
+    def _setpoint_record(self, t: float, d: float, alpha: float, predicted: bool = False,
+                         stop: bool = False) -> None:
+        if self.rec is None:
+            return
+        L = self.cfg.L
+        ok = math.isfinite(d)
+        self.rec.write("/ugv/setpoint", t, {
+            "t": t, "d": d if ok else None, "alpha": alpha if ok else None,
+            "e_x": d * math.cos(alpha) - L if ok else None,
+            "e_y": d * math.sin(alpha) if ok else None,
+            "wp_id": self.wp_id, "predicted": predicted, "stop": stop})
+
+    # -- stop ------------------------------------------------------------------------------
+    def _finish(self, reason: str, level: str = "info") -> None:
+        self.stop_reason = reason
+        self._log(f"stopping: {reason}", level)
+
+    def stop(self, reason: str) -> None:
+        """The orderly stop: STOP to the UGV, level hover to the UAV (errors ignored,
+        each step tried); the phase is recorded."""
+        if self.phase == STOPPED:
+            return
+        self.stop_reason = self.stop_reason or reason
+        t = self.t
+        try:
+            self.ugv.send_stop(pm.STOP_NOW)
+        except Exception as exc:  # noqa: BLE001 - keep stopping the other robot
+            self._log(f"could not send STOP to the UGV: {exc}", "error")
+        try:
+            self.uav.send_attitude_target(t, 0.0, 0.0,
+                                          self._yaw if self._yaw is not None else 0.0,
+                                          self.cfg.hover_altitude)
+        except Exception as exc:  # noqa: BLE001
+            self._log(f"could not level the UAV: {exc}", "error")
+        try:
+            self._set_phase(STOPPED, self.stop_reason)
+        except Exception:  # noqa: BLE001 - the record may be the thing that failed
+            self.phase = STOPPED
+
+    def run(self) -> SessionResult:
+        """Start, tick at ``control_hz`` until the end, stop in order; close the record."""
+        dt = 1.0 / self.cfg.control_hz
+        reason = "error"
+        try:
+            self.start()
+            t0 = self.clock.now()
+            k = 0
+            while self.tick(t0 + k * dt):
+                k += 1
+                self.clock.wait_until(t0 + k * dt)
+            reason = self.stop_reason or "done"
+        except KeyboardInterrupt:
+            reason = "interrupted (Ctrl-C)"
+            self.stop_reason = reason
+            raise
+        except BaseException as exc:
+            reason = f"error: {exc}"
+            self.stop_reason = reason
+            raise
+        finally:
+            self.stop(reason)
+            self.result = self._result(reason)
+            if self.rec is not None:
+                self.rec.close(self.result.summary)
+        return self.result
+
+    def _result(self, reason: str) -> SessionResult:
+        summary = {"reason": reason, "waypoints_reached": self.reached,
+                   "waypoints_total": len(self.cfg.waypoints),
+                   "duration_s": self.t - self.t_start, "frames": self.frames,
+                   "frames_detected": self.frames_detected, "ticks": self.ticks,
+                   "view_limited_ticks": self.view_limited,
+                   "ugv_link": self.ugv.counters, "uav_link": dict(self.uav.counters)}
+        return SessionResult(reason, self.reached, len(self.cfg.waypoints),
+                             self.t - self.t_start, self.frames, self.frames_detected, summary)
