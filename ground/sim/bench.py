@@ -14,18 +14,16 @@ the figures ``agc bench sim`` reports as ``realtime_factor_dynamics`` and
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from ground.frames import world_to_level_xy
 from ground.pose import alpha_d
 from ground.servo import ServoGains, servo_law
+from ground.sim.firmware import firmware_module
 from ground.sim.scenario import Scenario, load_scenario
 from ground.sim.world import World
 
@@ -34,18 +32,7 @@ SETPOINT_PERIOD_S = 0.02        # the ground sends SETPOINT at 50 Hz
 
 def load_law_module():
     """The firmware's ``law`` module (fixed-point kinematic law), imported on CPython."""
-    try:
-        from ground.firmware_files import load_firmware_module
-    except ImportError:  # firmware helper's loader not there yet: same file, loaded directly
-        path = Path(__file__).resolve().parents[2] / "firmware" / "ugv" / "law.py"
-        spec = importlib.util.spec_from_file_location("law", path)
-        if spec is None or spec.loader is None:  # pragma: no cover
-            raise
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules.setdefault("law", mod)
-        spec.loader.exec_module(mod)
-        return mod
-    return load_firmware_module("law")
+    return firmware_module("law")
 
 
 def setpoint_wire(d_m: float, alpha_rad: float) -> tuple[int, int]:

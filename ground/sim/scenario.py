@@ -258,6 +258,22 @@ class Scenario:
     def camera_model(self) -> CameraModel:
         return self.camera.model()
 
+    def derived_firmware_config(self) -> dict[str, int]:
+        """Firmware settings implied by the scenario's gains and UGV geometry (wire units)."""
+        return {"k_e4": int(round(self.gains.K * 1e4)),
+                "l_mm": int(round(self.gains.L * 1000)),
+                "vmax_mm_s": int(round(self.ugv.max_wheel_speed * 1000)),
+                "track_mm": int(round(self.ugv.track_width * 1000)),
+                "wheel_radius_mm": int(round(self.ugv.wheel_radius * 1000))}
+
+    def firmware_config(self) -> dict[str, Any]:
+        """The config overrides to start the firmware with (``FirmwareProcess(config=...)``):
+        the scenario's K, L, wheel-speed limit and geometry in the firmware's keys, plus
+        the ``[firmware]`` table (which cannot contradict them: checked at load)."""
+        out: dict[str, Any] = self.derived_firmware_config()
+        out.update(self.firmware)
+        return out
+
 
 # ----------------------------------------------------------------------------- loading
 
@@ -497,8 +513,34 @@ def _check(sc: Scenario, src: _Src) -> None:
         raise src.error(("ugv", "marker_spacing"), "must be shorter than ugv.body_length")
     if sc.camera.cx >= sc.camera.width or sc.camera.cy >= sc.camera.height:
         raise src.error(("camera", "cx"), "principal point must lie inside the image (or -1 for the centre)")
+    _check_firmware(sc, src)
     if sc.uav.omega_max ** 2 * 4 * sc.uav.thrust_coeff <= sc.uav.mass * 9.81:
         raise src.error(("uav", "omega_max"), "gives less total thrust than the weight: the UAV cannot hover")
+
+
+_DERIVED_FROM = {"k_e4": "gains.K", "l_mm": "gains.L", "vmax_mm_s": "ugv.max_wheel_speed",
+                 "track_mm": "ugv.track_width", "wheel_radius_mm": "ugv.wheel_radius"}
+
+
+def _check_firmware(sc: Scenario, src: _Src) -> None:
+    """``[firmware]`` keys must be the firmware's own (same ranges, ``config.py``) and
+    must not contradict the gains and geometry the simulator uses for the UGV."""
+    from ground.sim.firmware import firmware_module
+    cfg = firmware_module("config")
+    derived = sc.derived_firmware_config()
+    for key, value in sc.firmware.items():
+        why = cfg.check_value(key, value)
+        if why:
+            raise src.error(("firmware", key), f"is not a valid firmware setting: {why}")
+        if key in derived and derived[key] != value:
+            raise src.error(("firmware", key),
+                            f"= {value} contradicts {_DERIVED_FROM[key]} (= {derived[key]} in "
+                            f"firmware units); set it only there")
+    for key, value in derived.items():
+        why = cfg.check_value(key, value)
+        if why:
+            path = tuple(_DERIVED_FROM[key].split("."))
+            raise src.error(path, f"is outside what the firmware accepts: {why}")
 
 
 def _looks_like_marker(bgr: tuple[int, int, int]) -> bool:

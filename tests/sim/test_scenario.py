@@ -85,11 +85,30 @@ def _err(tmp_path, text: str) -> str:
     ('[world]\n[[world.obstacles]]\ncolor = [30, 30, 230]\n', "world.obstacles[0].color", 3),
     ('extends = "paper"\n[gains.des.d]\ngamma = 1.5\n', "gains.des.d.gamma", 3),
     ('[uav]\nomega_max = 200.0\n', "uav.omega_max", 2),
+    ('extends = "paper"\n[firmware]\ntimeout_ms = 5\n', "firmware.timeout_ms", 3),
+    ('extends = "paper"\n[firmware]\ntelem_hz = 10\nfoo = 1\n', "firmware.foo", 4),
+    ('extends = "paper"\n[firmware]\ntrack_mm = 250\n', "firmware.track_mm", 3),
+    ('extends = "paper"\n[ugv]\nmax_wheel_speed = 9.0\n', "ugv.max_wheel_speed", 3),
 ])
 def test_malformed_file_names_key_and_line(tmp_path, text, key, line):
     msg = _err(tmp_path, text)
     assert f"'{key}'" in msg
     assert f"line {line}:" in msg
+
+
+def test_firmware_config_carries_gains_geometry_and_overrides(tmp_path):
+    from ground.sim.firmware import firmware_module
+    cfg = firmware_module("config")
+    paper = load_scenario("paper")
+    fw = paper.firmware_config()
+    # the paper scenario's robot is the firmware's default robot
+    for key in ("k_e4", "l_mm", "vmax_mm_s", "track_mm", "wheel_radius_mm"):
+        assert fw[key] == cfg.DEFAULTS[key], key
+    p = tmp_path / "fw.toml"
+    p.write_text('extends = "paper"\n[gains]\nK = 0.2\n[firmware]\ntelem_hz = 20\n')
+    fw = load_scenario(p).firmware_config()
+    assert fw["k_e4"] == 2000 and fw["telem_hz"] == 20
+    cfg.check(fw)
 
 
 def test_toml_syntax_error_names_the_line(tmp_path):
