@@ -51,6 +51,9 @@ class ArucoTracker:
         self.spacing_m = float(spacing_m)
         self.tag_id = tag_id
         params = cv2.aruco.DetectorParameters()
+        # Sub-pixel corners.  (The AprilTag refinement measures the side better but
+        # reports corners half a pixel off OpenCV's centroid convention and drops
+        # small tags.)
         params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
         self.detector = cv2.aruco.ArucoDetector(_dictionary(dictionary), params)
         self.reset()

@@ -44,7 +44,11 @@ class _Marker:
         self.code = cv2.COLOR_RGB2HSV if swap else cv2.COLOR_BGR2HSV
         # Mean hue of the range decides the linear score used for the sub-pixel centroid.
         h_mid = ((rng.h_lo + ((rng.h_hi - rng.h_lo) % 180) / 2.0) % 180.0)
-        self.score_channel = int(round(h_mid / 60.0)) % 3  # 0: red (R), 1: green, 2: blue
+        ch = int(round(h_mid / 60.0)) % 3  # 0: red (R), 1: green, 2: blue
+        # Weights on (B, G, R): twice the marker's own channel minus the other two.
+        wts = [-1.0, -1.0, -1.0]
+        wts[2 - ch] = 2.0
+        self.score_matrix = np.array([wts], np.float32)
         self.reset()
 
     def reset(self) -> None:
@@ -116,8 +120,12 @@ class ColorTracker:
         return self._finish(res, acquired)
 
     # --------------------------------------------------------------- internals
-    def _radius(self, m: _Marker) -> float:
-        return math.sqrt(max(m.area, 4.0) / math.pi)
+    def _ref_dist(self) -> float | None:
+        """Median marker-pair distance (px) of the recent frames, None without history."""
+        if not self._dist:
+            return None
+        s = sorted(self._dist)
+        return s[len(s) // 2]
 
     def _track(self, frame: np.ndarray, m: _Marker, center=None, half: int | None = None):
         """Find marker ``m`` in a square ROI; ``(u, v, area)`` in full-image pixels or None."""
@@ -170,16 +178,16 @@ class ColorTracker:
         xa = bx - 2 if bx > 2 else 0
         ya = by - 2 if by > 2 else 0
         xb, yb = min(bx + bw + 2, W), min(by + bh + 2, H)
-        patch = roi[ya:yb, xa:xb].astype(np.int16)
-        c = m.score_channel
-        # Linear colour score: own channel minus the larger of the other two.  For the
-        # marker's paint it is large, for the ground (kept clear of marker hues) near
-        # zero; a pixel partly covered by the marker scores in proportion.
-        score = patch[..., 2 - c] - np.maximum(patch[..., 2 - (c + 1) % 3], patch[..., 2 - (c + 2) % 3])
+        # Linear colour score (e.g. 2R - G - B for red), one cv2.transform: linear in
+        # the marker's coverage of a pixel, large for the paint, near zero for the
+        # ground (kept clear of marker hues).
+        score = cv2.transform(roi[ya:yb, xa:xb].astype(np.float32), m.score_matrix)
         lab = labels[ya:yb, xa:xb]
         blob = ((lab != 0) if alone else (lab == k)).view(np.uint8)
         near = cv2.dilate(blob, self._kernel)
         fg = cv2.mean(score, blob)[0]
+        # The ground's score: median over the patch's pixels away from the blob (robust
+        # to a distractor in the corner of the patch).
         ring = score[near == 0]
         if ring.size:
             mid = ring.size // 2
@@ -187,16 +195,17 @@ class ColorTracker:
             bg = float(ring[mid])
         else:
             bg = 0.0
-        if fg - bg < 10.0:
+        span = fg - bg
+        if span < 20.0:
             return None
-        w = (score - bg).astype(np.float32)
-        w *= 1.0 / (fg - bg)
-        np.clip(w, 0.0, 1.0, out=w)
-        w *= near
-        mo = cv2.moments(w)
-        if mo["m00"] <= 0:
+        w = cv2.subtract(score, bg)
+        cv2.threshold(w, span, 0.0, cv2.THRESH_TRUNC, dst=w)
+        cv2.threshold(w, 0.0, 0.0, cv2.THRESH_TOZERO, dst=w)
+        mo = cv2.moments(cv2.bitwise_and(w, w, mask=near))
+        m00 = mo["m00"]
+        if m00 <= 0:
             return None
-        return xa + mo["m10"] / mo["m00"], ya + mo["m01"] / mo["m00"]
+        return xa + mo["m10"] / m00, ya + mo["m01"] / m00
 
     def _acquire(self, frame: np.ndarray):
         """Whole-frame search on a downscaled copy, then full-resolution refinement."""
@@ -217,7 +226,7 @@ class ColorTracker:
             cands.append([((cents[i + 1][0] + 0.5) * s - 0.5, (cents[i + 1][1] + 0.5) * s - 0.5,
                            float(areas[i]) * s * s) for i in order if areas[i] >= min_a])
         best = None
-        ref = float(np.median(self._dist)) if self._dist else None
+        ref = self._ref_dist()
         for a in cands[0]:
             for b in cands[1]:
                 d = math.hypot(a[0] - b[0], a[1] - b[1])
@@ -278,7 +287,7 @@ class ColorTracker:
                         reason = f"{m.name} blob area changed x{ratio:.2f}"
         d = math.hypot(a[0] - b[0], a[1] - b[1])
         if len(self._dist) >= 3:
-            ref = float(np.median(self._dist))
+            ref = self._ref_dist()
             qd = math.exp(-((d - ref) / (0.15 * ref)) ** 2)
             if qd < quality:
                 quality = qd

@@ -298,9 +298,26 @@ def render_aruco(background: np.ndarray, centre: tuple[float, float], heading: f
     c_src = (n - 1) / 2.0
     M = np.array([[ca, -sa, centre[0] - (ca * c_src - sa * c_src)],
                   [sa, ca, centre[1] - (sa * c_src + ca * c_src)]])
+    # Warp into a 4x supersampled patch around the tag, then area-average it down:
+    # plain bilinear warping of a sharp edge would alias by up to 0.1 px.
     H, W = background.shape[:2]
-    warped = cv2.warpAffine(tag, M, (W, H), flags=cv2.INTER_AREA, borderValue=0)
-    alpha = cv2.warpAffine(np.full_like(tag, 255), M, (W, H), flags=cv2.INTER_AREA, borderValue=0)
-    a = (alpha.astype(np.float32) / 255.0)[..., None]
-    out = background.astype(np.float32) * (1 - a) + warped.astype(np.float32)[..., None] * a
-    return np.clip(out + 0.5, 0, 255).astype(np.uint8)
+    ss = 4
+    half = int(math.ceil(n * s * 0.75)) + 2
+    x0, y0 = int(centre[0]) - half, int(centre[1]) - half
+    pw = 2 * half + 1
+    to_super = np.array([[ss, 0.0, -ss * x0 + (ss - 1) / 2.0], [0.0, ss, -ss * y0 + (ss - 1) / 2.0], [0, 0, 1]])
+    Ms = (to_super @ np.vstack([M, [0, 0, 1]]))[:2]
+    warped = cv2.warpAffine(tag, Ms, (pw * ss, pw * ss), flags=cv2.INTER_LINEAR, borderValue=0)
+    alpha = cv2.warpAffine(np.full_like(tag, 255), Ms, (pw * ss, pw * ss), flags=cv2.INTER_LINEAR,
+                           borderValue=0)
+    warped = cv2.resize(warped.astype(np.float32), (pw, pw), interpolation=cv2.INTER_AREA)
+    a = cv2.resize(alpha.astype(np.float32), (pw, pw), interpolation=cv2.INTER_AREA) / 255.0
+    out = background.copy()
+    cx0, cy0, cx1, cy1 = max(0, x0), max(0, y0), min(W, x0 + pw), min(H, y0 + pw)
+    if cx0 >= cx1 or cy0 >= cy1:
+        return out
+    sl = (slice(cy0 - y0, cy1 - y0), slice(cx0 - x0, cx1 - x0))
+    a = a[sl][..., None]
+    patch = out[cy0:cy1, cx0:cx1].astype(np.float32) * (1 - a) + warped[sl][..., None] * a
+    out[cy0:cy1, cx0:cx1] = np.clip(patch + 0.5, 0, 255).astype(np.uint8)
+    return out

@@ -1,0 +1,132 @@
+"""``agc track`` on a small synthetic video file written here; ``agc bench vision`` runs."""
+
+import csv
+import json
+import math
+
+import cv2
+import pytest
+from click.testing import CliRunner
+
+from ground.camera import default_camera
+from ground.cli import cli
+from ground.commands.track import HEADER
+from ground.vision.synthetic import CONDITIONS, SyntheticCamera, trajectory
+
+W, H = 640, 480
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory):
+    """30 frames at 10 fps: the UGV drives a loop, leaves the frame for frames 20-24."""
+    d = tmp_path_factory.mktemp("track")
+    path = d / "ugv.avi"
+    # MJPG in AVI at high quality: lossless enough that centroids stay sub-pixel.
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (W, H))
+    assert writer.isOpened()
+    cam = SyntheticCamera(W, H, CONDITIONS["clean"], seed=8, marker_radius_px=6, spacing_px=24.0)
+    truths = []
+    for i, (rc, rh) in enumerate(trajectory(30, W, H, 24.0, "loop", seed=8)):
+        if 20 <= i < 25:
+            rc, rh = (-100.0, -100.0), (-120.0, -100.0)
+        frame, truth = cam.render(rc, rh)
+        writer.write(frame)
+        truths.append(truth)
+    writer.release()
+    return path, truths
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return rows[0], rows[1:]
+
+
+def test_track_csv_header_and_contents(tmp_path, video):
+    path, truths = video
+    out = tmp_path / "poses.csv"
+    vid = tmp_path / "annotated.mp4"
+    r = CliRunner().invoke(cli, ["track", str(path), "--csv", str(out), "--video", str(vid),
+                                 "--marker-spacing", "0.15"])
+    assert r.exit_code == 0, r.output
+    header, rows = _rows(out)
+    assert ",".join(header) == "frame,t_s,found,x_rc,y_rc,x_rh,y_rh,beta_rad,z_m,quality"
+    assert header == HEADER
+    assert len(rows) == 30
+    cam = default_camera(W, H)
+    for i, (row, truth) in enumerate(zip(rows, truths)):
+        rec = dict(zip(header, row))
+        assert int(rec["frame"]) == i and float(rec["t_s"]) == pytest.approx(i / 10.0, abs=1e-3)
+        if not truth.visible:
+            assert rec["found"] == "0" and rec["x_rc"] == "" and rec["beta_rad"] == ""
+            continue
+        assert rec["found"] == "1"
+        rc = (float(rec["x_rc"]), float(rec["y_rc"]))
+        rh = (float(rec["x_rh"]), float(rec["y_rh"]))
+        assert math.dist(rc, truth.rc) < 0.5 and math.dist(rh, truth.rh) < 0.5
+        # beta: heading of R_c -> R_h in the level frame (x forward = image up, y left).
+        du, dv = truth.rh[0] - truth.rc[0], truth.rh[1] - truth.rc[1]
+        beta_true = math.atan2(-du / cam.fx, -dv / cam.fy)
+        # Smoothed by DES: close to the truth but not equal on a curve.
+        assert abs(math.remainder(float(rec["beta_rad"]) - beta_true, 2 * math.pi)) < 0.25
+        # z from the spacing: 0.15 m seen as 24 px with the default camera.
+        assert float(rec["z_m"]) > 0
+        assert 0.0 <= float(rec["quality"]) <= 1.0
+    assert vid.exists() and vid.stat().st_size > 1000
+    cap = cv2.VideoCapture(str(vid))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 30
+    cap.release()
+    assert "no camera calibration" in r.output  # the warning without --camera
+
+
+def test_track_with_colors_file_and_frame_limit(tmp_path, video):
+    from ground.vision.colors import default_colors, save_colors
+    path, _ = video
+    colors = tmp_path / "colors.toml"
+    save_colors(default_colors(), colors)
+    out = tmp_path / "p.csv"
+    r = CliRunner().invoke(cli, ["track", str(path), "--csv", str(out), "--colors", str(colors),
+                                 "--frames", "5"])
+    assert r.exit_code == 0, r.output
+    _, rows = _rows(out)
+    assert len(rows) == 5 and all(row[2] == "1" for row in rows)
+
+
+def test_track_missing_file_is_one_clear_error(tmp_path):
+    r = CliRunner().invoke(cli, ["track", str(tmp_path / "nope.mp4"), "--csv", str(tmp_path / "o.csv")])
+    assert r.exit_code != 0
+    from ground.errors import SourceError
+    assert isinstance(r.exception, SourceError)
+    assert "no such file" in str(r.exception) and "camera index" in str(r.exception)
+
+
+def test_track_unreadable_file_and_bad_colors(tmp_path, video):
+    from ground.errors import ConfigError, SourceError
+    junk = tmp_path / "junk.mp4"
+    junk.write_bytes(b"this is not a video")
+    r = CliRunner().invoke(cli, ["track", str(junk), "--csv", str(tmp_path / "o.csv")])
+    assert isinstance(r.exception, SourceError)
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[rc]\nh = 3\n")
+    r = CliRunner().invoke(cli, ["track", str(video[0]), "--csv", str(tmp_path / "o.csv"),
+                                 "--colors", str(bad)])
+    assert isinstance(r.exception, ConfigError)
+
+
+def test_main_prints_one_line_error(tmp_path, capsys):
+    from ground.cli import main
+    with pytest.raises(SystemExit) as exc:
+        main(["track", str(tmp_path / "missing.mp4"), "--csv", str(tmp_path / "o.csv")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("agc: error: video source")
+
+
+def test_bench_vision_runs_and_prints_keys():
+    r = CliRunner().invoke(cli, ["bench", "vision", "--json", "--frames", "5", "--repeats", "1"])
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.output.strip().splitlines()[-1])
+    for key in ("track_fps_720p", "acquire_ms_720p", "naive_fps_720p", "mean_err_px", "miss_rate",
+                "track_fps_480p", "naive_fps_480p"):
+        assert key in res
+    assert "clean_720p" in res["conditions"] and "naive_mean_err_px" in res["conditions"]["noise12_480p"]
