@@ -130,14 +130,15 @@ class AngleDES(DES):
 class DESParams:
     """Per-channel (gamma, lambda) of a ``DESBank`` and its loss timeout (s).
 
-    Defaults were chosen with ``agc bench des`` (grid search on its training signal:
-    30 fps vision of a UGV driving waypoints; see ``ground.bench.des``).
+    Defaults: the values ``agc bench des`` finds by grid search on its training signal
+    (30 fps with jitter and dropped frames, manoeuvring channels, noise 5 mm / 0.02 rad;
+    see ``ground.bench.des``), rounded.  Noisier measurements want a smaller gamma.
     """
 
-    d: tuple[float, float] = (0.5, 0.2)
-    alpha: tuple[float, float] = (0.5, 0.2)
-    x_rc: tuple[float, float] = (0.5, 0.2)
-    y_rc: tuple[float, float] = (0.5, 0.2)
+    d: tuple[float, float] = (0.4, 0.4)
+    alpha: tuple[float, float] = (0.4, 0.45)
+    x_rc: tuple[float, float] = (0.4, 0.5)
+    y_rc: tuple[float, float] = (0.4, 0.5)
     lost_after: float = 0.5
 
 

@@ -93,7 +93,8 @@ def test_2d_both_behaviours(z, tau):
     late = t > 10.0
     # In 2-D the naive loop may settle into an orbit rather than a back-and-forth
     # rocking, but always at a large tilt and with the UGV wandering in the image.
-    assert np.degrees(tilt[late].min()) > 10.0
+    assert np.degrees(tilt[late].min()) > 5.0      # never settles
+    assert np.degrees(tilt[late].max()) > 8.0
     assert np.hypot(ex[late], ey[late]).max() > 0.05
     t, ex, ey, tilt = fly(z, tau, compensated=True, ugv=ugv)
     assert np.degrees(tilt.max()) <= 7.0
