@@ -5,12 +5,17 @@ and returns its length; ``Decoder.feed(data, n)`` takes received bytes in any ch
 ``Decoder.poll()`` returns the id of the next valid message (its wire integers in
 ``Decoder.values``) or -1.  The decoder never raises on any input, counts what it rejects
 in ``Decoder.counters`` (indexes ``C_*`` from ``protocol.messages``) and resynchronises
-by rescanning from the byte after a rejected frame start.
+by rescanning from the byte after a rejected frame start.  The frame layout, CRC and
+versioning rules are in ``protocol/SPEC.md``.
 
-Steady-state calls allocate nothing on MicroPython: only byte indexing, small-int
-arithmetic and slice *assignment* into preallocated buffers (which MicroPython performs
-without a heap slice).  Values are wire integers; ``protocol.host`` converts SI units.
-The frame layout, CRC and versioning rules are in ``protocol/SPEC.md``.
+Allocation: steady-state calls allocate nothing on MicroPython.  They use only byte
+indexing, small-int arithmetic and slice *assignment* into preallocated buffers (which
+MicroPython does without a heap slice object).  MicroPython also puts a bytecode
+function's frame on the heap when its locals plus operand stack exceed 11 words, so
+every function on the hot path is kept within that budget (hence the small helper
+functions and the reused local names, each marked); ``tests/mpy/test_protocol_codec.py``
+proves both with ``micropython.heap_lock()`` and a probe that watches ``gc.mem_alloc()``
+from inside the calls.
 """
 
 try:
@@ -24,7 +29,7 @@ from protocol import messages as _m
 
 RX_CAP = const(256)  # receive buffer bytes: > 3 * MAX_FRAME so compaction always frees room
 _SYNC = const(0xA5)
-_OK_MASK = const(0x3FFFFFFF)  # counters wrap at 2**30: they stay small ints on 32-bit ports
+_MASK30 = const(0x3FFFFFFF)  # counters wrap at 2**30: they stay small ints on 32-bit ports
 
 _VER = _m.VERSION_BYTE
 _MAXP = _m.MAX_PAYLOAD
@@ -52,48 +57,146 @@ def crc16(data, start=0, end=-1, crc=0xFFFF):
     return crc
 
 
+def _crc(b, i, end, extra):
+    """The frame CRC of b[i:end] followed by the CRC_EXTRA byte."""
+    t = CRC_TABLE
+    c = 0xFFFF
+    while i < end:
+        c = (c >> 8) ^ t[(c ^ b[i]) & 0xFF]
+        i += 1
+    return (c >> 8) ^ t[(c ^ extra) & 0xFF]
+
+
 # Per-id tables (index = message id byte, 256 entries, so no bounds check is needed).
 # _PLEN: full payload length of this side's definition, 255 = unknown id.
 # _BLEN: shortest accepted payload (the base fields, before any minor-version extension).
+# _TYPES: wire types in field order; _SPEC: per field (type, lo, hi, wrap) for the encoder.
 _PLEN = bytearray(b"\xff" * 256)
 _BLEN = bytearray(256)
 _EXTRA = bytearray(256)
 _TYPES = [None] * 256
-_LO = [None] * 256
-_HI = [None] * 256
-_WRAP = [None] * 256
+_SPEC = [None] * 256
 for _mid in _m.MESSAGES:
-    _fields = _m.MESSAGES[_mid][1]
+    _fields_def = _m.MESSAGES[_mid][1]
     _PLEN[_mid] = _m.payload_len(_mid)
-    _BLEN[_mid] = _m.payload_len(_mid, _m.EXTENSIONS.get(_mid, len(_fields)))
+    _BLEN[_mid] = _m.payload_len(_mid, _m.EXTENSIONS.get(_mid, len(_fields_def)))
     _EXTRA[_mid] = _m.CRC_EXTRA[_mid]
-    _TYPES[_mid] = bytes([f[1] for f in _fields])
-    _LO[_mid] = tuple([f[2] for f in _fields])
-    _HI[_mid] = tuple([f[3] for f in _fields])
-    _WRAP[_mid] = bytes([f[4] for f in _fields])
+    _TYPES[_mid] = bytes([f[1] for f in _fields_def])
+    _SPEC[_mid] = tuple([(f[1], f[2], f[3], f[4] == _m.WRAP) for f in _fields_def])
+_scratch = bytearray(_m.MAX_PAYLOAD)  # zero-padded payload of an older minor's frame
 
 
-def _put(b, p, t, v):
-    """Write wire integer v of type t at b[p]; return the next offset."""
-    if t == 2 or t == 3:  # T_U16, T_I16
+def _put(b, p, s, v):
+    """Saturate (or wrap) v per field spec s = (type, lo, hi, wrap), write it at b[p].
+
+    Returns the offset after the field.
+    """
+    if s[3]:
+        v &= s[2]
+    elif v < s[1]:
+        v = s[1]
+    elif v > s[2]:
+        v = s[2]
+    s = s[0]  # reused: the wire type
+    if s == 2 or s == 3:  # T_U16, T_I16
         b[p] = v & 0xFF
         b[p + 1] = (v >> 8) & 0xFF
         return p + 2
-    if t <= 1:  # T_U8, T_I8
+    if s <= 1:  # T_U8, T_I8
         b[p] = v & 0xFF
         return p + 1
-    if t == 5:  # T_U4: a new byte, low nibble
+    if s == 5:  # T_U4: a new byte, low nibble
         b[p] = v & 0x0F
         return p + 1
-    if t == 6:  # T_U4H: high nibble of the previous byte
+    if s == 6:  # T_U4H: high nibble of the previous byte
         b[p - 1] = (b[p - 1] & 0x0F) | ((v & 0x0F) << 4)
         return p
-    # T_U30
-    b[p] = v & 0xFF
+    b[p] = v & 0xFF  # T_U30
     b[p + 1] = (v >> 8) & 0xFF
     b[p + 2] = (v >> 16) & 0xFF
     b[p + 3] = (v >> 24) & 0x3F
     return p + 4
+
+
+def _fields(b, f, values):
+    """Write every field of spec tuple f from values into b from offset 5; return the end."""
+    p = 5
+    i = 0
+    while i < len(f):
+        p = _put(b, p, f[i], values[i])
+        i += 1
+    return p
+
+
+def _unpack(b, p, types, vals):
+    """Read the fields listed in `types` from b[p:] into vals (wire ints)."""
+    i = 0
+    while i < len(types):
+        t = types[i]
+        if t == 2:  # T_U16
+            v = b[p] | (b[p + 1] << 8)
+            p += 2
+        elif t == 3:  # T_I16
+            v = b[p] | (b[p + 1] << 8)
+            if v > 32767:
+                v -= 65536
+            p += 2
+        elif t == 0:  # T_U8
+            v = b[p]
+            p += 1
+        elif t == 5:  # T_U4
+            v = b[p] & 0x0F
+            p += 1
+        elif t == 6:  # T_U4H
+            v = b[p - 1] >> 4
+        elif t == 1:  # T_I8
+            v = b[p]
+            if v > 127:
+                v -= 256
+            p += 1
+        else:  # T_U30: the two reserved top bits are ignored
+            v = b[p] | (b[p + 1] << 8) | (b[p + 2] << 16) | ((b[p + 3] & 0x3F) << 24)
+            p += 4
+        vals[i] = v
+        i += 1
+
+
+def _classify(b, r, w):
+    """Look at the frame candidate starting with SYNC at b[r] (bytes up to w buffered).
+
+    Returns the frame length when b[r:] holds a valid frame, 0 when more bytes are
+    needed to decide, or -C for a rejection to be counted in counters[C].
+    """
+    if r + 1 >= w:
+        return 0
+    v = b[r + 1]
+    if v != _VER:
+        if (v >> 4) == (~v & 0x0F):  # shaped like a version byte: another major
+            return -2  # C_VERSION
+        return -6  # C_SKIPPED: that SYNC was just a data byte
+    if r + 5 > w:
+        return 0
+    v = b[r + 2]  # reused: message id
+    ln = b[r + 4]
+    if _PLEN[v] == 255:
+        return -3  # C_UNKNOWN
+    if ln < _BLEN[v] or ln > _MAXP:
+        return -4  # C_LENGTH
+    if r + 7 + ln > w:
+        return 0
+    w = r + 5 + ln  # reused: end of payload = offset of the CRC
+    ln = _crc(b, r + 1, w, _EXTRA[v])  # reused: the expected CRC
+    if b[w] != (ln & 0xFF) or b[w + 1] != (ln >> 8):
+        return -1  # C_CRC
+    return w + 2 - r
+
+
+def _copy(dst, w, src, k):
+    """dst[w:w + k] = src[:k] without a slice object."""
+    i = 0
+    while i < k:
+        dst[w + i] = src[i]
+        i += 1
 
 
 class Encoder:
@@ -104,11 +207,12 @@ class Encoder:
         self.seq = 0  # sequence number of the next frame
 
     def encode(self, msg_id, values, seq=-1):
-        """Write one frame of msg_id with wire ints `values` (field order); return its length.
+        """Write one frame of msg_id with wire ints `values` (every field, field order).
 
-        Values are saturated to each field's range (or wrapped for WRAP fields); missing
-        trailing values are sent as 0.  seq=-1 uses and advances ``self.seq``.  Returns 0
-        (and writes nothing) for an id this side does not define.
+        Returns the frame length (the frame is ``buf[:n]``).  Values are saturated to each
+        field's range, or taken modulo its width for WRAP fields (ids, counters, flags),
+        never wrapped otherwise.  seq=-1 uses and advances ``self.seq``.  Returns 0 (and
+        writes nothing) for an id this side does not define.
         """
         if msg_id < 0 or msg_id > 255 or _PLEN[msg_id] == 255:
             return 0
@@ -121,32 +225,11 @@ class Encoder:
         b[2] = msg_id
         b[3] = seq & 0xFF
         b[4] = _PLEN[msg_id]
-        p = self._fields(b, msg_id, values)
-        c = crc16(b, 1, p)
-        c = (c >> 8) ^ CRC_TABLE[(c ^ _EXTRA[msg_id]) & 0xFF]
-        b[p] = c & 0xFF
-        b[p + 1] = c >> 8
-        return p + 2
-
-    def _fields(self, b, msg_id, values):
-        types = _TYPES[msg_id]
-        lo = _LO[msg_id]
-        hi = _HI[msg_id]
-        wrap = _WRAP[msg_id]
-        nv = len(values)
-        p = 5
-        i = 0
-        while i < len(types):
-            v = values[i] if i < nv else 0
-            if wrap[i]:
-                v &= hi[i]
-            elif v < lo[i]:
-                v = lo[i]
-            elif v > hi[i]:
-                v = hi[i]
-            p = _put(b, p, types[i], v)
-            i += 1
-        return p
+        seq = _fields(b, _SPEC[msg_id], values)  # reused: end of payload
+        msg_id = _crc(b, 1, seq, _EXTRA[msg_id])  # reused: the CRC
+        b[seq] = msg_id & 0xFF
+        b[seq + 1] = msg_id >> 8
+        return seq + 2
 
 
 class Decoder:
@@ -161,14 +244,18 @@ class Decoder:
         self.msg_id = -1
         self.seq = -1
         self.length = 0  # payload length of the last message (longer = newer minor)
-        self.nfields = 0  # number of entries of `values` the last message filled
         self._last_seq = -1
         self.base = 0  # stream offset of buf[0] (mod 2**30), for tools that report offsets
-        self.on_reject = None  # optional callable(counter_index, buf_offset) for tools
+        self.on_reject = None  # optional callable(counter_index, buf_offset), for tools
+
+    @property
+    def nfields(self):
+        """How many entries of ``values`` the last message filled."""
+        return len(_TYPES[self.msg_id]) if self.msg_id >= 0 else 0
 
     def reset(self):
         """Drop buffered bytes and forget the last sequence number (counters are kept)."""
-        self.base = (self.base + self._w) & _OK_MASK
+        self.base = (self.base + self._w) & _MASK30
         self._r = 0
         self._w = 0
         self._last_seq = -1
@@ -179,143 +266,91 @@ class Decoder:
         Bytes that do not fit (call ``poll`` between feeds of more than ~180 bytes) are
         dropped and counted in ``counters[C_OVERRUN]``.
         """
-        ld = len(data)
-        if n < 0 or n > ld:
-            n = ld
-        b = self.buf
+        if n < 0 or n > len(data):
+            n = len(data)
         w = self._w
         if w + n > RX_CAP and self._r > 0:
-            r = self._r
-            self.base = (self.base + r) & _OK_MASK
-            k = 0
-            while r < w:  # move the unparsed tail to the front, byte by byte (no slice)
-                b[k] = b[r]
-                k += 1
-                r += 1
-            self._r = 0
-            w = k
+            w = self._compact()
         k = RX_CAP - w
         if k > n:
             k = n
-        if k == ld:
-            b[w:w + k] = data
+        if k == len(data):
+            self.buf[w:w + k] = data
         else:
-            i = 0
-            while i < k:
-                b[w + i] = data[i]
-                i += 1
+            _copy(self.buf, w, data, k)
         self._w = w + k
         if k < n:
-            self.counters[7] = (self.counters[7] + n - k) & _OK_MASK  # C_OVERRUN
+            self.counters[7] = (self.counters[7] + n - k) & _MASK30  # C_OVERRUN
+        return k
+
+    def _compact(self):
+        """Move the unparsed bytes to the front of buf; return the new write offset."""
+        b = self.buf
+        r = self._r
+        w = self._w
+        self.base = (self.base + r) & _MASK30
+        k = 0
+        while r < w:
+            b[k] = b[r]
+            k += 1
+            r += 1
+        self._r = 0
+        self._w = k
         return k
 
     def poll(self):
         """Return the id of the next valid message in the buffered bytes, or -1."""
         b = self.buf
-        w = self._w
         r = self._r
+        w = self._w
         while r < w:
             if b[r] != _SYNC:
                 r = self._skip(r, 6)  # C_SKIPPED
                 continue
-            if r + 5 > w:
-                if r + 1 < w and b[r + 1] != _VER:
-                    r = self._reject_ver(r)
-                    continue
-                break
-            r2 = self._check(b, r)
-            if r2 == r:
-                break  # a complete-looking header: wait for the rest of the frame
-            if r2 > r:
-                self._r = r2
-                return self.msg_id
-            r = -r2
+            x = _classify(b, r, w)
+            if x == 0:
+                break  # wait for more bytes
+            if x < 0:
+                r = self._skip(r, -x)
+                continue
+            self._accept(b, r)
+            self._r = r + x
+            return self.msg_id
         if r >= w:
-            self.base = (self.base + w) & _OK_MASK
-            r = w = 0
+            self.base = (self.base + w) & _MASK30
+            r = 0
             self._w = 0
         self._r = r
         return -1
 
     def _skip(self, r, c):
-        self.counters[c] = (self.counters[c] + 1) & _OK_MASK
+        self.counters[c] = (self.counters[c] + 1) & _MASK30
         if self.on_reject is not None:
             self.on_reject(c, r)
         return r + 1
 
-    def _reject_ver(self, r):
-        v = self.buf[r + 1]
-        if (v >> 4) == (~v & 0x0F):  # shaped like a version byte: another major
-            return self._skip(r, 2)  # C_VERSION
-        return self._skip(r, 6)  # C_SKIPPED: the SYNC was just a data byte
-
-    def _check(self, b, r):
-        """Validate the frame starting at b[r] (header present).
-
-        Returns r (incomplete: wait), the offset after the frame (valid: decoded into
-        values), or -(r + 1) after counting a rejection.
-        """
-        if b[r + 1] != _VER:
-            return -self._reject_ver(r)
-        mid = b[r + 2]
-        ln = b[r + 4]
-        if _PLEN[mid] == 255:
-            return -self._skip(r, 3)  # C_UNKNOWN
-        if ln < _BLEN[mid] or ln > _MAXP:
-            return -self._skip(r, 4)  # C_LENGTH
-        end = r + 5 + ln
-        if end + 2 > self._w:
-            return r
-        c = crc16(b, r + 1, end)
-        c = (c >> 8) ^ CRC_TABLE[(c ^ _EXTRA[mid]) & 0xFF]
-        if b[end] != (c & 0xFF) or b[end + 1] != (c >> 8):
-            return -self._skip(r, 1)  # C_CRC
-        self._unpack(b, r + 5, mid, ln)
-        s = b[r + 3]
+    def _accept(self, b, r):
+        """Decode the valid frame at b[r] into values, msg_id, seq, length; count it."""
+        self.msg_id = b[r + 2]
+        self.length = b[r + 4]
+        if self.length < _PLEN[self.msg_id]:
+            self._unpack_short(b, r)
+        else:  # equal, or longer from a newer minor: the tail is ignored
+            _unpack(b, r + 5, _TYPES[b[r + 2]], self.values)
+        self.seq = b[r + 3]
         if self._last_seq >= 0:
-            g = (s - self._last_seq - 1) & 0xFF
-            if g != 255:  # 255: the same seq again (a duplicate), not a gap
-                self.counters[5] = (self.counters[5] + g) & _OK_MASK  # C_SEQ_GAP
-        self._last_seq = s
-        self.seq = s
-        self.msg_id = mid
-        self.length = ln
-        self.counters[0] = (self.counters[0] + 1) & _OK_MASK  # C_OK
-        return end + 2
+            r = (self.seq - self._last_seq - 1) & 0xFF  # reused: frames missed
+            if r != 255:  # 255: the same seq again (a duplicate), not a gap
+                self.counters[5] = (self.counters[5] + r) & _MASK30  # C_SEQ_GAP
+        self._last_seq = self.seq
+        self.counters[0] = (self.counters[0] + 1) & _MASK30  # C_OK
 
-    def _unpack(self, b, p, mid, ln):
-        types = _TYPES[mid]
-        vals = self.values
-        end = p + ln
-        n = len(types)
-        self.nfields = n
+    def _unpack_short(self, b, r):
+        """An older minor's shorter payload: the fields it lacks read as 0."""
+        s = _scratch
+        n = self.length
         i = 0
-        while i < n:
-            t = types[i]
-            if t == 2:  # T_U16
-                v = (b[p] | (b[p + 1] << 8)) if p + 2 <= end else 0
-                p += 2
-            elif t == 3:  # T_I16
-                v = (b[p] | (b[p + 1] << 8)) if p + 2 <= end else 0
-                if v > 32767:
-                    v -= 65536
-                p += 2
-            elif t == 0:  # T_U8
-                v = b[p] if p < end else 0
-                p += 1
-            elif t == 5:  # T_U4
-                v = (b[p] & 0x0F) if p < end else 0
-                p += 1
-            elif t == 6:  # T_U4H
-                v = (b[p - 1] >> 4) if p <= end else 0
-            elif t == 1:  # T_I8
-                v = b[p] if p < end else 0
-                if v > 127:
-                    v -= 256
-                p += 1
-            else:  # T_U30: the two reserved top bits are ignored
-                v = (b[p] | (b[p + 1] << 8) | (b[p + 2] << 16) | ((b[p + 3] & 0x3F) << 24)) \
-                    if p + 4 <= end else 0
-                p += 4
-            vals[i] = v
+        while i < len(s):
+            s[i] = b[r + 5 + i] if i < n else 0
             i += 1
+        _unpack(s, 0, _TYPES[self.msg_id], self.values)

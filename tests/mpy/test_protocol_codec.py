@@ -132,3 +132,120 @@ def test_zero_alloc_steady_state():
     if IS_MICROPYTHON:
         assert gc.mem_alloc() - before == 0
     assert ok == 400
+
+
+class _ProbeBuf:
+    """A bytearray stand-in that records, on every element access, how much heap is in
+    use compared with `base`: MicroPython heap-allocates the frame of a bytecode function
+    whose locals plus stack exceed 11 words, and such a frame is live (so visible in
+    gc.mem_alloc()) while the codec touches its buffer from inside that function."""
+
+    def __init__(self, n):
+        self.b = bytearray(n)
+        self.peak = 0
+        self.base = 0
+
+    def arm(self):
+        gc.collect()
+        self.peak = 0
+        self.base = gc.mem_alloc()
+
+    def __len__(self):
+        return len(self.b)
+
+    def __getitem__(self, i):
+        d = gc.mem_alloc() - self.base
+        if d > self.peak:
+            self.peak = d
+        return self.b[i]
+
+    def __setitem__(self, i, v):
+        if isinstance(i, int):  # a slice given to a Python class is itself heap-allocated
+            d = gc.mem_alloc() - self.base
+            if d > self.peak:
+                self.peak = d
+        self.b[i] = v
+
+
+def test_no_heap_frames_on_the_hot_path():
+    if not IS_MICROPYTHON:
+        return  # CPython frames are not the question
+    enc = Encoder()
+    dec = Decoder()
+    enc.buf = _ProbeBuf(m.MAX_FRAME)
+    dec.buf = _ProbeBuf(256)
+    cases = [
+        (m.SETPOINT, [1500, -3000, 2, 1]),
+        (m.TELEMETRY, [1, 0, 2, -300, 300, 1, 2, 3, 4, 5, 900, 123456]),
+        (m.HELLO, [1, 0, m.FINGERPRINT, 0, 0, 0, 0, 0]),
+        (m.CONFIG, [1000, 150, 300, 0, 100, 10]),
+    ]
+    for mid, vals in cases:
+        enc.buf.arm()
+        n = enc.encode(mid, vals)
+        assert enc.buf.peak == 0, ("encode", mid, enc.buf.peak)
+        frame = bytes(enc.buf.b[:n]) + b"\x00"
+        dec.buf.arm()
+        dec.feed(frame, n - 3)  # partial frame: poll waits
+        assert dec.poll() == -1
+        dec.feed(frame[n - 3:], 3)  # (the slice is made before arming below)
+        dec.buf.arm()
+        got = dec.poll()
+        assert got == mid
+        assert dec.buf.peak == 0, ("decode", mid, dec.buf.peak)
+    junk = b"\xa5\x12\xa5\xe1\x63\x00\x01zz\xa5\xd2\x02\x00\x05\xa5\xe1\x02\x00\x05\x00\x00\x00\x00\x00\x00\x00."
+    dec.buf.arm()
+    dec.feed(junk, len(junk) - 1)
+    assert dec.poll() == -1
+    assert dec.buf.peak == 0, ("reject paths", dec.buf.peak)
+
+
+def test_feed_counts_overrun_and_takes_n():
+    dec = Decoder()
+    enc = Encoder()
+    n = enc.encode(m.STOP, [m.STOP_NOW])
+    assert dec.feed(enc.buf, n) == n  # only n of the 71-byte buffer
+    assert dec.poll() == m.STOP
+    big = bytearray(300)
+    assert dec.feed(big) == 256
+    assert dec.counters[m.C_OVERRUN] == 44
+    assert dec.poll() == -1
+    assert dec.counters[m.C_SKIPPED] == 256
+
+
+def test_newer_minor_longer_payload_is_accepted():
+    from protocol.codec import _crc
+    enc = Encoder()
+    n = enc.encode(m.SETPOINT, [1500, 3000, 2, 0])
+    f = bytearray(enc.buf[:n - 2])
+    f[4] += 2
+    f.append(0x11)
+    f.append(0x22)
+    c = _crc(f, 1, len(f), m.CRC_EXTRA[m.SETPOINT])
+    f.append(c & 0xFF)
+    f.append(c >> 8)
+    dec = Decoder()
+    dec.feed(f)
+    assert dec.poll() == m.SETPOINT
+    assert dec.values[:4] == [1500, 3000, 2, 0]
+    assert dec.length == 7
+
+
+def test_sequence_gaps_and_duplicates():
+    enc = Encoder()
+    dec = Decoder()
+    for seq in (250, 251, 251, 255, 1):
+        n = enc.encode(m.STOP, [0], seq)
+        dec.feed(enc.buf, n)
+        assert dec.poll() == m.STOP
+        assert dec.seq == seq
+    # 251 again is a duplicate; 252..254 and 0 are missing.
+    assert dec.counters[m.C_SEQ_GAP] == 4
+    assert dec.counters[m.C_OK] == 5
+
+
+def test_unknown_id_encodes_nothing():
+    enc = Encoder()
+    assert enc.encode(0x63, [1]) == 0
+    assert enc.encode(-1, [1]) == 0
+    assert enc.encode(300, [1]) == 0

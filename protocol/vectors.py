@@ -1,0 +1,200 @@
+"""Generator of the generated parts of ``protocol/SPEC.md``: field tables and test vectors.
+
+    python3 -m protocol.vectors          # print the generated sections
+    python3 -m protocol.vectors --write  # rewrite them in protocol/SPEC.md
+    python3 -m protocol.vectors --check  # exit 1 when SPEC.md is out of date
+
+The tables come from ``protocol.messages`` and the frames from ``protocol.codec``, so the
+spec cannot drift from the code; ``tests/protocol/test_spec.py`` runs ``--check``, and
+``tests/mpy/test_protocol_vectors.py`` decodes and re-encodes every vector on both
+interpreters.  CPython only (it formats text with f-strings and pathlib).
+"""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+
+from protocol import messages as m
+from protocol.codec import Decoder, Encoder
+from protocol.host import SI_FIELDS
+
+SPEC = pathlib.Path(__file__).with_name("SPEC.md")
+
+# (message, seq, wire values sent).  Saturation and wrap cases send out-of-range values.
+VECTORS = [
+    ("HELLO", 0, [1, 0, m.FINGERPRINT, 0, 1, 0, m.ROLE_GROUND, 0]),
+    ("HELLO", 1, [1, 0, m.FINGERPRINT, 1, 2, 3, m.ROLE_PICO, m.HS_REFUSING]),
+    ("SETPOINT", 0, [1500, 3000, 2, 0]),
+    ("SETPOINT", 7, [0, -31416, 15, m.SP_PREDICTED | m.SP_LAST_WP]),
+    ("SETPOINT", 255, [70000, 40000, 17, 0]),  # saturated d and alpha, wrapped wp_id
+    ("SETPOINT", 3, [-5, -40000, -1, 0]),  # saturated at the low ends, wp_id -1 -> 15
+    ("STOP", 10, [m.STOP_NOW]),
+    ("STOP", 11, [m.STOP_ESTOP]),
+    ("STOP", 12, [m.STOP_RELEASE]),
+    ("CONFIG", 20, [1000, 150, 300, 0, 100, 10]),
+    ("CONFIG", 21, [70000, 150, 300, 500, 250, 300]),  # k and telem_hz saturate
+    ("ACK", 30, [m.CONFIG, m.ACK_OK, m.ACK_NO_FIELD, 1000, 150, 300, 0, 100, 10]),
+    ("ACK", 31, [m.CONFIG, m.ACK_RANGE, 2, 1000, 150, 300, 0, 100, 10]),
+    ("TELEMETRY", 40, [m.ST_DRIVING, 0, 2, 120, 80, 500, 1, 0, 0, 2, 850, 61234]),
+    ("TELEMETRY", 41, [m.ST_ESTOP, m.TF_MISMATCH | m.TF_TIMEOUT, 9, -40000, 40000,
+                       65537, 3, 4, 5, 6, 70000, 0x3FFFFFFF + 2]),
+]
+
+
+def frame(name: str, seq: int, values) -> bytes:
+    enc = Encoder()
+    n = enc.encode(m.IDS[name], values, seq)
+    return bytes(enc.buf[:n])
+
+
+def decoded(fr: bytes) -> list[int]:
+    dec = Decoder()
+    dec.feed(fr)
+    assert dec.poll() >= 0, fr.hex()
+    return list(dec.values[: dec.nfields])
+
+
+def _setpoint(seq=5):
+    return frame("SETPOINT", seq, [1500, 3000, 2, 0])
+
+
+def reject_vectors() -> list[tuple[str, bytes, str]]:
+    """(what, bytes, expected decoder result) for the rejection cases."""
+    sp = _setpoint()
+    bad_crc = bytearray(sp)
+    bad_crc[6] ^= 0x01
+    other_major = bytearray(sp)
+    other_major[1] = ((~2 & 0x0F) << 4) | 2
+    wrong_extra = bytearray(sp[:-2])  # CRC computed with another CRC_EXTRA
+    from protocol.codec import _crc
+    c = _crc(wrong_extra, 1, len(wrong_extra), m.CRC_EXTRA[m.SETPOINT] ^ 0x5A)
+    wrong_extra += bytes((c & 0xFF, c >> 8))
+    unknown = frame("STOP", 6, [0])
+    unknown = bytearray(unknown)
+    unknown[2] = 0x63
+    short = bytearray(sp)
+    short[4] = 4
+    newer = bytearray(sp[:-2]) + b"\x2a"  # a newer minor appended one byte
+    newer[4] = 6
+    c = _crc(newer, 1, len(newer), m.CRC_EXTRA[m.SETPOINT])
+    newer += bytes((c & 0xFF, c >> 8))
+    return [
+        ("bit flip in the payload", bytes(bad_crc), "crc=1 skipped=11"),
+        ("definition differs (CRC_EXTRA)", bytes(wrong_extra), "crc=1 skipped=11"),
+        ("protocol major 2", bytes(other_major), "version=1 skipped=11"),
+        ("unknown message id 0x63", bytes(unknown), "unknown=1 skipped=7"),
+        ("SETPOINT with length 4", bytes(short), "length=1 skipped=11"),
+        ("garbage then a frame", b"\x00\xa5\x12\xff" + sp, "ok=1 skipped=4 SETPOINT"),
+        ("truncated frame then a frame", sp[:7] + sp, "ok=1 crc=1 skipped=6 SETPOINT"),
+        ("newer minor: one byte appended", bytes(newer), "ok=1 SETPOINT"),
+        ("a sequence gap (seq 5 then 9)", sp + _setpoint(9), "ok=2 seq_gap=3 SETPOINT"),
+    ]
+
+
+def expect_of(data: bytes) -> str:
+    """The decoder's result for data as `counter=value ... [LAST MESSAGE]`."""
+    dec = Decoder()
+    dec.feed(data)
+    last = None
+    while True:
+        mid = dec.poll()
+        if mid < 0:
+            break
+        last = m.NAMES[mid]
+    parts = [f"{n}={c}" for n, c in zip(m.COUNTER_NAMES, dec.counters) if c]
+    if last:
+        parts.append(last)
+    return " ".join(parts)
+
+
+def _hex(b: bytes) -> str:
+    return b.hex(" ")
+
+
+def fields_section() -> str:
+    out = ["| message | id | CRC_EXTRA | payload bytes | frame bytes |",
+           "| --- | --- | --- | --- | --- |"]
+    for mid in sorted(m.MESSAGES):
+        pl = m.payload_len(mid)
+        out.append(f"| {m.NAMES[mid]} | {mid} (0x{mid:02x}) | 0x{m.CRC_EXTRA[mid]:02x} "
+                   f"| {pl} | {pl + m.OVERHEAD} |")
+    out.append("")
+    out.append(f"`FINGERPRINT` = {m.FINGERPRINT} (0x{m.FINGERPRINT:08x}) for protocol "
+               f"{m.PROTOCOL_MAJOR}.{m.PROTOCOL_MINOR}.")
+    for mid in sorted(m.MESSAGES):
+        name, fields = m.MESSAGES[mid]
+        out.append("")
+        out.append(f"### {name} (id {mid})")
+        out.append("")
+        out.append("| offset | field | type | range on the wire | overflow | SI name | SI value |")
+        out.append("| --- | --- | --- | --- | --- | --- | --- |")
+        off = 0
+        for f, si in zip(fields, SI_FIELDS[mid]):
+            wname, t, lo, hi, ovf, unit, exp = f
+            if t == m.T_U4:
+                where = f"{off} bits 0-3"
+            elif t == m.T_U4H:
+                where = f"{off - 1} bits 4-7"
+            else:
+                where = str(off)
+            off += m.TYPE_SIZE[t]
+            si_val = f"wire x 1e{exp} {unit}" if unit and exp else (unit or "integer")
+            out.append(f"| {where} | `{wname}` | {m.TYPE_NAMES[t]} | {lo} .. {hi} "
+                       f"| {'wrap mod ' + str(hi + 1) if ovf == m.WRAP else 'saturate'} "
+                       f"| `{si[0]}` | {si_val} |")
+    return "\n".join(out)
+
+
+def vectors_section() -> str:
+    out = ["| message | seq | wire values sent | values decoded | frame (hex) |",
+           "| --- | --- | --- | --- | --- |"]
+    for name, seq, vals in VECTORS:
+        fr = frame(name, seq, vals)
+        out.append(f"| {name} | {seq} | {','.join(map(str, vals))} "
+                   f"| {','.join(map(str, decoded(fr)))} | {_hex(fr)} |")
+    out.append("")
+    out.append("Rejections (decoder counters after feeding the bytes, then the last message "
+               "decoded, if any):")
+    out.append("")
+    out.append("| case | bytes (hex) | decoder result |")
+    out.append("| --- | --- | --- |")
+    for what, data, expect in reject_vectors():
+        got = expect_of(data)
+        if got != expect:
+            raise AssertionError(f"vector {what!r}: decoder gives {got!r}, spec says {expect!r}")
+        out.append(f"| {what} | {_hex(data)} | {expect} |")
+    return "\n".join(out)
+
+
+SECTIONS = {"fields": fields_section, "vectors": vectors_section}
+
+
+def render(text: str) -> str:
+    """text with every generated section replaced by its current content."""
+    for key, fn in SECTIONS.items():
+        begin, end = f"<!-- {key}:begin -->", f"<!-- {key}:end -->"
+        i, j = text.index(begin) + len(begin), text.index(end)
+        text = text[:i] + "\n" + fn() + "\n" + text[j:]
+    return text
+
+
+def main(argv: list[str]) -> int:
+    text = SPEC.read_text()
+    new = render(text)
+    if "--write" in argv:
+        SPEC.write_text(new)
+        return 0
+    if "--check" in argv:
+        if new != text:
+            print("protocol/SPEC.md is out of date: run `python3 -m protocol.vectors --write`")
+            return 1
+        return 0
+    for fn in SECTIONS.values():
+        print(fn())
+        print()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
