@@ -43,7 +43,8 @@ def _series(data: RecordData, topic: str, *keys: str) -> tuple[list[float], ...]
 
 
 def _waypoint_times(data: RecordData) -> list[tuple[float, dict[str, Any]]]:
-    return data.messages("/session/waypoint")
+    """The moments a waypoint became the current one (the paper's operator clicks)."""
+    return [(t, m) for t, m in data.messages("/session/waypoint") if m.get("event") == "current"]
 
 
 def _mark_waypoints(ax, data: RecordData) -> None:
@@ -96,7 +97,7 @@ def plot_trajectories(data: RecordData, path: Path) -> Path:
     if ext:
         ax.set_xlim(ext[0], ext[2])
         ax.set_ylim(ext[1], ext[3])
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("x east (m)")
     ax.set_ylabel("y north (m)")
     ax.set_title("Trajectories of the UAV and the UGV")

@@ -1,0 +1,123 @@
+"""``agc sim``: fly a scenario in the simulated world, end to end, and draw its figures.
+
+The UGV's real firmware runs in the real MicroPython interpreter behind a serial
+link (software in the loop), the UAV is the simulated quadcopter, the video is the
+rendered UAV camera; the ground session is the same code that drives real robots.
+Writes ``record.mcap`` (opens in Foxglove) and the PNG figures into ``--out``.
+"""
+
+from __future__ import annotations
+
+import datetime
+import math
+from pathlib import Path
+
+import click
+
+
+def _default_out() -> Path:
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = Path.cwd() / "agc-runs" / stamp
+    out, n = base, 1
+    while out.exists():
+        out = base.with_name(f"{stamp}-{n}")
+        n += 1
+    return out
+
+
+def _fmt(v, fmt: str, unit: str = "") -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    return f"{v:{fmt}}{unit}"
+
+
+def print_summary(metrics: dict, run=None, figures=(), record_path=None) -> None:
+    """The run's figures of merit, one per line (stdout)."""
+    m = metrics
+    lines = [
+        f"waypoints reached      {m.get('waypoints_reached')}/{m.get('waypoints_total')}",
+        f"duration               {_fmt(m.get('duration_s'), '.1f', ' s')} (simulated)",
+        f"UGV in view            {_fmt(100 * m['in_view_fraction'] if m.get('in_view_fraction') is not None else None, '.1f', ' %')} of frames after take-off",
+        f"UGV image offset RMS   {_fmt(m.get('image_offset_rms_m'), '.3f', ' m')} (from the image centre, on the ground, after settling)",
+    ]
+    if m.get("tau_fit_s"):
+        taus = ", ".join(f"{t:.2f}" for t in m["tau_fit_s"])
+        lines.append(f"e_X time constant      {taus} s (1/K = {1 / m['K']:.2f} s; worst error "
+                     f"{100 * m['tau_fit_error']:.1f} %)" if m.get("K") else
+                     f"e_X time constant      {taus} s")
+    if run is not None:
+        lines.append(f"wall time              {run.wall_s:.1f} s ({run.realtime_factor:.1f}x real time)")
+    if record_path is not None:
+        lines.append(f"record                 {record_path}")
+    for f in figures:
+        lines.append(f"figure                 {f}")
+    for line in lines:
+        click.echo(line)
+
+
+@click.command()
+@click.argument("scenario", default="paper", required=False)
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Folder for record.mcap and the PNG figures (default: a new folder "
+                   "agc-runs/<timestamp>/ under the current directory).")
+@click.option("--realtime", is_flag=True,
+              help="Pace the simulation to the wall clock (default: as fast as possible).")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seed of every random draw (noise, slip): same seed, same run.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--no-compensation", "no_comp", is_flag=True,
+              help="Do not de-rotate detections by the UAV's roll and pitch (for comparison).")
+@click.option("--mode", type=click.Choice(["sil", "dynamics"]), default="sil", show_default=True,
+              help="sil: the real firmware in MicroPython, rendered video and marker tracking; "
+                   "dynamics: in-process law and projected markers (fast, no firmware).")
+@click.option("--duration", type=click.FloatRange(min=0.0, min_open=True), default=None,
+              help="Stop after this many simulated seconds (default: the scenario's limit).")
+def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool, no_comp: bool,
+        mode: str, duration: float | None) -> None:
+    """Run SCENARIO (a built-in name such as `paper` or `short`, or a .toml file) end to end.
+
+    Prints a summary and writes the session record (MCAP) and the figures
+    (trajectories, d and alpha, roll and pitch, tracking) into --out.
+    """
+    from ground.links.simworld import run_simulation
+    from ground.plots import make_figures
+    from ground.record import read_record, record_metrics
+    from ground.sim.scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    out_dir = out if out is not None else _default_out()
+    limit = duration if duration is not None else sc.limits.duration_s
+    bar = None
+    if not quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=round(limit), unit="sim s", desc=f"agc sim {sc.name}",
+                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total:.0f} sim s "
+                              "[{elapsed}<{remaining}] {postfix}", leave=False)
+    state = {"shown": 0.0}
+
+    def on_tick(session, t: float) -> None:
+        if bar is not None and t - state["shown"] >= 0.5:
+            bar.update(t - state["shown"])
+            state["shown"] = t
+            bar.set_postfix_str(f"waypoint {min(session.wp_index + 1, len(session.cfg.waypoints))}"
+                                f"/{len(session.cfg.waypoints)}", refresh=False)
+
+    interrupted = False
+    run = None
+    try:
+        run = run_simulation(sc, out_dir, seed=seed, mode=mode, realtime=realtime,
+                             compensate=not no_comp, on_tick=on_tick, duration_s=duration)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if bar is not None:
+            bar.close()
+    record_path = out_dir / "record.mcap"
+    data = read_record(record_path)
+    metrics = run.metrics if run is not None else record_metrics(data)
+    metrics = dict(metrics, K=sc.gains.K)
+    figures = make_figures(data, out_dir)
+    print_summary(metrics, run, figures, record_path)
+    if interrupted:
+        raise KeyboardInterrupt
