@@ -112,6 +112,13 @@ def make_signal(seed: int, duration: float) -> Signal:
 
 # --- DES ---------------------------------------------------------------------------
 
+def _predict(bank: DESBank, t: float) -> tuple[float, float, float, float]:
+    p = bank.predict_to(t)
+    if p is None:  # the signal's gaps are far shorter than lost_after
+        raise RuntimeError(f"DES track lost at t = {t:.3f} s in the benchmark signal")
+    return p
+
+
 def run_des(sig: Signal, params: DESParams, against_truth: bool = True):
     """Per-channel squared-error sums of the 1-step and 100 ms predictions, and a count."""
     bank = DESBank(params)
@@ -123,13 +130,13 @@ def run_des(sig: Signal, params: DESParams, against_truth: bool = True):
         bank.update(t[i], *meas[i])
         if i < WARMUP:
             continue
-        p = bank.predict_to(t[i + 1])
+        p = _predict(bank, t[i + 1])
         ref = sig.truth_at_next[i] if against_truth else meas[i + 1]
         for c in range(4):
             e = p[c] - ref[c]
             s1[c] += (wrap_angle(e) if c == ANGLE else e) ** 2
         if against_truth:
-            p = bank.predict_to(t[i] + HORIZON_S)
+            p = _predict(bank, t[i] + HORIZON_S)
             ref = sig.truth_ahead[i]
             for c in range(4):
                 e = p[c] - ref[c]
@@ -193,7 +200,7 @@ class JointKF:
         kf.Q = np.zeros((8, 8))
         self.kf = kf
         self.q = [float(v) for v in q]
-        self.t = None
+        self.t: float | None = None
         self.z = np.zeros((4, 1))
 
     def step(self, t: float, m: tuple) -> None:
@@ -225,7 +232,7 @@ class JointKF:
 
     def predict_to(self, t: float) -> tuple:
         x = self.kf.x
-        h = t - self.t
+        h = t - (self.t if self.t is not None else t)
         return tuple(float(x[2 * c, 0] + x[2 * c + 1, 0] * h) for c in range(4))
 
 

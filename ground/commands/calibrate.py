@@ -14,11 +14,14 @@ import glob as globmod
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import TYPE_CHECKING, Any, Iterable, Iterator
 
 import click
 
 from ground.errors import AgcError, ConfigError, SourceError
+
+if TYPE_CHECKING:
+    from ground.camera import CameraModel
 
 IMAGE_EXTS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm"}
 VIDEO_EXTS = {".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".mjpeg"}
@@ -53,14 +56,14 @@ class BoardSize(click.ParamType):
 class Calibration:
     """What ``calibrate_views`` found: the camera, its RMS error (px) and the views."""
 
-    camera: object
+    camera: "CameraModel"
     rms_px: float
     used: list[str]
     skipped: list[str]
     per_view_px: list[float] = field(default_factory=list)
 
 
-def iter_source(source: str, max_frames: int = 40) -> Iterator[tuple[str, "object"]]:
+def iter_source(source: str, max_frames: int = 40) -> Iterator[tuple[str, Any]]:
     """(name, BGR image) of every view in SOURCE (see the module docstring)."""
     import cv2
     p = Path(source)
@@ -87,7 +90,7 @@ def iter_source(source: str, max_frames: int = 40) -> Iterator[tuple[str, "objec
         yield f.name, img
 
 
-def _iter_video(source: str, max_frames: int) -> Iterator[tuple[str, "object"]]:
+def _iter_video(source: str, max_frames: int) -> Iterator[tuple[str, Any]]:
     import cv2
     cap = cv2.VideoCapture(source)
     if not cap.isOpened():
@@ -115,7 +118,7 @@ def find_corners(gray, board: tuple[int, int]):
     import cv2
     import numpy as np
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-    found, corners = cv2.findChessboardCorners(gray, board, flags)
+    found, corners = cv2.findChessboardCorners(gray, board, None, flags)
     if not found:
         return None
     # The refinement window must stay inside one square: half the smallest corner spacing.
@@ -128,7 +131,7 @@ def find_corners(gray, board: tuple[int, int]):
     return cv2.cornerSubPix(gray, corners, (win, win), (-1, -1), crit)
 
 
-def calibrate_views(views: Iterable[tuple[str, "object"]], board: tuple[int, int],
+def calibrate_views(views: Iterable[tuple[str, Any]], board: tuple[int, int],
                     square_m: float, fit_k3: bool = False) -> Calibration:
     """Calibrate from (name, BGR or grey image) views; AgcError if too few boards.
 
