@@ -43,7 +43,7 @@ class App:
         self.wdt = wdt
         self.rx = bytearray(64)
         self.dec = Decoder()
-        self.dec.on_reject = self._rejected
+        setattr(self.dec, "on_reject", self._rejected)  # decoder hook for rejected frames
         self.enc = Encoder()
         mv = memoryview(self.enc.buf)
         self.views = [mv[:n] for n in range(len(self.enc.buf) + 1)]  # write(buf[:n]) w/o alloc

@@ -58,15 +58,17 @@ class Motor:
             self.a.duty_u16(v)
             self.b.duty_u16(v)
             return
-        if self.dir2 is not None and self.brake:
-            self.dir.value(1)
-            self.dir2.value(1)
-            self.a.duty_u16(_U16)
-            return
+        d1 = self.dir
+        d2 = self.dir2
+        if d1 is not None and d2 is not None:
+            if self.brake:
+                d1.value(1)
+                d2.value(1)
+                self.a.duty_u16(_U16)
+                return
+            d1.value(0)
+            d2.value(0)
         self.a.duty_u16(0)
-        if self.dir2 is not None:
-            self.dir.value(0)
-            self.dir2.value(0)
 
     def set(self, duty_e4):
         """Drive at a signed duty in 1e-4 of full scale (clamped to +-10000)."""
@@ -89,7 +91,10 @@ class Motor:
                 self.a.duty_u16(0)
                 self.b.duty_u16(u)
             return
-        self.dir.value(1 if d > 0 else 0)
-        if self.dir2 is not None:
-            self.dir2.value(0 if d > 0 else 1)
+        d1 = self.dir
+        if d1 is not None:
+            d1.value(1 if d > 0 else 0)
+        d2 = self.dir2
+        if d2 is not None:
+            d2.value(0 if d > 0 else 1)
         self.a.duty_u16(u)

@@ -91,12 +91,13 @@ def lockstep(a):
 
 
 def realtime(a):
-    last = [None]
+    last = [-1, 0, 0]
 
     def report(app):
-        key = (app.safety.state, app.left_mm_s, app.right_mm_s)
-        if key != last[0]:
-            last[0] = key
+        if last[0] != app.safety.state or last[1] != app.left_mm_s or last[2] != app.right_mm_s:
+            last[0] = app.safety.state
+            last[1] = app.left_mm_s
+            last[2] = app.right_mm_s
             sys.stdout.write(_line(app, app.now_ms))
 
     runner.run(a, report)
