@@ -227,6 +227,7 @@ class Renderer:
         self._tex_to_world = np.array([[1.0 / self.ppm, 0.0, x0 + 0.5 / self.ppm],
                                        [0.0, -1.0 / self.ppm, y1 - 0.5 / self.ppm],
                                        [0.0, 0.0, 1.0]])
+        self._off_map = tuple(float(c) for c in np.median(self.texture[::16, ::16].reshape(-1, 3), axis=0))
         self.solids = _obstacle_solids(scenario)
         self._ugv_pts, self._ugv_polys = _ugv_shapes(scenario)
         self._ugv_h = float(scenario.ugv.marker_height)
@@ -304,8 +305,11 @@ class Renderer:
         """
         p34 = uav_projection(self.cam, uav_position, uav_attitude, self._k_ideal)
         hom = p34[:, [0, 1, 3]] @ self._tex_to_world
+        # Beyond the world's extent the ground is a plain "off the map" colour; a
+        # constant border is also markedly cheaper than a reflected one.
         img = cv2.warpPerspective(self.texture, hom, self._ideal_size, flags=cv2.INTER_LINEAR,
-                                  borderMode=cv2.BORDER_REFLECT_101)
+                                  borderMode=cv2.BORDER_CONSTANT, borderValue=self._off_map)
+        self._sky_down(img, uav_attitude)
         self._draw_solids_down(img, p34, uav_position)
         if ugv_pose is not None:
             self._draw_ugv(img, p34, ugv_pose)
@@ -314,6 +318,34 @@ class Renderer:
         if noise:
             img = self._post(img, rng if rng is not None else self._rng)
         return img
+
+    def _sky_down(self, img: np.ndarray, uav_attitude) -> None:
+        """Paint sky where pixel rays miss the ground (only at extreme tilts).
+
+        A pixel's ray in the level frame has a vertical component linear in (u, v);
+        where it is >= 0 the homography would show mirrored ground from behind."""
+        roll, pitch = uav_attitude[0], uav_attitude[1]
+        if abs(roll) < 0.5 and abs(pitch) < 0.5:
+            return  # the field of view stays below the horizon well past these tilts
+        k = self._k_ideal
+        row = (body_to_level(roll, pitch) @ R_BODY_CAM)[2] @ np.linalg.inv(k)  # (a, b, c)
+        h, w = img.shape[:2]
+        corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float)
+        up = corners @ row[:2] + row[2]
+        if np.all(up < -1e-6):
+            return
+        if np.all(up >= -1e-6):
+            img[:] = SKY_HORIZON_BGR.astype(np.uint8)
+            return
+        # clip the image rectangle to the half-plane a u + b v + c >= 0
+        poly = []
+        for i in range(4):
+            p0, p1, s0, s1 = corners[i], corners[(i + 1) % 4], up[i], up[(i + 1) % 4]
+            if s0 >= 0:
+                poly.append(p0)
+            if (s0 >= 0) != (s1 >= 0):
+                poly.append(p0 + (p1 - p0) * (s0 / (s0 - s1)))
+        _fill(img, np.array(poly), tuple(int(c) for c in SKY_HORIZON_BGR), aa=False)
 
     def _draw_solids_down(self, img: np.ndarray, p34: np.ndarray, uav_position) -> None:
         if not self.solids:
@@ -380,7 +412,7 @@ class Renderer:
         p34 = self.ugv_projection(ugv_pose)
         hom = p34[:, [0, 1, 3]] @ self._tex_to_world
         img = cv2.warpPerspective(self.texture, hom, (w, h), flags=cv2.INTER_LINEAR,
-                                  borderMode=cv2.BORDER_CONSTANT, borderValue=(150, 155, 150))
+                                  borderMode=cv2.BORDER_CONSTANT, borderValue=self._off_map)
         # Above the horizon (and a row below it, where the ground is a smear of far
         # texture) draw sky: rows v <= cy see no ground for a level camera.
         hz = int(math.floor(cam.cy)) + 1

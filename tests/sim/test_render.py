@@ -166,3 +166,15 @@ def test_ugv_forward_camera_sees_an_obstacle_ahead(paper):
         return np.abs(px - np.array(ob.color) * 0.85).max() < 25 or np.abs(px - np.array(ob.color)).max() < 25
     assert near_obstacle(east) and not near_obstacle(west)
     assert east[0].mean() > 150                       # sky at the top
+
+
+def test_extreme_tilt_shows_sky_where_rays_miss_the_ground(renderer):
+    from ground.sim.render import SKY_HORIZON_BGR
+    cam = renderer.cam
+    sky = SKY_HORIZON_BGR.astype(int)
+    for pitch, sky_row in ((1.2, cam.height - 1), (-1.0, 0)):
+        img = renderer.render((-7.0, -8.0, 3.0), (0.0, pitch, 0.0), None, noise=False)
+        assert np.abs(img[sky_row].astype(int) - sky).max() <= 1
+        # and every pixel that does see the ground is where pixel_to_level works
+        with pytest.raises(ValueError):
+            cam.pixel_to_level(cam.cx, sky_row, 3.0, 0.0, pitch)
