@@ -191,6 +191,15 @@ def _classify(b, r, w):
     return w + 2 - r
 
 
+def _inner_frame(b, j, w):
+    """True when a complete valid frame starts at some b[j..w) (no side effects)."""
+    while j + 7 <= w:
+        if b[j] == _SYNC and _classify(b, j, w) > 0:
+            return True
+        j += 1
+    return False
+
+
 def _copy(dst, w, src, k):
     """dst[w:w + k] = src[:k] without a slice object."""
     i = 0
@@ -309,6 +318,12 @@ class Decoder:
                 continue
             x = _classify(b, r, w)
             if x == 0:
+                if w - r > 7 and _inner_frame(b, r + 1, w):
+                    # A complete valid frame starts inside this unfinished candidate, so
+                    # the candidate was cut short (or is noise): give it up now rather
+                    # than wait up to MAX_FRAME bytes for its CRC to fail.
+                    r = self._skip(r, 1)  # C_CRC, as when its CRC fails later
+                    continue
                 break  # wait for more bytes
             if x < 0:
                 r = self._skip(r, -x)

@@ -87,6 +87,8 @@ def reject_vectors() -> list[tuple[str, bytes, str]]:
         ("SETPOINT with length 4", bytes(short), "length=1 skipped=11"),
         ("garbage then a frame", b"\x00\xa5\x12\xff" + sp, "ok=1 skipped=4 SETPOINT"),
         ("truncated frame then a frame", sp[:7] + sp, "ok=1 crc=1 skipped=6 SETPOINT"),
+        ("a header claiming 64 bytes, then a frame", b"\xa5\xe1\x02\x00\x40" + sp,
+         "ok=1 crc=1 skipped=4 SETPOINT"),
         ("newer minor: one byte appended", bytes(newer), "ok=1 SETPOINT"),
         ("a sequence gap (seq 5 then 9)", sp + _setpoint(9), "ok=2 seq_gap=3 SETPOINT"),
     ]
