@@ -186,7 +186,7 @@ def calibrate_views(views: Iterable[tuple[str, Any]], board: tuple[int, int],
 
 @click.command()
 @click.argument("source")
-@click.option("--board", type=BoardSize(), default="9x6", show_default=True,
+@click.option("--board", type=BoardSize(), default="9x6", show_default=True, metavar="COLSxROWS",
               help="Inner corners of the chessboard, COLSxROWS (10 x 7 squares = 9x6).")
 @click.option("--square", type=float, default=0.025, show_default=True,
               help="Side of one chessboard square in metres.")
