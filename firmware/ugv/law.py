@@ -288,19 +288,23 @@ class Slew:
         self.right = 0
 
     def update(self, left, right, step):
-        dl = left - self.left
-        dr = right - self.right
-        m = dl if dl >= 0 else -dl
-        if dr > m:
-            m = dr
-        elif -dr > m:
-            m = -dr
+        # few locals on purpose: a bigger frame would come from the heap on every call
+        m = _mag2(left - self.left, right - self.right)
         if step <= 0 or m <= step:
             self.left = left
             self.right = right
             return
-        self.left += _shrink(dl, step, m)
-        self.right += _shrink(dr, step, m)
+        self.left += _shrink(left - self.left, step, m)
+        self.right += _shrink(right - self.right, step, m)
+
+
+def _mag2(a, b):
+    """max(|a|, |b|)."""
+    if a < 0:
+        a = -a
+    if b < 0:
+        b = -b
+    return a if a >= b else b
 
 
 def float_reference(d_m, alpha_rad, k, l_m, track_m, vmax_m_s):
