@@ -4,9 +4,10 @@ Synthetic frames with exact ground truth (``ground.vision.synthetic``) at 640x48
 1280x720, one moving-UGV sequence per condition (clean, noise 4 and 12, blur, JPEG 50
 and 70, gain 0.7 and 1.1, distractors).  Per resolution and condition it measures:
 
-- tracking time per frame (both markers, once acquired), best of ``--repeats`` runs
-  (six helpers share two cores: the best run is the least disturbed one);
-- whole-frame acquisition time (reset, then one frame), best of the runs;
+- tracking time per frame (both markers, once acquired): every frame timed on its own
+  in ``--repeats`` identical runs, its fastest run kept (six helpers share two cores;
+  a preempted call measures the machine), and the median run reported alongside;
+- whole-frame acquisition time (reset, then one frame), timed the same way;
 - the naive baseline (full-frame HSV + inRange + whole-mask moments, both markers) in
   the same run, for speed and accuracy;
 - mean centroid error (px, against the exact disc centres) and the miss rate (frames
@@ -43,13 +44,25 @@ def _errors(tracker, frames, truths):
     return errs, miss, n
 
 
-def _best_per_frame(fn, frames, repeats: int) -> float:
-    best = math.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn(frames)
-        best = min(best, (time.perf_counter() - t0) / len(frames))
-    return best
+def _per_frame_best(step, frames, repeats: int, prepare=None) -> tuple[float, float]:
+    """(best, typical) seconds per frame of ``step(frame)`` over ``frames``.
+
+    Each frame is timed on its own in each of ``repeats`` identical runs (``prepare()``
+    puts the tracker back in the same state before a run).  ``best`` averages each
+    frame's fastest run: six helpers share two cores, and a call that was preempted
+    measures the machine, not the code.  ``typical`` is the median run's mean.
+    """
+    per = np.full((repeats, len(frames)), np.inf)
+    clock = time.perf_counter
+    for r in range(repeats):
+        if prepare is not None:
+            prepare()
+        row = per[r]
+        for i, f in enumerate(frames):
+            t0 = clock()
+            step(f)
+            row[i] = clock() - t0
+    return float(per.min(axis=0).mean()), float(np.median(per.mean(axis=1)))
 
 
 def run(n_frames: int = 120, repeats: int = 5, echo=print) -> dict:
@@ -63,7 +76,7 @@ def run(n_frames: int = 120, repeats: int = 5, echo=print) -> dict:
         tag = f"{h}p"
         tr = make_tracker("color")
         naive = NaiveTracker()
-        track_s, acq_s, naive_s = [], [], []
+        track_s, acq_s, naive_s, typ_s, ntyp_s = [], [], [], [], []
         echo(f"-- {w}x{h} --")
         echo(f"{'condition':12s} {'track us':>9s} {'acq ms':>7s} {'naive us':>9s} "
              f"{'err px':>7s} {'max px':>7s} {'miss':>6s} {'naive err':>9s} {'naive miss':>10s}")
@@ -74,27 +87,23 @@ def run(n_frames: int = 120, repeats: int = 5, echo=print) -> dict:
             errs, miss, n = _errors(tr, frames, truths)
             nerrs, nmiss, _ = _errors(naive, frames, truths)
 
-            def tracking(fr):
-                for f in fr:
-                    tr.update(f)
+            def prepare():
+                tr.reset()
+                tr.update(frames[0])
 
-            def acquiring(fr):
-                for f in fr:
-                    tr.reset()
-                    tr.update(f)
+            def acquire(f):
+                tr.reset()
+                tr.update(f)
 
-            def naive_run(fr):
-                for f in fr:
-                    naive.update(f)
-
-            tr.reset()
-            tr.update(frames[0])
+            prepare()
             acq_before = tr.acquisitions
-            t_track = _best_per_frame(tracking, frames[1:], repeats)
-            # The sequence is replayed from its start: one jump back per repeat.
-            reacq = tr.acquisitions - acq_before - (repeats - 1)
-            t_acq = _best_per_frame(acquiring, frames[: max(5, n_frames // 6)], repeats)
-            t_naive = _best_per_frame(naive_run, frames[: max(5, n_frames // 4)], max(2, repeats // 2))
+            t_track, t_track_typ = _per_frame_best(tr.update, frames[1:], repeats, prepare)
+            reacq = tr.acquisitions - acq_before - repeats  # one per prepare()
+            t_acq, _ = _per_frame_best(acquire, frames[: max(5, n_frames // 4)], repeats)
+            t_naive, t_naive_typ = _per_frame_best(naive.update, frames[: max(5, n_frames // 4)],
+                                                   repeats)
+            typ_s.append(t_track_typ)
+            ntyp_s.append(t_naive_typ)
             track_s.append(t_track)
             acq_s.append(t_acq)
             naive_s.append(t_naive)
@@ -118,8 +127,12 @@ def run(n_frames: int = 120, repeats: int = 5, echo=print) -> dict:
         out[f"acquire_ms_{tag}"] = float(np.mean(acq_s)) * 1e3
         out[f"naive_fps_{tag}"] = 1.0 / t_naive
         out[f"speedup_{tag}"] = t_naive / t_track
+        # The same figures from the median run (whatever the machine's load was then).
+        out[f"track_fps_{tag}_typical"] = 1.0 / float(np.mean(typ_s))
+        out[f"naive_fps_{tag}_typical"] = 1.0 / float(np.mean(ntyp_s))
         echo(f"{w}x{h}: tracking {1 / t_track:.0f} fps (both markers), acquisition "
-             f"{np.mean(acq_s) * 1e3:.3f} ms, naive {1 / t_naive:.0f} fps -> x{t_naive / t_track:.1f}")
+             f"{np.mean(acq_s) * 1e3:.3f} ms, naive {1 / t_naive:.0f} fps -> x{t_naive / t_track:.1f} "
+             f"(median run: {out[f'track_fps_{tag}_typical']:.0f} vs {out[f'naive_fps_{tag}_typical']:.0f} fps)")
     out["mean_err_px"] = float(np.mean(all_err))
     out["worst_condition_err_px"] = max(c["mean_err_px"] for c in out["conditions"].values())
     out["miss_rate"] = all_miss / max(all_n, 1)

@@ -35,6 +35,11 @@ from ground.vision.colors import ColorConfig, HSVRange, default_colors
 from ground.vision.detection import Detection
 
 
+# Largest ROI half-size (px): markers up to ~200 px in radius (a UAV very low over
+# the UGV) are still tracked; beyond it they are not markers but the whole view.
+_MAX_HALF = 320
+
+
 class _Marker:
     """Per-marker thresholds and motion state."""
 
@@ -138,7 +143,7 @@ class ColorTracker:
             # covers the prediction error (acceleration, centroid noise), not the speed.
             vu, vv = m.vel
             half = int(1.5 * math.sqrt(m.area * (1.0 / math.pi)) + 4.0 + 0.5 * (abs(vu) + abs(vv)))
-            half = 8 if half < 8 else (96 if half > 96 else half)
+            half = 8 if half < 8 else (_MAX_HALF if half > _MAX_HALF else half)
         H, W = frame.shape[:2]
         cx, cy = int(px + 0.5), int(py + 0.5)
         x0 = cx - half if cx > half else 0
@@ -163,10 +168,10 @@ class ColorTracker:
         # too small for this frame's motion: look again, centred on the partial blob.
         if ((bx == 0 and x0 > 0) or (by == 0 and y0 > 0) or (bx + bw == x1 - x0 and x1 < W)
                 or (by + bh == y1 - y0 and y1 < H)):
-            if half >= 96:
+            if half >= _MAX_HALF:
                 return None
             c = cents[k]
-            return self._track(frame, m, (x0 + c[0], y0 + c[1]), min(2 * half, 96))
+            return self._track(frame, m, (x0 + c[0], y0 + c[1]), min(2 * half, _MAX_HALF))
         uv = self._refine(roi, labels, k, bx, by, bw, bh, m, n == 2) if self.subpixel else None
         if uv is None:
             uv = cents[k]
@@ -253,7 +258,7 @@ class ColorTracker:
 
     def _refine_at(self, frame, m: _Marker, coarse):
         r = math.sqrt(coarse[2] / math.pi)
-        half = min(max(int(1.5 * r + 8), 8), 96)
+        half = min(max(int(1.5 * r + 8), 8), _MAX_HALF)
         return self._track(frame, m, (coarse[0], coarse[1]), half)
 
     def _finish(self, res, acquired: bool) -> Detection:
