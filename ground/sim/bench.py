@@ -79,7 +79,7 @@ def run_dynamics(scenario: Scenario | str = "paper", seed: int = 0, *,
                       int(round(sc.ugv.track_width * 1000)),
                       int(round(sc.ugv.max_wheel_speed * 1000)))
     gains = ServoGains(k1=g.K1, k2=g.K2, max_tilt=math.radians(g.max_tilt_deg))
-    route = [tuple(w) for w in (waypoints if waypoints is not None else sc.route.waypoints)]
+    route = [(float(w[0]), float(w[1])) for w in (waypoints if waypoints is not None else sc.route.waypoints)]
     reach = sc.route.reach_distance
     dt = sc.limits.step_s
     t_end = sc.limits.duration_s if seconds is None else seconds
@@ -129,7 +129,7 @@ def run_dynamics(scenario: Scenario | str = "paper", seed: int = 0, *,
                                          u * math.sin(ugv.yaw) - uav.vy, psi)
             roll_d, pitch_d = servo_law((ex, ey), (evx, evy), gains)
             uav.command(roll_d, pitch_d, sc.uav.yaw, z_hover)
-        if tr and t >= next_trace - 1e-9:
+        if trace_period and t >= next_trace - 1e-9:
             next_trace += trace_period
             for k, v in (("t", t), ("ugv_x", ugv.x), ("ugv_y", ugv.y), ("ugv_yaw", ugv.yaw),
                          ("uav_x", uav.x), ("uav_y", uav.y), ("uav_z", uav.z),

@@ -140,7 +140,8 @@ def _fill(img: np.ndarray, uv: np.ndarray, color, aa: bool = True) -> None:
 
 
 def _shade(color, f: float) -> tuple[int, int, int]:
-    return tuple(int(max(0, min(255, c * f))) for c in color)
+    b, g, r = (int(max(0, min(255, c * f))) for c in color)
+    return b, g, r
 
 
 class _Solid:
@@ -382,15 +383,16 @@ class Renderer:
     def _post(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         if self.blur_sigma > 0.0:
             img = cv2.GaussianBlur(img, (0, 0), self.blur_sigma)
-        if self._noise_pos is not None:
+        if self._noise_pos is not None and self._noise_neg is not None:
             h, w = img.shape[:2]
             ox, oy = (int(v) for v in rng.integers(0, self._noise_pad, 2))
             cv2.add(img, self._noise_pos[oy:oy + h, ox:ox + w], dst=img)
             cv2.subtract(img, self._noise_neg[oy:oy + h, ox:ox + w], dst=img)
         if self.jpeg_quality > 0:
             ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
-            if ok:
-                img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+            dec = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
+            if dec is not None:
+                img = dec
         return img
 
     # ---- UGV camera

@@ -376,7 +376,7 @@ def _type_name(tp: Any) -> str:
 def _convert(value: Any, tp: Any, keypath: tuple, src: _Src, meta: dict | None = None) -> Any:
     """Check ``value`` against the annotation ``tp`` and convert it (tuples, dataclasses)."""
     bad = lambda: src.error(keypath, f"must be {_type_name(tp)}, got {value!r}")  # noqa: E731
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise bad()
         return _build(tp, value, keypath, src)
