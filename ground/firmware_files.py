@@ -46,6 +46,20 @@ def firmware_files() -> list[Path]:
     return fw + proto
 
 
+HOST_ONLY = ("unix_main.py",)  # the unix board's entry point: never copied to a board
+
+
+def board_files() -> list[tuple[Path, str]]:
+    """(source, path on the board) of every file ``agc flash`` copies: the firmware at the
+    board's root (``boards/`` as a package), the protocol as the ``protocol`` package."""
+    fw = firmware_dir()
+    out = [(p, p.relative_to(fw).as_posix()) for p in sorted(fw.rglob("*.py"))
+           if p.name not in HOST_ONLY and "__pycache__" not in p.parts]
+    pd = protocol_dir()
+    out += [(p, "protocol/" + p.name) for p in sorted(pd.glob("*.py")) if p.name != "host.py"]
+    return out
+
+
 def load_firmware_module(name: str) -> ModuleType:
     """Import firmware module ``name`` (e.g. "law", "config") on CPython."""
     d = str(firmware_dir())
