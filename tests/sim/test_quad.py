@@ -174,3 +174,23 @@ def test_gyroscopic_term_couples_roll_rate_into_pitch():
     assert om_r > 100.0
     assert a.q == pytest.approx(0.0, abs=1e-12)
     assert b.q == pytest.approx(-6e-7 * om_r * 1.0 / 0.02616 * 0.001, rel=1e-6)
+
+
+def test_attitude_response_does_not_depend_on_the_arm_length():
+    # The table's 1 m arm vs a plausible 0.25 m: the inner loop commands angular
+    # accelerations, so without rotor saturation the response is the same (up to the
+    # tiny gyroscopic term and the yaw headroom, which depend on the rotor speeds).
+    def response(arm):
+        q = hovering(arm=arm)
+        q.command(math.radians(12), math.radians(-6), 0.0, 3.0)
+        out, spread = [], 0.0
+        for _ in range(60):
+            q.step(0.01)
+            out.extend(q.attitude + q.position)
+            spread = max(spread, max(q.rotor_speeds) - min(q.rotor_speeds))
+        return out, spread
+    (a, spread_a), (b, spread_b) = response(1.0), response(0.25)
+    assert a == pytest.approx(b, abs=1e-3)    # rad and m
+    assert a[-6] == pytest.approx(math.radians(12), abs=math.radians(0.5))
+    # the short arm needs larger rotor speed differences for the same torque
+    assert spread_b > 3.0 * spread_a
