@@ -187,10 +187,11 @@ def test_attitude_response_does_not_depend_on_the_arm_length():
         for _ in range(60):
             q.step(0.01)
             out.extend(q.attitude + q.position)
-            spread = max(spread, max(q.rotor_speeds) - min(q.rotor_speeds))
+            o1, o2, o3, o4 = q.rotor_speeds
+            spread = max(spread, abs(o4 * o4 - o2 * o2))     # the roll torque / (l b)
         return out, spread
     (a, spread_a), (b, spread_b) = response(1.0), response(0.25)
     assert a == pytest.approx(b, abs=1e-3)    # rad and m
     assert a[-6] == pytest.approx(math.radians(12), abs=math.radians(0.5))
-    # the short arm needs larger rotor speed differences for the same torque
-    assert spread_b > 3.0 * spread_a
+    # the short arm needs 4x the rotor imbalance for the same torque
+    assert spread_b == pytest.approx(4.0 * spread_a, rel=0.01)
