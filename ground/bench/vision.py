@@ -66,7 +66,7 @@ def _per_frame_best(step, frames, repeats: int, prepare=None) -> tuple[float, fl
 
 
 def run(n_frames: int = 120, repeats: int = 5, echo=print) -> dict:
-    from ground.vision import make_tracker
+    from ground.vision.color_tracker import ColorTracker
     from ground.vision.naive import NaiveTracker
     from ground.vision.synthetic import CONDITIONS, sequence
 
@@ -74,7 +74,7 @@ def run(n_frames: int = 120, repeats: int = 5, echo=print) -> dict:
     all_err, all_miss, all_n, all_naive_err = [], 0, 0, []
     for (w, h) in RESOLUTIONS:
         tag = f"{h}p"
-        tr = make_tracker("color")
+        tr = ColorTracker()
         naive = NaiveTracker()
         track_s, acq_s, naive_s, typ_s, ntyp_s = [], [], [], [], []
         echo(f"-- {w}x{h} --")

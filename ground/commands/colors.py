@@ -84,6 +84,8 @@ def marker_pixels(hsv, at=None, rect=None, radius: int = 20, hue_tol: int = 14, 
         h0 = (math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) * 90.0 / math.pi) % 180.0
         dev = np.abs(((sat[:, 0].astype(float) - h0 + 90.0) % 180.0) - 90.0)
         return sat[dev <= hue_tol]
+    if at is None:
+        raise AgcError("give a point (--at) or a rectangle (--rect) on the marker")
     x, y = at
     if x >= W or y >= H:
         raise AgcError(f"point {x},{y} is outside the {W}x{H} image")

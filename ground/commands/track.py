@@ -17,25 +17,22 @@ import sys
 
 import click
 
-from ground.errors import AgcError, ConfigError
+from ground.errors import AgcError
 
 HEADER = ["frame", "t_s", "found", "x_rc", "y_rc", "x_rh", "y_rh", "beta_rad", "z_m", "quality"]
 
 
 def _camera_for(path: str | None, width: int, height: int):
-    from ground.camera import default_camera
-    if path is None:
-        click.echo(f"agc: warning: no camera calibration given (--camera); using the default "
-                   f"phone camera (fx = fy = 1000 px at 1280x720) scaled to {width}x{height}; "
-                   "altitudes are approximate. Run `agc calibrate` to make one.", err=True)
-        return default_camera(width, height)
-    try:
-        from ground.camera import load_camera
-    except ImportError:  # pragma: no cover - until the camera module has its TOML loader
-        raise ConfigError("this build cannot read camera files yet (ground.camera.load_camera)") from None
-    cam = load_camera(path)
-    if (cam.width, cam.height) != (width, height):
-        cam = cam.scaled(width, height)
+    """The camera for ``width`` x ``height`` frames (``ground.camera.camera_or_default``);
+    its no-calibration warning becomes one ``agc: warning:`` line on stderr."""
+    import warnings
+
+    from ground.camera import camera_or_default
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cam = camera_or_default(path, width, height)
+    for w in caught:
+        click.echo(f"agc: warning: {w.message}", err=True)
     return cam
 
 
@@ -47,15 +44,17 @@ def annotate(frame, det, beta: float | None, z: float | None):
     """Draw the detection on ``frame`` (in place): markers, heading line, figures."""
     import cv2
     h = frame.shape[0]
-    if det.rc is not None:
-        cv2.circle(frame, (int(round(det.rc[0] * 16)), int(round(det.rc[1] * 16))), 12 * 16,
-                   (0, 255, 255), 2, cv2.LINE_AA, 4)
-    if det.rh is not None:
-        cv2.circle(frame, (int(round(det.rh[0] * 16)), int(round(det.rh[1] * 16))), 12 * 16,
-                   (255, 255, 0), 2, cv2.LINE_AA, 4)
-    if det.found:
-        cv2.line(frame, (int(round(det.rc[0] * 16)), int(round(det.rc[1] * 16))),
-                 (int(round(det.rh[0] * 16)), int(round(det.rh[1] * 16))), (0, 255, 0), 2, cv2.LINE_AA, 4)
+
+    def fx(p):  # 1/16 px fixed point (shift = 4) for sub-pixel drawing
+        return (int(round(p[0] * 16)), int(round(p[1] * 16)))
+
+    rc, rh = det.rc, det.rh
+    if rc is not None:
+        cv2.circle(frame, fx(rc), 12 * 16, (0, 255, 255), 2, cv2.LINE_AA, 4)
+    if rh is not None:
+        cv2.circle(frame, fx(rh), 12 * 16, (255, 255, 0), 2, cv2.LINE_AA, 4)
+    if rc is not None and rh is not None:
+        cv2.line(frame, fx(rc), fx(rh), (0, 255, 0), 2, cv2.LINE_AA, 4)
     text = (f"beta {math.degrees(beta):+.1f} deg  z {z:.2f} m  q {det.quality:.2f}"
             if det.found and beta is not None and z is not None else (det.reason or "lost"))
     cv2.putText(frame, text, (10, h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
@@ -80,11 +79,15 @@ def run_track(source: str, csv_path: str, video_path: str | None = None, camera_
         tracker = make_tracker("aruco", tag_size_m=tag_size_m, spacing_m=spacing_m)
     else:
         tracker = make_tracker(backend, colors)
+    if camera_path is not None:
+        from ground.camera import load_camera
+        load_camera(camera_path)  # a bad camera file fails before any output is written
+    src = VideoSource(source)
     try:
         out = open(csv_path, "w", newline="", encoding="utf-8")
     except OSError as exc:
+        src.close()
         raise AgcError(f"cannot write CSV {csv_path}: {exc.strerror}") from None
-    src = VideoSource(source)
     writer = None
     found = n = 0
     try:
@@ -104,7 +107,7 @@ def run_track(source: str, csv_path: str, video_path: str | None = None, camera_
                 bar = tqdm(total=total, unit="frame", file=sys.stderr, leave=False,
                            disable=not (progress and src.kind == "file"))
                 if video_path:
-                    writer = cv2.VideoWriter(video_path, cv2.VideoWriter_fourcc(*"mp4v"), src.fps,
+                    writer = cv2.VideoWriter(video_path, cv2.VideoWriter.fourcc(*"mp4v"), src.fps,
                                              (frame.shape[1], frame.shape[0]))
                     if not writer.isOpened():
                         raise AgcError(f"cannot write video {video_path}: give a writable .mp4 path")
@@ -120,13 +123,15 @@ def run_track(source: str, csv_path: str, video_path: str | None = None, camera_
                 last_t = t
             n += 1
             found += bool(det.found)
+            rc, rh = (det.rc, det.rh) if det.found else (None, None)
             w.writerow([i, f"{t:.4f}", int(det.found),
-                        _fmt(det.rc[0] if det.found else None), _fmt(det.rc[1] if det.found else None),
-                        _fmt(det.rh[0] if det.found else None), _fmt(det.rh[1] if det.found else None),
+                        _fmt(rc[0] if rc else None), _fmt(rc[1] if rc else None),
+                        _fmt(rh[0] if rh else None), _fmt(rh[1] if rh else None),
                         _fmt(beta, 5), _fmt(z, 4), f"{det.quality:.3f}"])
             if writer is not None:
                 writer.write(annotate(frame, det, beta, z))
-            bar.update(1)
+            if bar is not None:
+                bar.update(1)
         if bar is not None:
             bar.close()
     finally:

@@ -35,6 +35,9 @@ from ground.vision.colors import ColorConfig, HSVRange, default_colors
 from ground.vision.detection import Detection
 
 
+# A marker found in one frame: (u, v) full-image pixels and blob area (px).
+_Blob = tuple[float, float, float]
+
 # Largest ROI half-size (px): markers up to ~200 px in radius (a UAV very low over
 # the UGV) are still tracked; beyond it they are not markers but the whole view.
 _MAX_HALF = 320
@@ -114,7 +117,7 @@ class ColorTracker:
         if frame is None or frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
             raise ValueError("ColorTracker.update expects an H x W x 3 uint8 BGR image")
         rc_m, rh_m = self.markers
-        res = [None, None]
+        res: list[_Blob | None] = [None, None]
         acquired = False
         if rc_m.pos is not None and rh_m.pos is not None:
             for i, m in enumerate(self.markers):
@@ -135,6 +138,7 @@ class ColorTracker:
     def _track(self, frame: np.ndarray, m: _Marker, center=None, half: int | None = None):
         """Find marker ``m`` in a square ROI; ``(u, v, area)`` in full-image pixels or None."""
         if center is None:
+            assert m.pos is not None
             px, py = m.pos[0] + m.vel[0], m.pos[1] + m.vel[1]
         else:
             px, py = center
@@ -203,7 +207,7 @@ class ColorTracker:
         span = fg - bg
         if span < 20.0:
             return None
-        w = cv2.subtract(score, bg)
+        w = score - np.float32(bg)
         cv2.threshold(w, span, 0.0, cv2.THRESH_TRUNC, dst=w)
         cv2.threshold(w, 0.0, 0.0, cv2.THRESH_TOZERO, dst=w)
         mo = cv2.moments(cv2.bitwise_and(w, w, mask=near))
@@ -243,7 +247,7 @@ class ColorTracker:
                     score /= 1.0 + ((d - ref) / (0.2 * ref)) ** 2
                 if best is None or score > best[0]:
                     best = (score, a, b)
-        out = [None, None]
+        out: list[_Blob | None] = [None, None]
         if best is None:
             # One marker in view (or none): still report what is there, so a marker
             # entering the frame is picked up as soon as it appears.
@@ -291,8 +295,8 @@ class ColorTracker:
                     if qa < 0.5:
                         reason = f"{m.name} blob area changed x{ratio:.2f}"
         d = math.hypot(a[0] - b[0], a[1] - b[1])
-        if len(self._dist) >= 3:
-            ref = self._ref_dist()
+        ref = self._ref_dist() if len(self._dist) >= 3 else None
+        if ref is not None:
             qd = math.exp(-((d - ref) / (0.15 * ref)) ** 2)
             if qd < quality:
                 quality = qd

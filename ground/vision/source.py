@@ -26,6 +26,20 @@ class VideoSource:
     def __init__(self, source: str):
         self.source = source
         s = source.strip()
+        # OpenCV's own warnings about backends it tried are noise next to our one error.
+        level = cv2.utils.logging.getLogLevel()
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+        try:
+            cap = self._open(s)
+        finally:
+            cv2.utils.logging.setLogLevel(level)
+        self.cap = cap
+        fps = cap.get(cv2.CAP_PROP_FPS)
+        self.fps = float(fps) if fps and 0 < fps < 1000 else 30.0
+        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if self.kind == "file" else 0
+        self.frame_count = n if n > 0 else None
+
+    def _open(self, s: str):
         if s.isdigit():
             self.kind = "camera"
             cap = cv2.VideoCapture(int(s))
@@ -47,11 +61,7 @@ class VideoSource:
                     "stream": "check the URL and that the stream is up",
                     "file": "check that it is a video OpenCV's FFmpeg backend can read"}[self.kind]
             raise SourceError(f"cannot open video source {s!r} ({self.kind}): {hint}")
-        self.cap = cap
-        fps = cap.get(cv2.CAP_PROP_FPS)
-        self.fps = float(fps) if fps and 0 < fps < 1000 else 30.0
-        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if self.kind == "file" else 0
-        self.frame_count = n if n > 0 else None
+        return cap
 
     def frames(self, limit: int | None = None):
         t0 = time.monotonic()

@@ -199,11 +199,13 @@ class SyntheticCamera:
         if c.gain != 1.0:
             img = cv2.convertScaleAbs(img, alpha=c.gain)
         if c.noise_sigma > 0:
-            cv2.randn(self._noise, 0, c.noise_sigma)
+            cv2.randn(self._noise, np.zeros(3), np.full(3, c.noise_sigma))
             img = cv2.add(img, self._noise, dtype=cv2.CV_8U)
         if c.jpeg_quality is not None:
             ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(c.jpeg_quality)])
-            img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+            dec = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+            assert ok and dec is not None
+            img = dec
         m = self.radius + 1.0
         vis = lambda p: m <= p[0] <= W - 1 - m and m <= p[1] <= H - 1 - m
         return img, Truth((float(rc[0]), float(rc[1])), (float(rh[0]), float(rh[1])), vis(rc), vis(rh))

@@ -113,6 +113,28 @@ def test_track_unreadable_file_and_bad_colors(tmp_path, video):
     assert isinstance(r.exception, ConfigError)
 
 
+def test_camera_file_and_bad_sources(tmp_path, video):
+    from ground.camera import CameraModel, save_camera
+    from ground.errors import ConfigError, SourceError
+    cam_file = tmp_path / "camera.toml"
+    save_camera(CameraModel(800.0, 800.0, 320.0, 240.0, W, H), cam_file)
+    out = tmp_path / "p.csv"
+    r = CliRunner().invoke(cli, ["track", str(video[0]), "--csv", str(out), "--camera", str(cam_file),
+                                 "--frames", "3", "--marker-spacing", "0.2"])
+    assert r.exit_code == 0, r.output
+    assert "no camera calibration" not in r.output
+    header, rows = _rows(out)
+    # 0.2 m seen as 24 px with f = 800 px: z = 800 * 0.2 / 24 (DES-smoothed, starts exact).
+    assert float(rows[0][header.index("z_m")]) == pytest.approx(800 * 0.2 / 24.0, rel=0.03)
+    # A missing camera file fails before the CSV is touched.
+    before = out.read_bytes()
+    r = CliRunner().invoke(cli, ["track", str(video[0]), "--csv", str(out), "--camera", str(tmp_path / "no.toml")])
+    assert isinstance(r.exception, ConfigError) and out.read_bytes() == before
+    for src in ("99", "rtsp://127.0.0.1:1/none", str(tmp_path)):
+        r = CliRunner().invoke(cli, ["track", src, "--csv", str(tmp_path / "o.csv")])
+        assert isinstance(r.exception, SourceError), src
+
+
 def test_main_prints_one_line_error(tmp_path, capsys):
     from ground.cli import main
     with pytest.raises(SystemExit) as exc:

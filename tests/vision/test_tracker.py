@@ -102,15 +102,12 @@ def test_quality_flags_inconsistent_pair_distance():
     for i in range(8):
         frame, _ = cam.render((400.0 + 2 * i, 300.0), (436.0 + 2 * i, 300.0))
         det = tracker.update(frame)
-    assert det.quality > 0.9 and det.reason is None
-    # The blue marker jumps to twice the usual distance (within its search window).
-    frame, _ = cam.render((416.0, 300.0), (488.0, 300.0))
-    tracker2 = make_tracker("color")
-    for i in range(8):
-        f, _ = cam.render((400.0 + 2 * i, 300.0), (436.0 + 2 * i, 300.0))
-        tracker2.update(f)
-    det = tracker2.update(frame)
-    assert det.found and det.quality < 0.5 and "distance" in det.reason
+    assert det.found and det.quality > 0.9 and det.reason is None
+    # The blue marker jumps to twice the usual distance: found, but flagged.
+    frame, truth = cam.render((416.0, 300.0), (488.0, 300.0))
+    det = tracker.update(frame)
+    assert det.found and math.dist(det.rh, truth.rh) < 0.2
+    assert det.quality < 0.5 and "distance" in det.reason
 
 
 def test_nothing_in_view():
