@@ -155,9 +155,10 @@ def dynamics_realtime_factor(seconds: float = 60.0, scenario: Scenario | str = "
 
 def render_ms(width: int = 640, height: int = 480, frames: int = 200,
               scenario: Scenario | str = "paper", seed: int = 0, noise: bool = True) -> float:
-    """Mean wall-clock milliseconds per UAV-camera frame at ``width`` x ``height``
-    (the scenario's lens scaled to that size; its noise settings), over ``frames``
-    frames at varied attitudes near the UGV.  Texture generation is not counted."""
+    """Wall-clock milliseconds per UAV-camera frame at ``width`` x ``height`` (the
+    scenario's lens scaled to that size; its noise settings), median of the means of
+    batches of 10 frames, over ``frames`` frames at varied attitudes near the UGV.
+    Texture generation is not counted."""
     from ground.sim.render import Renderer
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     cam = sc.camera.model()
@@ -172,7 +173,13 @@ def render_ms(width: int = 640, height: int = 480, frames: int = 200,
               (ux + rng.uniform(-0.3, 0.3), uy + rng.uniform(-0.3, 0.3), rng.uniform(-3, 3)))
              for _ in range(max(1, frames))]
     r.render(*poses[0], rng=rng)  # warm-up (allocations, caches)
-    t0 = time.perf_counter()
-    for p in poses:
-        r.render(*p, rng=rng)
-    return (time.perf_counter() - t0) / len(poses) * 1e3
+    # Median over batches of 10 frames: the machine is shared, and a batch that
+    # another process pre-empted says nothing about the renderer.
+    batches = []
+    for i in range(0, len(poses), 10):
+        chunk = poses[i:i + 10]
+        t0 = time.perf_counter()
+        for p in chunk:
+            r.render(*p, rng=rng)
+        batches.append((time.perf_counter() - t0) / len(chunk) * 1e3)
+    return float(np.median(batches))
