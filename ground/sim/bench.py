@@ -183,3 +183,11 @@ def render_ms(width: int = 640, height: int = 480, frames: int = 200,
             r.render(*p, rng=rng)
         batches.append((time.perf_counter() - t0) / len(chunk) * 1e3)
     return float(np.median(batches))
+
+
+def figures(dynamics_seconds: float = 60.0, render_frames: int = 200,
+            scenario: Scenario | str = "paper", seed: int = 0) -> dict[str, float]:
+    """The simulator's own benchmark keys for ``agc bench sim``:
+    ``realtime_factor_dynamics`` and ``render_ms_640x480``."""
+    return {"realtime_factor_dynamics": dynamics_realtime_factor(dynamics_seconds, scenario, seed),
+            "render_ms_640x480": render_ms(640, 480, render_frames, scenario, seed)}

@@ -115,6 +115,10 @@ def test_setpoint_wire_saturates():
 
 
 def test_bench_figures_run():
+    from ground.sim.bench import figures
+    f = figures(0.2, 2)
+    assert set(f) == {"realtime_factor_dynamics", "render_ms_640x480"}
+    assert all(v > 0 for v in f.values())
     rtf = dynamics_realtime_factor(0.5)
     ms = render_ms(64, 48, 2)
     assert rtf > 0.0 and math.isfinite(rtf)
