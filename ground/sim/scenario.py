@@ -239,8 +239,10 @@ class LimitsConfig:
 
 @dataclass
 class Scenario:
-    """A whole simulated run.  ``firmware`` holds config overrides passed unchanged to
-    the firmware (``ground.sil.FirmwareProcess(config=...)``)."""
+    """A whole simulated run.  ``firmware`` holds the ``[firmware]`` table: overrides of
+    the firmware's config keys (``firmware/ugv/config.py``), checked with its ranges.
+    Start the firmware with ``firmware_config()`` (those overrides plus K, L, vmax and
+    the geometry of this scenario), so board and simulated robot always agree."""
 
     name: str = "unnamed"
     description: str = ""
