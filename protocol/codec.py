@@ -31,6 +31,23 @@ RX_CAP = const(256)  # receive buffer bytes: > 3 * MAX_FRAME so compaction alway
 _SYNC = const(0xA5)
 _MASK30 = const(0x3FFFFFFF)  # counters wrap at 2**30: they stay small ints on 32-bit ports
 
+# Copies of messages' constants that MicroPython folds into the code only when they are
+# defined in this module (tests check they agree with protocol.messages).
+_C_OK = const(0)
+_C_CRC = const(1)
+_C_VERSION = const(2)
+_C_UNKNOWN = const(3)
+_C_LENGTH = const(4)
+_C_SEQ_GAP = const(5)
+_C_SKIPPED = const(6)
+_C_OVERRUN = const(7)
+_T_U8 = const(0)
+_T_I8 = const(1)
+_T_U16 = const(2)
+_T_I16 = const(3)
+_T_U4 = const(5)
+_T_U4H = const(6)
+
 _VER = _m.VERSION_BYTE
 _MAXP = _m.MAX_PAYLOAD
 
@@ -98,17 +115,17 @@ def _put(b, p, s, v):
     elif v > s[2]:
         v = s[2]
     s = s[0]  # reused: the wire type
-    if s == 2 or s == 3:  # T_U16, T_I16
+    if s == _T_U16 or s == _T_I16:
         b[p] = v & 0xFF
         b[p + 1] = (v >> 8) & 0xFF
         return p + 2
-    if s <= 1:  # T_U8, T_I8
+    if s <= _T_I8:  # or _T_U8
         b[p] = v & 0xFF
         return p + 1
-    if s == 5:  # T_U4: a new byte, low nibble
+    if s == _T_U4:  # a new byte, low nibble
         b[p] = v & 0x0F
         return p + 1
-    if s == 6:  # T_U4H: high nibble of the previous byte
+    if s == _T_U4H:  # the high nibble of the previous byte
         b[p - 1] = (b[p - 1] & 0x0F) | ((v & 0x0F) << 4)
         return p
     b[p] = v & 0xFF  # T_U30
@@ -133,23 +150,23 @@ def _unpack(b, p, types, vals):
     i = 0
     while i < len(types):
         t = types[i]
-        if t == 2:  # T_U16
+        if t == _T_U16:
             v = b[p] | (b[p + 1] << 8)
             p += 2
-        elif t == 3:  # T_I16
+        elif t == _T_I16:
             v = b[p] | (b[p + 1] << 8)
             if v > 32767:
                 v -= 65536
             p += 2
-        elif t == 0:  # T_U8
+        elif t == _T_U8:
             v = b[p]
             p += 1
-        elif t == 5:  # T_U4
+        elif t == _T_U4:
             v = b[p] & 0x0F
             p += 1
-        elif t == 6:  # T_U4H
+        elif t == _T_U4H:
             v = b[p - 1] >> 4
-        elif t == 1:  # T_I8
+        elif t == _T_I8:
             v = b[p]
             if v > 127:
                 v -= 256
@@ -172,22 +189,22 @@ def _classify(b, r, w):
     v = b[r + 1]
     if v != _VER:
         if (v >> 4) == (~v & 0x0F):  # shaped like a version byte: another major
-            return -2  # C_VERSION
-        return -6  # C_SKIPPED: that SYNC was just a data byte
+            return -_C_VERSION
+        return -_C_SKIPPED  # that SYNC was just a data byte
     if r + 5 > w:
         return 0
     v = b[r + 2]  # reused: message id
     ln = b[r + 4]
     if _PLEN[v] == 255:
-        return -3  # C_UNKNOWN
+        return -_C_UNKNOWN
     if ln < _BLEN[v] or ln > _MAXP:
-        return -4  # C_LENGTH
+        return -_C_LENGTH
     if r + 7 + ln > w:
         return 0
     w = r + 5 + ln  # reused: end of payload = offset of the CRC
     ln = _crc(b, r + 1, w, _EXTRA[v])  # reused: the expected CRC
     if b[w] != (ln & 0xFF) or b[w + 1] != (ln >> 8):
-        return -1  # C_CRC
+        return -_C_CRC
     return w + 2 - r
 
 
@@ -289,7 +306,7 @@ class Decoder:
             _copy(self.buf, w, data, k)
         self._w = w + k
         if k < n:
-            self.counters[7] = (self.counters[7] + n - k) & _MASK30  # C_OVERRUN
+            self.counters[_C_OVERRUN] = (self.counters[_C_OVERRUN] + n - k) & _MASK30
         return k
 
     def _compact(self):
@@ -314,7 +331,7 @@ class Decoder:
         w = self._w
         while r < w:
             if b[r] != _SYNC:
-                r = self._skip(r, 6)  # C_SKIPPED
+                r = self._skip(r, _C_SKIPPED)
                 continue
             x = _classify(b, r, w)
             if x == 0:
@@ -322,7 +339,7 @@ class Decoder:
                     # A complete valid frame starts inside this unfinished candidate, so
                     # the candidate was cut short (or is noise): give it up now rather
                     # than wait up to MAX_FRAME bytes for its CRC to fail.
-                    r = self._skip(r, 1)  # C_CRC, as when its CRC fails later
+                    r = self._skip(r, _C_CRC)  # as when its CRC fails later
                     continue
                 break  # wait for more bytes
             if x < 0:
@@ -356,9 +373,9 @@ class Decoder:
         if self._last_seq >= 0:
             r = (self.seq - self._last_seq - 1) & 0xFF  # reused: frames missed
             if r != 255:  # 255: the same seq again (a duplicate), not a gap
-                self.counters[5] = (self.counters[5] + r) & _MASK30  # C_SEQ_GAP
+                self.counters[_C_SEQ_GAP] = (self.counters[_C_SEQ_GAP] + r) & _MASK30
         self._last_seq = self.seq
-        self.counters[0] = (self.counters[0] + 1) & _MASK30  # C_OK
+        self.counters[_C_OK] = (self.counters[_C_OK] + 1) & _MASK30
 
     def _unpack_short(self, b, r):
         """An older minor's shorter payload: the fields it lacks read as 0."""

@@ -33,7 +33,7 @@ PROTOCOL_MINOR = const(0)
 SYNC = const(0xA5)
 # The version byte carries the major in its low nibble and the complement in its high
 # nibble, so a random byte after a SYNC looks like "another version" only 15 times in 256.
-VERSION_BYTE = const(((~1 & 0x0F) << 4) | 1)  # for PROTOCOL_MAJOR == 1: 0xE1
+VERSION_BYTE = const(((~PROTOCOL_MAJOR & 0x0F) << 4) | PROTOCOL_MAJOR)  # major 1: 0xE1
 HEADER_LEN = const(5)
 CRC_LEN = const(2)
 OVERHEAD = const(7)

@@ -186,8 +186,9 @@ def test_no_heap_frames_on_the_hot_path():
         assert enc.buf.peak == 0, ("encode", mid, enc.buf.peak)
         frame = bytes(enc.buf.b[:n]) + b"\x00"
         dec.buf.arm()
-        dec.feed(frame, n - 3)  # partial frame: poll waits
+        dec.feed(frame, n - 3)  # partial frame: poll looks inside it, then waits
         assert dec.poll() == -1
+        assert dec.buf.peak == 0, ("partial", mid, dec.buf.peak)
         dec.feed(frame[n - 3:], 3)  # (the slice is made before arming below)
         dec.buf.arm()
         got = dec.poll()
@@ -249,3 +250,16 @@ def test_unknown_id_encodes_nothing():
     assert enc.encode(0x63, [1]) == 0
     assert enc.encode(-1, [1]) == 0
     assert enc.encode(300, [1]) == 0
+
+
+def test_codec_constants_agree_with_messages():
+    from protocol import codec
+    for name in ("C_OK", "C_CRC", "C_VERSION", "C_UNKNOWN", "C_LENGTH", "C_SEQ_GAP",
+                 "C_SKIPPED", "C_OVERRUN", "T_U8", "T_I8", "T_U16", "T_I16", "T_U4", "T_U4H"):
+        if hasattr(codec, "_" + name):  # MicroPython folds _-prefixed consts away
+            assert getattr(codec, "_" + name) == getattr(m, name), name
+    assert m.MAX_FIELDS == max([len(f) for _, f in m.MESSAGES.values()])
+    assert m.MAX_FRAME == m.OVERHEAD + m.MAX_PAYLOAD
+    assert m.OVERHEAD == m.HEADER_LEN + m.CRC_LEN
+    assert m.VERSION_BYTE & 0x0F == m.PROTOCOL_MAJOR
+    assert m.N_COUNTERS == len(m.COUNTER_NAMES)
