@@ -534,9 +534,10 @@ class Session:
         except Exception as exc:  # noqa: BLE001 - keep stopping the other robot
             self._log(f"could not send STOP to the UGV: {exc}", "error")
         try:
-            self.uav.send_attitude_target(t, 0.0, 0.0,
-                                          self._yaw if self._yaw is not None else 0.0,
-                                          self.cfg.hover_altitude)
+            if self._yaw is None:
+                att = self.uav.latest_attitude
+                self._yaw = att.yaw if att is not None else 0.0
+            self._command(t, 0.0, 0.0, None, "stop")
         except Exception as exc:  # noqa: BLE001
             self._log(f"could not level the UAV: {exc}", "error")
         try:

@@ -103,17 +103,25 @@ def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool,
             bar.set_postfix_str(f"waypoint {min(session.wp_index + 1, len(session.cfg.waypoints))}"
                                 f"/{len(session.cfg.waypoints)}", refresh=False)
 
+    from ground.errors import AgcError
+
     interrupted = False
+    failure: AgcError | None = None
     run = None
     try:
         run = run_simulation(sc, out_dir, seed=seed, mode=mode, realtime=realtime,
                              compensate=not no_comp, on_tick=on_tick, duration_s=duration)
     except KeyboardInterrupt:
         interrupted = True
+    except AgcError as exc:
+        # The session stopped both robots and closed the record: still show what happened.
+        failure = exc
     finally:
         if bar is not None:
             bar.close()
     record_path = out_dir / "record.mcap"
+    if failure is not None and not record_path.is_file():
+        raise failure
     data = read_record(record_path)
     metrics = run.metrics if run is not None else record_metrics(data)
     metrics = dict(metrics, K=sc.gains.K)
@@ -121,3 +129,5 @@ def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool,
     print_summary(metrics, run, figures, record_path)
     if interrupted:
         raise KeyboardInterrupt
+    if failure is not None:
+        raise failure

@@ -53,27 +53,26 @@ class WheelOutput:
     state: int
 
 
-# CONFIG ranges the law accepts (law.Law.configure), in wire units.
-_CONFIG_RANGES = ((1, 10000), (20, 2000), (1, 5000), (0, 65535), (10, 60000), (0, 100))
-
-
 class LawBoard:
     """The firmware's externally visible behaviour on CPython (see the module docstring).
 
-    ``config``: wire-unit overrides of the defaults (k_e4=1000, l_mm=150,
-    vmax_mm_s=500, accel_mm_s2=0, timeout_ms=100, telem_hz=10); ``track_mm``: wheel
-    track (mm).
+    ``config``: overrides of the firmware's defaults in its own keys and wire units
+    (``firmware/ugv/config.py``: k_e4, l_mm, vmax_mm_s, accel_mm_s2, timeout_ms,
+    telem_hz, track_mm; other keys are accepted and ignored).  CONFIG frames are
+    range-checked with the firmware's own ``RANGES``.
     """
 
-    def __init__(self, config: dict | None = None, track_mm: int = 200, *,
+    def __init__(self, config: dict | None = None, *,
                  major: int = pm.PROTOCOL_MAJOR, fingerprint: int = pm.FINGERPRINT,
                  refusing: bool = False):
         law_mod = _firmware_module("law")
-        cfg = {"k_e4": 1000, "l_mm": 150, "vmax_mm_s": 500, "accel_mm_s2": 0,
-               "timeout_ms": 100, "telem_hz": 10}
+        cfg_mod = _firmware_module("config")
+        cfg = dict(cfg_mod.DEFAULTS)
         cfg.update(config or {})
-        self.cfg = [cfg[f[0]] for f in pm.MESSAGES[pm.CONFIG][1]]
-        self.track_mm = int(track_mm)
+        self._wire_keys = tuple(f[0] for f in pm.MESSAGES[pm.CONFIG][1])
+        self._ranges = tuple(cfg_mod.RANGES[k] for k in self._wire_keys)
+        self.cfg = [int(cfg[k]) for k in self._wire_keys]
+        self.track_mm = int(cfg["track_mm"])
         self.law = law_mod.Law(self.cfg[0], self.cfg[1], self.track_mm, self.cfg[2])
         self.slew = law_mod.Slew()
         self.enc = Encoder()
@@ -145,7 +144,7 @@ class LawBoard:
                 self.state = pm.ST_DRIVING
 
     def _config(self, vals: list[int]) -> None:
-        for i, (lo, hi) in enumerate(_CONFIG_RANGES):
+        for i, (lo, hi) in enumerate(self._ranges):
             if not lo <= vals[i] <= hi:
                 self._send(pm.ACK, [pm.CONFIG, pm.ACK_RANGE, i] + self.cfg)
                 return

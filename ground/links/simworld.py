@@ -110,18 +110,22 @@ class SimRig:
         self.render_s = 0.0
         self.firmware_s = 0.0
         self.fw = None
+        # The firmware's settings implied by the scenario (gains, geometry, [firmware]).
+        if hasattr(scenario, "firmware_config"):
+            self.firmware_config = dict(scenario.firmware_config())
+        else:
+            self.firmware_config = dict(scenario.firmware)
         if mode == "sil":
             try:
                 from ground.sil import FirmwareProcess
             except ImportError as exc:
                 raise AgcError(f"the firmware-in-the-loop runner is not available ({exc}); "
                                "run with the dynamics-only mode") from exc
-            self.fw = FirmwareProcess(config=dict(scenario.firmware) or None, lockstep=True)
+            self.fw = FirmwareProcess(config=self.firmware_config, lockstep=True)
             self.board = self.fw
             self.ugv_link: UgvLink = SerialUgvLink(self.fw.port, 9600)
         else:
-            self.board = LawBoard(dict(scenario.firmware) or None,
-                                  track_mm=int(round(scenario.ugv.track_width * 1000)))
+            self.board = LawBoard(self.firmware_config)
             self.ugv_link = InProcessUgvLink(self.board)
         self.clock = SimClock(self)
 
@@ -200,14 +204,20 @@ class SimRig:
         from ground.des import DESParams
         from ground.servo import ServoGains
 
+        from ground.links.board import _firmware_module
+
         sc = self.sc
         g = sc.gains
+        fw = dict(_firmware_module("config").DEFAULTS)
+        fw.update(self.firmware_config)
         des = DESParams(d=(g.des.d.gamma, g.des.d.lam), alpha=(g.des.alpha.gamma, g.des.alpha.lam),
                         x_rc=(g.des.x_rc.gamma, g.des.x_rc.lam),
                         y_rc=(g.des.y_rc.gamma, g.des.y_rc.lam), lost_after=g.des.lost_after_s)
         kw = dict(
             waypoints=[tuple(w) for w in sc.route.waypoints], camera=self.camera,
-            marker_spacing=sc.ugv.marker_spacing, L=g.L, K=g.K, vmax=sc.ugv.max_wheel_speed,
+            marker_spacing=sc.ugv.marker_spacing, L=g.L, K=g.K, vmax=fw["vmax_mm_s"] * 1e-3,
+            accel=fw["accel_mm_s2"] * 1e-3, link_timeout=fw["timeout_ms"] * 1e-3,
+            telem_hz=fw["telem_hz"],
             gains=ServoGains(k1=g.K1, k2=g.K2, max_tilt=math.radians(g.max_tilt_deg)),
             des=des, hover_altitude=sc.uav.hover_altitude, yaw=sc.uav.yaw,
             reach_distance=sc.route.reach_distance, compensate=compensate,

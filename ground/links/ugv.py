@@ -174,8 +174,9 @@ class UgvLink(ABC):
                     timeout: float = 0.1, telem_hz: float = 10.0) -> bytes:
         """CONFIG: K (1/s), L (m), wheel limit vmax (m/s), slew accel (m/s^2, 0 = none),
         link timeout (s) and telemetry rate (Hz)."""
-        return self.send(pm.CONFIG, to_wire(pm.CONFIG, k=k, l=l, vmax=vmax, accel=accel,
-                                            timeout=timeout, telem_hz=telem_hz))
+        self._last_config = to_wire(pm.CONFIG, k=k, l=l, vmax=vmax, accel=accel,
+                                    timeout=timeout, telem_hz=telem_hz)
+        return self.send(pm.CONFIG, self._last_config)
 
     def send_hello(self) -> bytes:
         """HELLO as the ground station."""
@@ -309,11 +310,15 @@ class UgvLink(ABC):
         ack = self.last_ack
         result, bad = ack.values[1], ack.values[2]
         if result != pm.ACK_OK:
-            names = [f[0] for f in pm.MESSAGES[pm.CONFIG][1]]
-            what = names[bad] if 0 <= bad < len(names) else "a field"
-            why = "out of the board's range" if result == pm.ACK_RANGE else "refused"
-            raise LinkError(f"the UGV board rejected CONFIG: {what} {why}; check the "
-                            "scenario's gains and limits")
+            sent = to_si(pm.CONFIG, self._last_config)
+            names = [n for n, _ in _FIELDS[pm.CONFIG]]
+            what = (f"{names[bad]} = {sent[names[bad]]:g}" if 0 <= bad < len(names)
+                    else "a field")
+            if result == pm.ACK_RANGE:
+                raise LinkError(f"the UGV board rejected CONFIG: {what} is out of the board's "
+                                "range; check the gains and limits (scenario or config)")
+            raise LinkError("the UGV board refused CONFIG (emergency stop latched or protocol "
+                            "mismatch): release the stop or reflash the board with `agc flash`")
         return {k_: v for k_, v in list(ack.fields.items())[3:]}
 
     def close(self) -> None:
