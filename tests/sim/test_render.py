@@ -178,3 +178,30 @@ def test_extreme_tilt_shows_sky_where_rays_miss_the_ground(renderer):
         # and every pixel that does see the ground is where pixel_to_level works
         with pytest.raises(ValueError):
             cam.pixel_to_level(cam.cx, sky_row, 3.0, 0.0, pitch)
+
+
+def test_rendered_frames_through_tracker_and_pose_give_true_alpha_and_d(paper):
+    """The whole perception chain on rendered frames: the UGV's heading, d and alpha
+    towards a waypoint come out as the world's truth (tilted, yawed UAV, noisy frames)."""
+    from ground.frames import world_to_level_xy, wrap_angle
+    from ground.pose import PoseEstimator, alpha_d
+    from ground.vision import make_tracker
+    r = Renderer(paper, seed=11)
+    est = PoseEstimator(r.cam, paper.ugv.marker_spacing)
+    tracker = make_tracker()
+    rng = np.random.default_rng(4)
+    wp = (-5.0, -7.0)
+    for i in range(8):
+        uav = (-8.0 + rng.uniform(-0.8, 0.8), -8.0 + rng.uniform(-0.6, 0.6), 3.0 + rng.uniform(-0.3, 0.3))
+        att = (rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), rng.uniform(-math.pi, math.pi))
+        ugv = (-8.0, -8.0, rng.uniform(-math.pi, math.pi))
+        tracker.reset()
+        pose = est.estimate(tracker.update(r.render(uav, att, ugv, rng=rng)), att[0], att[1], uav[2])
+        assert pose is not None
+        assert wrap_angle(pose.beta - (ugv[2] - att[2])) == pytest.approx(0.0, abs=0.04)
+        wl = world_to_level_xy(wp[0] - uav[0], wp[1] - uav[1], att[2])
+        a_est, d_est = pose.alpha_d(wl)
+        s = paper.ugv.marker_spacing
+        a_true, d_true = alpha_d(ugv[:2], (ugv[0] + s * math.cos(ugv[2]), ugv[1] + s * math.sin(ugv[2])), wp)
+        assert d_est == pytest.approx(d_true, abs=0.01)
+        assert wrap_angle(a_est - a_true) == pytest.approx(0.0, abs=0.04)
