@@ -180,6 +180,25 @@ def encode_wire(msg_id: int, values, seq: int | None = None) -> bytes:
     return bytes(_ENCODER.buf[:n])
 
 
+class FrameEncoder:
+    """SI frames numbered by this encoder's own sequence (use one per link)."""
+
+    def __init__(self, seq: int = 0):
+        self._enc = Encoder()
+        self._enc.seq = seq & 0xFF
+
+    @property
+    def seq(self) -> int:
+        """The sequence number the next frame will carry."""
+        return self._enc.seq
+
+    def encode(self, msg: str | int, **si_fields) -> bytes:
+        """One frame of `msg` with SI field values (as ``encode``), numbered in turn."""
+        mid, values = wire_values(msg, **si_fields)
+        n = self._enc.encode(mid, values)
+        return bytes(self._enc.buf[:n])
+
+
 class Message:
     """A decoded message: name, id, seq, SI ``fields`` (dict), wire ``values``, stream offset."""
 

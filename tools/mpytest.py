@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Run plain-assert test modules under the real ``micropython`` interpreter.
 
-    python3 tools/mpytest.py [-v] [-k TEXT] [--micropython PATH] [files...]
+    python3 tools/mpytest.py [-v] [-k TEXT] [--heapsize 4M] [--micropython PATH] [files...]
 
 Without files it runs every ``tests/mpy/test_*.py``.  Each file runs in its own
 ``micropython`` process with the repository root (``import protocol...``), ``firmware/ugv``
@@ -85,10 +85,11 @@ def find_micropython(explicit: str | None) -> str:
     return exe
 
 
-def run_file(exe: str, path: pathlib.Path, verbose: bool, filt: str) -> tuple[int, int, list[str]]:
+def run_file(exe: str, path: pathlib.Path, verbose: bool, filt: str,
+             heapsize: str = "4M") -> tuple[int, int, list[str]]:
     """Run one test module; returns (passed, failed, output lines to show)."""
     paths = [str(path.parent), str(ROOT / "firmware" / "ugv"), str(ROOT)]
-    cmd = [exe, "-X", "heapsize=4M", "-c", DRIVER, *paths, "--", path.stem,
+    cmd = [exe, "-X", f"heapsize={heapsize}", "-c", DRIVER, *paths, "--", path.stem,
            "1" if verbose else "0", filt]
     rel = os.path.relpath(path, ROOT)
     try:
@@ -123,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-v", "--verbose", action="store_true", help="show passes, output and tracebacks")
     ap.add_argument("-k", dest="filter", default="", help="run only tests whose name contains TEXT")
     ap.add_argument("--micropython", help="the interpreter (default: $MICROPYTHON or `micropython`)")
+    ap.add_argument("--heapsize", default="4M",
+                    help="MicroPython heap per test file, e.g. 256K to mimic a small board (default 4M)")
     args = ap.parse_args(argv)
     exe = find_micropython(args.micropython)
     files = [pathlib.Path(f).resolve() for f in args.files] or sorted(ROOT.glob(DEFAULT_GLOB))
@@ -132,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"FAIL {f}: no such file")
             total_fail += 1
             continue
-        p, n, shown = run_file(exe, f, args.verbose, args.filter)
+        p, n, shown = run_file(exe, f, args.verbose, args.filter, args.heapsize)
         total_pass += p
         total_fail += n
         for line in shown:

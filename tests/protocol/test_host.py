@@ -99,3 +99,11 @@ def test_protocol_modules_pass_under_micropython():
     assert last.endswith(" 0 failed"), proc.stdout + proc.stderr
     assert int(last.split()[0]) >= 10
     assert proc.returncode == 0
+
+
+def test_frame_encoder_numbers_its_own_frames():
+    a, b = host.FrameEncoder(), host.FrameEncoder(seq=254)
+    seqs = [host.decode(a.encode("STOP", mode="now"))[0].seq for _ in range(3)]
+    assert seqs == [0, 1, 2]
+    assert [host.decode(b.encode("STOP", mode=0))[0].seq for _ in range(3)] == [254, 255, 0]
+    assert a.seq == 3
