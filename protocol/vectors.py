@@ -17,7 +17,7 @@ import sys
 
 from protocol import messages as m
 from protocol.codec import Decoder, Encoder
-from protocol.host import SI_FIELDS
+from protocol.host import ENUMS, FLAGS, SI_FIELDS
 
 SPEC = pathlib.Path(__file__).with_name("SPEC.md")
 
@@ -142,6 +142,12 @@ def fields_section() -> str:
                 where = str(off)
             off += m.TYPE_SIZE[t]
             si_val = f"wire x 1e{exp} {unit}" if unit and exp else (unit or "integer")
+            if (mid, si[0]) == (m.ACK, "msg_id"):
+                si_val = "message id"
+            elif (mid, si[0]) in ENUMS:
+                si_val = "enum: " + ", ".join(f"{w}={v}" for w, v in ENUMS[(mid, si[0])].items())
+            elif (mid, si[0]) in FLAGS:
+                si_val = "bits: " + ", ".join(f"{b}={w}" for b, w in FLAGS[(mid, si[0])].items())
             out.append(f"| {where} | `{wname}` | {m.TYPE_NAMES[t]} | {lo} .. {hi} "
                        f"| {'wrap mod ' + str(hi + 1) if ovf == m.WRAP else 'saturate'} "
                        f"| `{si[0]}` | {si_val} |")
