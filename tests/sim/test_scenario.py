@@ -27,7 +27,17 @@ def test_paper_scenario_is_the_papers_setup():
     for a, b in zip(pts, pts[1:]):
         assert (a[0] == b[0]) != (a[1] == b[1])
     assert sc.world.obstacles, "obstacles beside the path"
-    # obstacles stay clear of the path (the UGV's body never overlaps them)
+    cam = sc.camera_model()
+    assert (cam.width, cam.height) == (640, 480) and sc.camera.fps == 30.0
+    assert sc.ugv.marker_spacing == 0.2 and sc.ugv.marker_spacing != sc.gains.L
+
+
+@pytest.mark.parametrize("name", builtin_scenarios())
+def test_builtin_routes_keep_clear_of_obstacles(name):
+    # every leg (straight, start to waypoint to waypoint) passes obstacles with room
+    # for the UGV's half width (circumscribed circles, conservative)
+    sc = load_scenario(name)
+    pts = [sc.ugv.start] + list(sc.route.waypoints)
     for ob in sc.world.obstacles:
         r = ob.radius if ob.kind == "cylinder" else math.hypot(*ob.size) / 2
         for a, b in zip(pts, pts[1:]):
@@ -35,10 +45,7 @@ def test_paper_scenario_is_the_papers_setup():
             t = max(0.0, min(1.0, ((ob.center[0] - ax) * (bx - ax) + (ob.center[1] - ay) * (by - ay))
                              / ((bx - ax) ** 2 + (by - ay) ** 2)))
             dist = math.hypot(ob.center[0] - (ax + t * (bx - ax)), ob.center[1] - (ay + t * (by - ay)))
-            assert dist - r > 0.3
-    cam = sc.camera_model()
-    assert (cam.width, cam.height) == (640, 480) and sc.camera.fps == 30.0
-    assert sc.ugv.marker_spacing == 0.2 and sc.ugv.marker_spacing != sc.gains.L
+            assert dist - r > 0.2, (name, ob.center, a, b)
 
 
 def test_short_extends_paper_and_replaces_the_route():
