@@ -291,6 +291,7 @@ class StreamDecoder:
         self._tail_off = 0  # stream offset of _tail[0]
         self._pending_skip: list = []  # [offset, count] of a run of skipped bytes
         self._covered = 0  # skipped bytes before this offset belong to a reported frame
+        self._abs_base = 0
 
     @property
     def counters(self) -> dict[str, int]:
@@ -300,8 +301,13 @@ class StreamDecoder:
     def decoder(self) -> Decoder:
         return self._dec
 
+    def _base(self) -> int:
+        """The codec's buffer origin as an absolute stream offset (its own wraps at 2**30)."""
+        self._abs_base += (self._dec.base - self._abs_base) & 0x3FFFFFFF
+        return self._abs_base
+
     def _on_reject(self, counter: int, r: int) -> None:
-        self._events.append((self._dec.base + r, counter))
+        self._events.append((self._base() + r, counter))
 
     def _raw(self, start: int, n: int) -> bytes:
         i = start - self._tail_off
@@ -341,7 +347,8 @@ class StreamDecoder:
                     if any(off < fo < off + m.OVERHEAD + ln for fo, _ in frames):
                         reason = f"truncated {name} (cut short by the next frame)"
                     else:
-                        reason = f"{reason} in a {name} frame"
+                        reason = (f"bad CRC in a {name} frame (corrupted, or the sender's "
+                                  f"definition of {name} differs)")
                 else:
                     reason = f"{reason} {m.NAMES.get(raw[2], '?')} (payload {ln} bytes)"
             elif c in (m.C_VERSION, m.C_UNKNOWN) and len(raw) >= 5:
@@ -373,7 +380,7 @@ class StreamDecoder:
                     break
                 got = True
                 ln = m.OVERHEAD + dec.length
-                off = dec.base + dec._r - ln
+                off = self._base() + dec._r - ln
                 found.append((off, ln, _message(dec, off, self._raw(off, ln))))
             if pos >= len(view) and not got:
                 break
@@ -387,7 +394,7 @@ class StreamDecoder:
         items.sort(key=lambda t: (t[0], t[1]))
         out = [it for _, _, it in items if self.report_rejects or isinstance(it, Message)]
         # Forget consumed bytes except what the codec still holds.
-        keep_from = dec.base + dec._r
+        keep_from = self._base() + dec._r
         if self._pending_skip:
             keep_from = min(keep_from, self._pending_skip[0])
         drop = keep_from - self._tail_off
@@ -401,7 +408,7 @@ class StreamDecoder:
         dec = self._dec
         out = []
         while dec._r < dec._w:
-            start = dec.base + dec._r
+            start = self._base() + dec._r
             rest = bytes(dec.buf[dec._r:dec._w])
             if self.report_rejects:
                 self._flush_skip()

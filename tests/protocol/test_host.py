@@ -107,3 +107,16 @@ def test_frame_encoder_numbers_its_own_frames():
     assert seqs == [0, 1, 2]
     assert [host.decode(b.encode("STOP", mode=0))[0].seq for _ in range(3)] == [254, 255, 0]
     assert a.seq == 3
+
+
+def test_stream_offsets_survive_the_codec_offset_wrap():
+    sd = host.StreamDecoder(report_rejects=True)
+    start = (1 << 30) - 30
+    sd._dec.base = sd._abs_base = sd._tail_off = start  # as if 1 GiB had gone by
+    frame = host.encode("STOP", seq=0, mode="now")
+    got = []
+    for _ in range(10):
+        got += sd.feed(b"\x00" + frame)
+    offsets = [g.offset for g in got if isinstance(g, host.Message)]
+    assert offsets == [start + 1 + 9 * i for i in range(10)]
+    assert all(g.raw == frame for g in got if isinstance(g, host.Message))
