@@ -6,7 +6,7 @@ the tracker reports the same two points as the colour backend:
 
 - ``rc``: the tag's centre, the intersection of its diagonals (exact under perspective);
 - ``rh``: the point ``spacing_m`` ahead of the centre along the tag's heading (from the
-  centre towards the midpoint of its top edge), scaled by the tag's size in pixels
+  centre towards its top edge, from all four edges), scaled by the tag's size in pixels
   (``spacing_m / tag_size_m`` tag sides), so ``altitude_from_markers`` on (rc, rh) gives
   the camera height from the tag's known size.
 
@@ -39,17 +39,19 @@ class ArucoTracker:
     ``tag_size_m``: the tag's black square side (m); ``spacing_m``: distance of the
     reported rh ahead of rc (m; the same spacing the pose estimator is given);
     ``dictionary``: an OpenCV predefined dictionary name; ``tag_id``: the UGV's tag id
-    (None = the first tag seen).
+    (None = the first tag seen); ``refine_edges``: re-fit the corners to the tag's
+    outer edges (see ``_refine_edges``; off = OpenCV's sub-pixel corners).
     """
 
     def __init__(self, tag_size_m: float = 0.10, spacing_m: float = 0.15,
                  dictionary: str = "DICT_4X4_50", tag_id: int | None = None,
-                 colors=None):
+                 refine_edges: bool = True, colors=None):
         if not tag_size_m > 0 or not spacing_m > 0:
             raise ConfigError("ArUco tag size and marker spacing must be > 0 m")
         self.tag_size_m = float(tag_size_m)
         self.spacing_m = float(spacing_m)
         self.tag_id = tag_id
+        self.refine_edges = bool(refine_edges)
         params = cv2.aruco.DetectorParameters()
         # Sub-pixel corners.  (The AprilTag refinement measures the side better but
         # reports corners half a pixel off OpenCV's centroid convention and drops
@@ -63,6 +65,64 @@ class ArucoTracker:
         self._vel = (0.0, 0.0)
         self._areas: list[float] = []
 
+    def _refine_edges(self, gray: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """Corners (4 x 2, crop coordinates) re-estimated from line fits to the tag's edges.
+
+        OpenCV's corner refinement is biased on small tags (its window reaches the inner
+        bits: 2 degrees of heading and 2 % of size on a 25 px tag).  Here each outer edge
+        is located along its normal at 12 points between the corners, by the centroid of
+        the dark-to-bright intensity step (border black inside, quiet zone white
+        outside), a line is fitted to them, and adjacent lines are intersected.
+        """
+        centre = c.mean(axis=0)
+        side = float(np.mean(np.hypot(*(np.roll(c, -1, axis=0) - c).T)))
+        module = side / 6.0
+        reach = min(0.6 * module, 4.0)
+        if reach < 0.75:
+            return c
+        ts = np.linspace(0.15, 0.85, 12)
+        offs = np.linspace(-reach, reach, 2 * int(np.ceil(reach / 0.25)) + 1)
+        lines = []
+        pts_all = []
+        normals = []
+        for i in range(4):
+            a, b = c[i], c[(i + 1) % 4]
+            d = b - a
+            n = np.array([d[1], -d[0]]) / max(float(np.hypot(*d)), 1e-9)
+            if np.dot(n, 0.5 * (a + b) - centre) < 0:
+                n = -n
+            base = a[None, :] + ts[:, None] * d[None, :]
+            pts_all.append(base[:, None, :] + offs[None, :, None] * n[None, None, :])
+            normals.append((base, n))
+        grid = np.concatenate(pts_all, axis=0).astype(np.float32)  # (48, S, 2)
+        prof = cv2.remap(gray, grid[..., 0], grid[..., 1], cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+        step = np.diff(prof, axis=1)
+        w = np.clip(step - 0.2 * step.max(axis=1, keepdims=True), 0.0, None)
+        mids = 0.5 * (offs[1:] + offs[:-1])
+        tot = w.sum(axis=1)
+        if np.any(tot <= 0):
+            return c
+        shift = (w * mids).sum(axis=1) / tot  # edge position along the normal (px)
+        for i, (base, n) in enumerate(normals):
+            e = base + shift[12 * i:12 * (i + 1), None] * n[None, :]
+            m = e.mean(axis=0)
+            _, _, vt = np.linalg.svd(e - m)
+            lines.append((m, vt[0]))
+        out = np.empty_like(c)
+        for i in range(4):
+            (m1, d1), (m2, d2) = lines[(i - 1) % 4], lines[i]
+            den = d1[0] * d2[1] - d1[1] * d2[0]
+            if abs(den) < 1e-6:
+                return c
+            t = ((m2[0] - m1[0]) * d2[1] - (m2[1] - m1[1]) * d2[0]) / den
+            out[i] = m1 + t * d1
+        # A refinement that moved a corner by more than a module failed (occlusion,
+        # no quiet zone): keep OpenCV's corners.
+        if np.max(np.hypot(*(out - c).T)) > module:
+            return c
+        return out
+
     def _detect(self, gray: np.ndarray, x0: int, y0: int):
         corners, ids, _ = self.detector.detectMarkers(gray)
         if ids is None or len(ids) == 0:
@@ -75,8 +135,10 @@ class ArucoTracker:
                     pick = i
         if pick is None:
             return None
-        c = corners[pick].reshape(4, 2).astype(np.float64) + (x0, y0)
-        return c
+        c = corners[pick].reshape(4, 2).astype(np.float64)
+        if self.refine_edges:
+            c = self._refine_edges(gray, c)
+        return c + (x0, y0)
 
     def update(self, frame: np.ndarray) -> Detection:
         if frame is None or frame.ndim != 3 or frame.dtype != np.uint8:
@@ -106,8 +168,12 @@ class ArucoTracker:
             return Detection.lost("degenerate ArUco tag")
         t = ((p1[0] - p0[0]) * d2[1] - (p1[1] - p0[1]) * d2[0]) / den
         centre = p0 + t * d1
-        top_mid = 0.5 * (p0 + p1)
-        up = top_mid - centre
+        # Heading from all four edges (corners clockwise from top-left): the two side
+        # edges point up, the top and bottom edges point right; right turned by -90 deg
+        # in image coordinates (v down) is up.  Four edges of a full side's length
+        # average the corner noise that a centre -> top-midpoint vector would keep.
+        right = (p1 - p0) + (p2 - p3)
+        up = (p0 + p1 - p2 - p3) + np.array([right[1], -right[0]])
         n_up = math.hypot(up[0], up[1])
         side = float(np.mean([np.hypot(*(c[(i + 1) % 4] - c[i])) for i in range(4)]))
         if n_up < 1e-6 or side < 1e-6:

@@ -20,9 +20,26 @@ def test_position_and_heading(heading):
     assert det.found
     assert math.dist(det.rc, centre) < 0.3
     got = math.atan2(det.rh[1] - det.rc[1], det.rh[0] - det.rc[0])
-    assert abs(math.remainder(got - heading, 2 * math.pi)) < math.radians(1.0)
+    assert abs(math.remainder(got - heading, 2 * math.pi)) < math.radians(0.3)
     # rh sits at the marker spacing: 0.15 m / 0.10 m tag sides ahead of the centre.
-    assert math.dist(det.rc, det.rh) == pytest.approx(1.5 * 64.0, rel=0.02)
+    assert math.dist(det.rc, det.rh) == pytest.approx(1.5 * 64.0, rel=0.003)
+
+
+@pytest.mark.parametrize("side", [20.0, 26.0, 40.0])
+def test_small_tags_under_noise_keep_heading_and_size(side):
+    """Edge-fitted corners: OpenCV's own read small tags 2 deg and 2 % off; these do not."""
+    import cv2
+    bg = textured_background(640, 480, seed=4)
+    rng = np.random.default_rng(int(side))
+    for heading in (-1.2, 0.4, 2.9):
+        img = render_aruco(bg, (300.3, 240.6), heading, side)
+        img = cv2.add(img, rng.normal(0, 6, img.shape).astype(np.int16), dtype=cv2.CV_8U)
+        det = make_tracker("aruco", tag_size_m=0.1, spacing_m=0.1).update(img)
+        assert det.found
+        got = math.atan2(det.rh[1] - det.rc[1], det.rh[0] - det.rc[0])
+        assert abs(math.remainder(got - heading, 2 * math.pi)) < math.radians(0.5)
+        assert math.dist(det.rc, det.rh) == pytest.approx(side, rel=0.006)
+        assert math.dist(det.rc, (300.3, 240.6)) < 0.3
 
 
 def test_tracks_a_moving_tag_and_feeds_pose():
@@ -39,7 +56,7 @@ def test_tracks_a_moving_tag_and_feeds_pose():
         acquired += det.acquired
         assert det.found and math.dist(det.rc, c) < 0.3
         pose = est.estimate(det)
-        assert pose.z == pytest.approx(3.0, rel=0.02)
+        assert pose.z == pytest.approx(3.0, rel=0.005)
     assert acquired == 1  # later frames found in the crop around the last tag
 
 

@@ -152,3 +152,32 @@ def test_bench_vision_runs_and_prints_keys():
                 "track_fps_480p", "naive_fps_480p"):
         assert key in res
     assert "clean_720p" in res["conditions"] and "naive_mean_err_px" in res["conditions"]["noise12_480p"]
+
+
+def test_track_aruco_backend(tmp_path):
+    """One tag: CSV rc = tag centre, beta = the tag's heading, z = from the tag's size."""
+    from ground.vision.synthetic import render_aruco, textured_background
+    bg = textured_background(W, H, seed=4)
+    path = tmp_path / "tag.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), 10.0, (W, H))
+    side = 0.10 * 500.0 / 2.0  # a 10 cm tag seen from 2 m by the default 640 px camera (f = 500)
+    truth = []
+    for i in range(8):
+        c, hd = (300.0 + 4.0 * i, 240.0 - 2.0 * i), -1.2  # image heading: up and a bit right
+        writer.write(render_aruco(bg, c, hd, side))
+        truth.append(c)
+    writer.release()
+    out = tmp_path / "tag.csv"
+    r = CliRunner().invoke(cli, ["track", str(path), "--csv", str(out), "--backend", "aruco",
+                                 "--tag-size", "0.10", "--marker-spacing", "0.15"])
+    assert r.exit_code == 0, r.output
+    header, rows = _rows(out)
+    assert len(rows) == 8
+    for row, c in zip(rows, truth):
+        rec = dict(zip(header, row))
+        assert rec["found"] == "1"
+        assert math.dist((float(rec["x_rc"]), float(rec["y_rc"])), c) < 0.5
+        # image heading -1.2 rad (du = cos, dv = sin): forward = -dv, left = -du.
+        beta_true = math.atan2(-math.cos(-1.2), -math.sin(-1.2))
+        assert abs(math.remainder(float(rec["beta_rad"]) - beta_true, 2 * math.pi)) < 0.03
+        assert float(rec["z_m"]) == pytest.approx(2.0, rel=0.03)
