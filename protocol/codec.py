@@ -91,8 +91,8 @@ def _crc(b, i, end, extra):
 _PLEN = bytearray(b"\xff" * 256)
 _BLEN = bytearray(256)
 _EXTRA = bytearray(256)
-_TYPES = [None] * 256
-_SPEC = [None] * 256
+_TYPES = [b""] * 256  # unknown ids never reach these two (_PLEN says 255 first)
+_SPEC = [()] * 256
 for _mid in _m.MESSAGES:
     _fields_def = _m.MESSAGES[_mid][1]
     _PLEN[_mid] = _m.payload_len(_mid)

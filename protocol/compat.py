@@ -12,7 +12,7 @@ and get compile-time constants on the board and a plain identity on CPython.
 """
 
 try:
-    from micropython import const  # noqa: F401  (MicroPython: folded at compile time)
+    from micropython import const  # noqa: F401  # pyright: ignore[reportAssignmentType]
 except ImportError:  # CPython
     def const(x):
         """Identity: on CPython a constant is just its value."""

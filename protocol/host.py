@@ -284,7 +284,7 @@ class StreamDecoder:
     def __init__(self, report_rejects: bool = False):
         self.report_rejects = report_rejects
         self._dec = Decoder()
-        self._dec.on_reject = self._on_reject
+        setattr(self._dec, "on_reject", self._on_reject)  # the codec's hook (None there)
         self._events: list = []  # (offset, counter)
         self._out: list = []
         self._tail = bytearray()  # bytes not yet consumed by the codec (for raw slices)

@@ -98,28 +98,29 @@ def run_file(exe: str, path: pathlib.Path, verbose: bool, filt: str,
     except subprocess.TimeoutExpired:
         return 0, 1, [f"FAIL {rel}: timed out after {TIMEOUT_S} s"]
     shown: list[str] = []
-    npass = nfail = None
+    end = None  # (passed, failed) from the driver's last line
     for line in proc.stdout.splitlines():
         if line.startswith("@@FAIL "):
             shown.append(f"FAIL {rel}::{line[7:]}")
         elif line.startswith("@@PASS "):
             shown.append(f"PASS {rel}::{line[7:]}")
         elif line.startswith("@@END "):
-            npass, nfail = (int(x) for x in line.split()[1:3])
+            end = (int(line.split()[1]), int(line.split()[2]))
         elif verbose:
             shown.append("    " + line)
     if verbose and proc.stderr.strip():
         shown.extend("    " + ln for ln in proc.stderr.splitlines())
-    if npass is None:
+    if end is None:
         tail = (proc.stderr.strip().splitlines() or proc.stdout.strip().splitlines() or ["no output"])[-1]
         return 0, 1, shown + [f"FAIL {rel}: micropython exited with status {proc.returncode}: {tail}"]
+    npass, nfail = end
     if npass + nfail == 0:
         return 0, 1, shown + [f"FAIL {rel}: no test_* functions" + (f" matching {filt!r}" if filt else "")]
     return npass, nfail, shown
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     ap.add_argument("files", nargs="*", help=f"test modules (default: {DEFAULT_GLOB})")
     ap.add_argument("-v", "--verbose", action="store_true", help="show passes, output and tracebacks")
     ap.add_argument("-k", dest="filter", default="", help="run only tests whose name contains TEXT")

@@ -81,7 +81,7 @@ def _encode_command(mid: int) -> click.Command:
             raise AgcError(f"{exc}; see `agc proto encode {name} --help`") from None
         click.echo(frame.hex(" "))
 
-    params = [click.Option(["--seq"], type=click.IntRange(0, 255), default=None,
+    params: list[click.Parameter] = [click.Option(["--seq"], type=click.IntRange(0, 255), default=None,
                            help="Sequence number 0..255 (default 0).")]
     for spec in host.SI_FIELDS[mid]:
         si = spec[0]
