@@ -35,8 +35,10 @@ from ground.vision.colors import ColorConfig, HSVRange, default_colors
 from ground.vision.detection import Detection
 
 
-# A marker found in one frame: (u, v) full-image pixels and blob area (px).
-_Blob = tuple[float, float, float]
+# A marker found in one frame: (u, v) full-image pixels, blob area (px), and whether
+# the blob touches the image border (then part of the disc is outside the view and
+# its centroid is pulled inwards).
+_Blob = tuple[float, float, float, bool]
 
 # Largest ROI half-size (px): markers up to ~200 px in radius (a UAV very low over
 # the UGV) are still tracked; beyond it they are not markers but the whole view.
@@ -179,7 +181,9 @@ class ColorTracker:
         uv = self._refine(roi, labels, k, bx, by, bw, bh, m, n == 2) if self.subpixel else None
         if uv is None:
             uv = cents[k]
-        return (x0 + float(uv[0]), y0 + float(uv[1]), float(area))
+        cut = (bx == 0 and x0 == 0) or (by == 0 and y0 == 0) or (bx + bw == x1 - x0 and x1 == W) \
+            or (by + bh == y1 - y0 and y1 == H)
+        return (x0 + float(uv[0]), y0 + float(uv[1]), float(area), bool(cut))
 
     def _refine(self, roi, labels, k, bx, by, bw, bh, m: _Marker, alone: bool):
         """Coverage-weighted centroid of blob ``k`` inside ``roi`` (ROI coordinates) or None."""
@@ -294,6 +298,9 @@ class ColorTracker:
                     quality = qa
                     if qa < 0.5:
                         reason = f"{m.name} blob area changed x{ratio:.2f}"
+        if a[3] or b[3]:
+            quality = min(quality, 0.3)
+            reason = "marker cut by the image border"
         d = math.hypot(a[0] - b[0], a[1] - b[1])
         ref = self._ref_dist() if len(self._dist) >= 3 else None
         if ref is not None:

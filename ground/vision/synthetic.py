@@ -9,8 +9,8 @@ UGV), then the degradations of a real camera in the order they happen: optical b
 gain (exposure), sensor noise, JPEG compression.
 
 Ground truth is exact: every disc is drawn with its area coverage per pixel computed by
-8 x 8 supersampling, so the intensity-weighted centroid of a disc is its geometric
-centre.  Coordinates follow OpenCV's centroid convention (pixel (col, row) has its
+16 x 16 supersampling, so the coverage-weighted centroid of a disc is its geometric
+centre (to within 0.004 px, two orders below the accuracy targets).  Coordinates follow OpenCV's centroid convention (pixel (col, row) has its
 centre at (u, v) = (col, row)), the same as the trackers report.
 """
 
@@ -74,7 +74,7 @@ class Truth:
 
 
 def disc_coverage(cx: float, cy: float, r: float, x0: int, y0: int, w: int, h: int,
-                  ss: int = 8) -> np.ndarray:
+                  ss: int = 16) -> np.ndarray:
     """Area coverage (0..1, float32, h x w) of a disc over the pixels of a patch.
 
     The patch's top-left pixel is (x0, y0); a pixel (x, y) covers [x-0.5, x+0.5] x

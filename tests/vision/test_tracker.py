@@ -110,6 +110,26 @@ def test_quality_flags_inconsistent_pair_distance():
     assert det.quality < 0.5 and "distance" in det.reason
 
 
+def test_marker_cut_by_the_image_border_lowers_quality():
+    cam = SyntheticCamera(640, 480, CONDITIONS["clean"], seed=3)
+    frame, _ = cam.render((300.0, 200.0), (318.0, 200.0))
+    assert make_tracker("color").update(frame).quality == 1.0
+    frame, _ = cam.render((621.0, 200.0), (637.5, 200.0))  # blue disc half outside
+    det = make_tracker("color").update(frame)
+    assert det.found and det.quality <= 0.3 and "border" in det.reason
+
+
+def test_disc_coverage_is_exact():
+    """The synthetic discs' coverage has the disc's area and its centroid at the centre."""
+    from ground.vision.synthetic import disc_coverage
+    for cx, cy, r in ((10.37, 12.81, 5.0), (20.5, 20.0, 9.3), (15.02, 14.99, 2.6)):
+        cov = disc_coverage(cx, cy, r, 0, 0, 40, 40).astype(np.float64)
+        ys, xs = np.indices(cov.shape)
+        assert cov.sum() == pytest.approx(math.pi * r * r, rel=2e-3)
+        assert (cov * xs).sum() / cov.sum() == pytest.approx(cx, abs=5e-3)
+        assert (cov * ys).sum() / cov.sum() == pytest.approx(cy, abs=5e-3)
+
+
 def test_nothing_in_view():
     frame = np.full((480, 640, 3), 128, np.uint8)
     det = make_tracker("color").update(frame)
