@@ -80,6 +80,7 @@ def _encode_command(mid: int) -> click.Command:
         except host.ProtocolError as exc:
             raise AgcError(f"{exc}; see `agc proto encode {name} --help`") from None
         click.echo(frame.hex(" "))
+        _warn_changed(mid, fields, frame)
 
     params: list[click.Parameter] = [click.Option(["--seq"], type=click.IntRange(0, 255), default=None,
                            help="Sequence number 0..255 (default 0).")]
@@ -92,6 +93,19 @@ def _encode_command(mid: int) -> click.Command:
     return click.Command(name, callback=run,
                          params=params, help=f"Print one {name} frame as hex.",
                          short_help=f"{name} ({len(params) - 1} fields)")
+
+
+def _warn_changed(mid: int, asked: dict, frame: bytes) -> None:
+    """Say on stderr which values the frame carries differently (saturated or wrapped)."""
+    [msg] = host.decode(frame)
+    for (si, wire_name, unit, exp, lo, hi, ovf), wire in zip(host.SI_FIELDS[mid], msg.values):
+        if si not in asked or isinstance(asked[si], str):
+            continue
+        want = float(asked[si])
+        if abs(want - wire * 10.0 ** exp) > 0.5 * 10.0 ** exp + 1e-12:
+            how = "wrapped" if ovf == m.WRAP else "saturated"
+            click.echo(f"note: {si}={asked[si]:g} is out of range, {how} to "
+                       f"{host.format_field(mid, si, wire, unit, exp)}", err=True)
 
 
 class MessageGroup(click.Group):

@@ -26,7 +26,7 @@ def test_encode_enum_flags_and_seq():
     assert res.output.strip() == "a5 e1 03 0b 01 01 14 00"
     res = run("encode", "SETPOINT", "--d", "0", "--alpha", "-4", "--wp-id", "15",
               "--flags", "predicted|last_wp", "--seq", "7")
-    assert res.output.strip() == "a5 e1 02 07 05 00 00 48 85 3f 0e bb"  # SPEC vector
+    assert res.stdout.strip() == "a5 e1 02 07 05 00 00 48 85 3f 0e bb"  # SPEC vector
 
 
 def test_encode_decode_round_trip_in_si():
@@ -101,3 +101,12 @@ def test_malformed_hex_is_one_line_on_the_real_entry_point():
     assert proc.returncode == 2
     assert proc.stdout == ""
     assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("agc: error: not hexadecimal")
+
+
+def test_encode_says_when_a_value_saturates_or_wraps():
+    res = CliRunner().invoke(
+        cli, ["proto", "encode", "SETPOINT", "--d", "70", "--alpha", "0.1", "--wp-id", "17"])
+    assert res.exit_code == 0
+    assert res.stdout.strip().startswith("a5 e1 02 00 05 ff ff")
+    assert "note: d=70 is out of range, saturated to 65.535 m" in res.stderr
+    assert "note: wp_id=17 is out of range, wrapped to 1" in res.stderr
