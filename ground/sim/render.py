@@ -7,12 +7,13 @@ drawn exactly where ``CameraModel.level_to_pixel`` puts it, so the renderer and 
 tilt compensation ``pixel_to_level`` agree to floating-point precision (pixel
 centres at integer coordinates, OpenCV's convention).
 
-How a frame is made (about 1 ms at 640x480):
+How a frame is made (about 1 ms at 640x480 on a loaded 2-core machine):
 - a ground texture is generated once per (seed, extent, resolution): multi-octave
   value noise mapped to muted greens, greys and browns (saturation <= 0.3, hues far
   from the marker paint), 100 px/m by default;
 - each frame is one ``cv2.warpPerspective`` of that texture by the homography from
-  texture pixels to image pixels (ground plane -> level frame -> camera -> pixels);
+  texture pixels to image pixels (ground plane -> level frame -> camera -> pixels),
+  nearest-neighbour while a texel covers <= 1.5 pixels (``camera.ground_filter``);
 - obstacles (boxes, cylinders: side walls and a lit top face at their height) and
   the UGV (body, wheels, the red R_c disc at the axle centre and the blue R_h disc
   ``marker_spacing`` ahead, at ``marker_height``) are projected with the same
@@ -157,6 +158,7 @@ class _Solid:
         self.pts[n:, :2] = footprint
         self.pts[n:, 2] = height
         self.n = n
+        self.side_color = _shade(self.color, 0.7)    # walls darker than the lit top
         self.center = footprint.mean(axis=0)
         self.radius = float(np.max(np.hypot(*(footprint - self.center).T)))
 
@@ -230,8 +232,13 @@ class Renderer:
                                        [0.0, 0.0, 1.0]])
         self._off_map = tuple(float(c) for c in np.median(self.texture[::16, ::16].reshape(-1, 3), axis=0))
         self.solids = _obstacle_solids(scenario)
+        self._solid_pts = (np.concatenate([o.pts for o in self.solids]) if self.solids
+                           else np.zeros((0, 3)))
+        bounds = np.cumsum([0] + [len(o.pts) for o in self.solids])
+        self._solid_slices = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
         self._ugv_pts, self._ugv_polys = _ugv_shapes(scenario)
         self._ugv_h = float(scenario.ugv.marker_height)
+        self.ground_filter = scenario.camera.ground_filter
         self._rng = np.random.default_rng(seed)
         nz = scenario.noise
         self.sensor_sigma = float(nz.sensor_sigma) if noise else 0.0
@@ -241,6 +248,14 @@ class Renderer:
         if self.sensor_sigma > 0.0:
             self._make_noise(seed)
         self._distort_setup()
+        self._k_ideal_inv = np.linalg.inv(self._k_ideal)
+        # Largest angle between the optical axis and a corner ray: below a tilt of
+        # 90 deg minus that, no pixel can see the sky.
+        iw, ih = self._ideal_size
+        corners = np.array([[0, 0, 1], [iw - 1, 0, 1], [0, ih - 1, 1], [iw - 1, ih - 1, 1]], float)
+        rays = corners @ self._k_ideal_inv.T
+        half_fov = float(np.max(np.arctan(np.hypot(rays[:, 0], rays[:, 1]))))
+        self._safe_tilt = math.pi / 2 - half_fov - 0.01
         self._ugv_cam = self._ugv_camera()
 
     # ---- setup helpers
@@ -308,7 +323,8 @@ class Renderer:
         hom = p34[:, [0, 1, 3]] @ self._tex_to_world
         # Beyond the world's extent the ground is a plain "off the map" colour; a
         # constant border is also markedly cheaper than a reflected one.
-        img = cv2.warpPerspective(self.texture, hom, self._ideal_size, flags=cv2.INTER_LINEAR,
+        img = cv2.warpPerspective(self.texture, hom, self._ideal_size,
+                                  flags=self._ground_flags(uav_position[2]),
                                   borderMode=cv2.BORDER_CONSTANT, borderValue=self._off_map)
         self._sky_down(img, uav_attitude)
         self._draw_solids_down(img, p34, uav_position)
@@ -320,16 +336,26 @@ class Renderer:
             img = self._post(img, rng if rng is not None else self._rng)
         return img
 
+    def _ground_flags(self, z: float) -> int:
+        """Interpolation of the ground texture: see ``CameraConfig.ground_filter``."""
+        f = self.ground_filter
+        if f == "linear":
+            return cv2.INTER_LINEAR
+        if f == "nearest":
+            return cv2.INTER_NEAREST
+        # image pixels per texel at the image centre, for a level camera
+        mag = max(self.cam.fx, self.cam.fy) / (max(float(z), MIN_CAMERA_HEIGHT) * self.ppm)
+        return cv2.INTER_NEAREST if mag <= 1.5 else cv2.INTER_LINEAR
+
     def _sky_down(self, img: np.ndarray, uav_attitude) -> None:
         """Paint sky where pixel rays miss the ground (only at extreme tilts).
 
         A pixel's ray in the level frame has a vertical component linear in (u, v);
         where it is >= 0 the homography would show mirrored ground from behind."""
         roll, pitch = uav_attitude[0], uav_attitude[1]
-        if abs(roll) < 0.5 and abs(pitch) < 0.5:
-            return  # the field of view stays below the horizon well past these tilts
-        k = self._k_ideal
-        row = (body_to_level(roll, pitch) @ R_BODY_CAM)[2] @ np.linalg.inv(k)  # (a, b, c)
+        if math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch)))) < self._safe_tilt:
+            return  # every corner ray still points below the horizon
+        row = (body_to_level(roll, pitch) @ R_BODY_CAM)[2] @ self._k_ideal_inv  # (a, b, c)
         h, w = img.shape[:2]
         corners = np.array([[0, 0], [w - 1, 0], [w - 1, h - 1], [0, h - 1]], float)
         up = corners @ row[:2] + row[2]
@@ -351,20 +377,20 @@ class Renderer:
     def _draw_solids_down(self, img: np.ndarray, p34: np.ndarray, uav_position) -> None:
         if not self.solids:
             return
-        cam_xy = np.array(uav_position[:2], dtype=float)
-        zc = max(float(uav_position[2]), MIN_CAMERA_HEIGHT)
-        reach = zc * math.hypot(img.shape[1] / self.cam.fx, img.shape[0] / self.cam.fy) * 1.5 + 2.0
-        for s in self.solids:
-            if np.hypot(*(s.center - cam_xy)) > reach + s.radius:
-                continue
-            uv, depth = _project(p34, s.pts)
-            if np.any(depth <= 1e-3):
+        uv_all, depth_all = _project(p34, self._solid_pts)   # one product for all
+        h, w = img.shape[:2]
+        for s, sl in zip(self.solids, self._solid_slices):
+            depth = depth_all[sl]
+            if depth.min() <= 1e-3:
                 continue  # at or above the camera: not drawable from here
-            n = s.n
+            uv = uv_all[sl]
+            lo, hi = uv.min(axis=0), uv.max(axis=0)
+            if hi[0] < -1.0 or hi[1] < -1.0 or lo[0] > w or lo[1] > h:
+                continue  # entirely outside the frame
             if s.height > 0.0:
                 hull = cv2.convexHull(np.round(uv * _SCALE).astype(np.int32))
-                cv2.fillPoly(img, [hull], _shade(s.color, 0.7), lineType=cv2.LINE_AA, shift=_SHIFT)
-            _fill(img, uv[n:], s.color)
+                cv2.fillPoly(img, [hull], s.side_color, lineType=cv2.LINE_AA, shift=_SHIFT)
+            _fill(img, uv[s.n:], s.color)
 
     def _draw_ugv(self, img: np.ndarray, p34: np.ndarray, ugv_pose) -> None:
         x, y, yaw = ugv_pose

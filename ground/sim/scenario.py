@@ -149,7 +149,13 @@ class UavConfig:
 @dataclass
 class CameraConfig:
     """The UAV camera: image size, frame rate, pinhole intrinsics (pixels; ``cx``/``cy``
-    < 0 mean the image centre) and distortion (k1, k2, p1, p2, k3)."""
+    < 0 mean the image centre) and distortion (k1, k2, p1, p2, k3).
+
+    ``ground_filter``: how the renderer samples the ground texture: "linear",
+    "nearest", or "auto" (nearest while a texel covers at most 1.5 image pixels, where
+    it looks the same and costs a third less; linear when magnified, e.g. during
+    take-off).  Markers and obstacles are always drawn anti-aliased on top.
+    ``ugv_*``: the UGV's forward camera (size in pixels, focal length in pixels)."""
 
     width: int = _f(640, lo=16, hi=8192)
     height: int = _f(480, lo=16, hi=8192)
@@ -159,6 +165,7 @@ class CameraConfig:
     cx: float = -1.0
     cy: float = -1.0
     dist: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    ground_filter: str = "auto"
     ugv_width: int = _f(320, lo=16, hi=4096)
     ugv_height: int = _f(240, lo=16, hi=4096)
     ugv_fx: float = _f(200.0, lo=0.0, lo_open=True)
@@ -513,6 +520,9 @@ def _check(sc: Scenario, src: _Src) -> None:
                         f"must exceed gains.L = {sc.gains.L} m (the law drives d to L, never below)")
     if sc.ugv.marker_spacing >= sc.ugv.body_length:
         raise src.error(("ugv", "marker_spacing"), "must be shorter than ugv.body_length")
+    if sc.camera.ground_filter not in ("auto", "linear", "nearest"):
+        raise src.error(("camera", "ground_filter"),
+                        f"must be \"auto\", \"linear\" or \"nearest\", got {sc.camera.ground_filter!r}")
     if sc.camera.cx >= sc.camera.width or sc.camera.cy >= sc.camera.height:
         raise src.error(("camera", "cx"), "principal point must lie inside the image (or -1 for the centre)")
     _check_firmware(sc, src)

@@ -205,3 +205,17 @@ def test_rendered_frames_through_tracker_and_pose_give_true_alpha_and_d(paper):
         a_true, d_true = alpha_d(ugv[:2], (ugv[0] + s * math.cos(ugv[2]), ugv[1] + s * math.sin(ugv[2])), wp)
         assert d_est == pytest.approx(d_true, abs=0.01)
         assert wrap_angle(a_est - a_true) == pytest.approx(0.0, abs=0.04)
+
+
+def test_ground_filter_changes_only_the_texture_sampling(paper):
+    def frame(f, z=3.0):
+        sc = dataclasses.replace(paper, camera=dataclasses.replace(paper.camera, ground_filter=f))
+        return Renderer(sc).render((-7.6, -8.3, z), (0.1, -0.05, 0.3), (-8.0, -8.0, 0.5), noise=False)
+    lin, nn, auto = frame("linear"), frame("nearest"), frame("auto")
+    assert np.array_equal(auto, nn)                  # 3 m: a texel is ~1.07 px
+    assert np.array_equal(frame("auto", 1.0), frame("linear", 1.0))   # magnified: linear
+    diff = np.abs(lin.astype(int) - nn.astype(int))
+    assert 0.0 < diff.mean() < 3.0                   # the same ground, sampled differently
+    for paint in (PAINT_RC_BGR, PAINT_RH_BGR):
+        a, b = paint_centroid(lin, paint), paint_centroid(nn, paint)
+        assert math.hypot(a[0] - b[0], a[1] - b[1]) < 0.05

@@ -92,6 +92,7 @@ def _err(tmp_path, text: str) -> str:
     ('[world]\n[[world.obstacles]]\ncolor = [30, 30, 230]\n', "world.obstacles[0].color", 3),
     ('extends = "paper"\n[gains.des.d]\ngamma = 1.5\n', "gains.des.d.gamma", 3),
     ('[uav]\nomega_max = 200.0\n', "uav.omega_max", 2),
+    ('extends = "paper"\n[camera]\nground_filter = "cubic"\n', "camera.ground_filter", 3),
     ('extends = "paper"\n[firmware]\ntimeout_ms = 5\n', "firmware.timeout_ms", 3),
     ('extends = "paper"\n[firmware]\ntelem_hz = 10\nfoo = 1\n', "firmware.foo", 4),
     ('extends = "paper"\n[firmware]\ntrack_mm = 250\n', "firmware.track_mm", 3),
