@@ -13,6 +13,9 @@ and 70, gain 0.7 and 1.1, distractors).  Per resolution and condition it measure
 - mean centroid error (px, against the exact disc centres) and the miss rate (frames
   with both markers fully in view where a marker was not reported).
 
+The ArUco backend is measured too (1280x720, one moving 40 px tag): crop tracking
+and full-frame acquisition time, centre and heading error.
+
 Figures are printed; with ``--json`` the last line is one JSON object.
 """
 
@@ -63,6 +66,56 @@ def _per_frame_best(step, frames, repeats: int, prepare=None) -> tuple[float, fl
             step(f)
             row[i] = clock() - t0
     return float(per.min(axis=0).mean()), float(np.median(per.mean(axis=1)))
+
+
+def _aruco(n_frames: int, repeats: int, echo) -> dict:
+    """The ArUco backend at 1280x720 (noise 4, JPEG 80): crop tracking, full-frame
+    acquisition, centre error (px) and heading error (deg) of a moving 40 px tag."""
+    import cv2
+
+    from ground.vision.aruco_tracker import ArucoTracker
+    from ground.vision.synthetic import render_aruco, textured_background
+
+    bg = textured_background(1280, 720, seed=5)
+    rng = np.random.default_rng(5)
+    frames, truth = [], []
+    n = max(5, n_frames // 4)
+    for i in range(n):
+        c, hd = (400.0 + 3.3 * i, 300.0 + 1.7 * i), 0.3 + 0.02 * i
+        img = render_aruco(bg, c, hd, 40.0)
+        img = cv2.add(img, rng.normal(0.0, 4.0, img.shape).astype(np.int16), dtype=cv2.CV_8U)
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 80])
+        frames.append(cv2.imdecode(buf, cv2.IMREAD_COLOR))
+        truth.append((c, hd))
+    tr = ArucoTracker(tag_size_m=0.10, spacing_m=0.15)
+    e_c, e_h, miss = [], [], 0
+    for f, (c, hd) in zip(frames, truth):
+        d = tr.update(f)
+        if not d.found or d.rc is None or d.rh is None:
+            miss += 1
+            continue
+        e_c.append(math.dist(d.rc, c))
+        got = math.atan2(d.rh[1] - d.rc[1], d.rh[0] - d.rc[0])
+        e_h.append(abs(math.degrees(math.remainder(got - hd, 2 * math.pi))))
+
+    def prepare():
+        tr.reset()
+        tr.update(frames[0])
+
+    def acquire(f):
+        tr.reset()
+        tr.update(f)
+
+    t_track, _ = _per_frame_best(tr.update, frames[1:], repeats, prepare)
+    t_acq, _ = _per_frame_best(acquire, frames[:5], max(1, repeats // 2))
+    res = {"aruco_track_ms_720p": t_track * 1e3, "aruco_acquire_ms_720p": t_acq * 1e3,
+           "aruco_err_px": float(np.mean(e_c)) if e_c else math.nan,
+           "aruco_heading_err_deg": float(np.mean(e_h)) if e_h else math.nan,
+           "aruco_miss_rate": miss / n}
+    echo(f"ArUco 1280x720 (40 px tag, noise 4, JPEG 80): tracking {t_track * 1e3:.2f} ms, "
+         f"acquisition {t_acq * 1e3:.1f} ms, centre error {res['aruco_err_px']:.3f} px, "
+         f"heading error {res['aruco_heading_err_deg']:.3f} deg, misses {miss}/{n}")
+    return res
 
 
 def run(n_frames: int = 120, repeats: int = 5, echo=print) -> dict:
@@ -133,6 +186,7 @@ def run(n_frames: int = 120, repeats: int = 5, echo=print) -> dict:
         echo(f"{w}x{h}: tracking {1 / t_track:.0f} fps (both markers), acquisition "
              f"{np.mean(acq_s) * 1e3:.3f} ms, naive {1 / t_naive:.0f} fps -> x{t_naive / t_track:.1f} "
              f"(median run: {out[f'track_fps_{tag}_typical']:.0f} vs {out[f'naive_fps_{tag}_typical']:.0f} fps)")
+    out.update(_aruco(n_frames, repeats, echo))
     out["mean_err_px"] = float(np.mean(all_err))
     out["worst_condition_err_px"] = max(c["mean_err_px"] for c in out["conditions"].values())
     out["miss_rate"] = all_miss / max(all_n, 1)
