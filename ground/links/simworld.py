@@ -16,9 +16,13 @@
   ``Detection`` (no image drawn, no tracker run); frames arrive ``latency_s`` after
   their capture, which is why the session looks the attitude up at capture time;
 * ``SimClock``: the session's clock.  ``wait_until(t)`` advances the world in steps
-  of ``limits.step_s`` (firmware step, wheel commands, dynamics, UAV sample, frame
-  capture), so the run is deterministic for a seed and as fast as the host allows;
-  ``realtime=True`` also paces it to the wall clock.
+  of ``limits.step_s`` (dynamics, UAV sample, frame capture), stepping the board
+  (``board.step(t)``: every firmware tick due runs, in lockstep) right after each
+  session tick and then every ``board_period_s`` (20 ms, the SETPOINT period: the
+  firmware's outputs only change on a frame, a timeout or its slew limit, and each
+  step is a round trip to the MicroPython process), so the run is deterministic for
+  a seed and as fast as the host allows; ``realtime=True`` paces it to the wall
+  clock.
 
 At every captured frame the rig records the simulator's truth (``/sim/truth``): both
 poses, whether both markers are inside the image, and the UGV's offset on the
@@ -86,7 +90,8 @@ class SimRig:
 
     def __init__(self, scenario: Any, seed: int = 0, mode: str = "sil",
                  latency_s: float = 0.05, pixel_noise_px: float = 0.3,
-                 record: Any = None, render_noise: bool = True):
+                 record: Any = None, render_noise: bool = True,
+                 board_period_s: float = 0.02):
         from ground.sim.world import World
 
         if mode not in MODES:
@@ -109,6 +114,8 @@ class SimRig:
         self._next_frame_t = 0.0
         self.render_s = 0.0
         self.firmware_s = 0.0
+        self.board_period = float(board_period_s)
+        self._board_t = -math.inf
         self.fw = None
         # The firmware's settings implied by the scenario (gains, geometry, [firmware]).
         if hasattr(scenario, "firmware_config"):
@@ -133,13 +140,15 @@ class SimRig:
     def t(self) -> float:
         return self.world.t
 
-    def advance(self) -> None:
-        """One dynamics step: firmware, wheels, robots, UAV report, camera."""
+    def advance(self, step_board: bool = True) -> None:
+        """One dynamics step: firmware (when asked), wheels, robots, UAV report, camera."""
         w = self.world
-        t0 = time.perf_counter()
-        out = self.board.step(w.t)
-        self.firmware_s += time.perf_counter() - t0
-        w.ugv.command(out.left_mm_s * 1e-3, out.right_mm_s * 1e-3)
+        if step_board or w.t - self._board_t >= self.board_period - 1e-9:
+            t0 = time.perf_counter()
+            out = self.board.step(w.t)
+            self.firmware_s += time.perf_counter() - t0
+            self._board_t = w.t
+            w.ugv.command(out.left_mm_s * 1e-3, out.right_mm_s * 1e-3)
         w.step(self.dt)
         # Rounding keeps the step grid exact over long runs (10 ms steps, 30 fps frames).
         w.t = round(w.t, 9)
@@ -277,8 +286,14 @@ class SimClock:
     def wait_until(self, t: float) -> None:
         rig = self.rig
         half = 0.5 * rig.dt
+        first = True
         while rig.world.t + half <= t:
-            rig.advance()
+            # The board runs right after the session wrote (the tick just before), then
+            # every board_period: the firmware's own ticks all run, its outputs are
+            # sampled at the SETPOINT rate (they change only on a frame, a timeout or
+            # the slew limit).
+            rig.advance(step_board=first)
+            first = False
         if self.realtime:
             if self._wall0 is None:
                 self._wall0 = time.monotonic() - rig.world.t
