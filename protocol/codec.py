@@ -184,15 +184,13 @@ def _classify(b, r, w):
     Returns the frame length when b[r:] holds a valid frame, 0 when more bytes are
     needed to decide, or -C for a rejection to be counted in counters[C].
     """
-    if r + 1 >= w:
-        return 0
+    if r + 5 > w:
+        return 0  # judge only whole headers, so on_reject hooks can read the ID byte
     v = b[r + 1]
     if v != _VER:
         if (v >> 4) == (~v & 0x0F):  # shaped like a version byte: another major
             return -_C_VERSION
         return -_C_SKIPPED  # that SYNC was just a data byte
-    if r + 5 > w:
-        return 0
     v = b[r + 2]  # reused: message id
     ln = b[r + 4]
     if _PLEN[v] == 255:

@@ -263,3 +263,24 @@ def test_codec_constants_agree_with_messages():
     assert m.OVERHEAD == m.HEADER_LEN + m.CRC_LEN
     assert m.VERSION_BYTE & 0x0F == m.PROTOCOL_MAJOR
     assert m.N_COUNTERS == len(m.COUNTER_NAMES)
+
+
+def test_on_reject_sees_the_whole_header_byte_by_byte():
+    enc = Encoder()
+    n = enc.encode(m.HELLO, [2, 0, 0, 0, 0, 0, 0, 0])
+    frame = bytearray(enc.buf[:n])
+    frame[1] = ((~2 & 0x0F) << 4) | 2  # a HELLO of major 2
+    dec = Decoder()
+    seen = []
+
+    def hook(counter, offset):
+        if counter == m.C_VERSION:
+            seen.append((dec.buf[offset + 1] & 0x0F, dec.buf[offset + 2]))
+
+    dec.on_reject = hook
+    one = bytearray(1)
+    for i in range(n):
+        one[0] = frame[i]
+        dec.feed(one)
+        assert dec.poll() == -1
+    assert seen == [(2, m.HELLO)]
