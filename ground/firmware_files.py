@@ -40,13 +40,12 @@ def protocol_dir() -> Path:
 
 
 def firmware_files() -> list[Path]:
-    """Every .py file the board needs, firmware and protocol (unix-only files included)."""
-    fw = sorted(firmware_dir().rglob("*.py"))
-    proto = sorted(p for p in protocol_dir().glob("*.py") if p.name != "host.py")
-    return fw + proto
+    """Every MicroPython source: the board's files plus the unix board's entry point."""
+    return [src for src, _ in board_files()] + [firmware_dir() / name for name in HOST_ONLY]
 
 
 HOST_ONLY = ("unix_main.py",)  # the unix board's entry point: never copied to a board
+PROTOCOL_HOST_ONLY = ("host.py", "vectors.py")  # CPython-side helpers of the protocol package
 
 
 def board_files() -> list[tuple[Path, str]]:
@@ -56,7 +55,7 @@ def board_files() -> list[tuple[Path, str]]:
     out = [(p, p.relative_to(fw).as_posix()) for p in sorted(fw.rglob("*.py"))
            if p.name not in HOST_ONLY and "__pycache__" not in p.parts]
     pd = protocol_dir()
-    out += [(p, "protocol/" + p.name) for p in sorted(pd.glob("*.py")) if p.name != "host.py"]
+    out += [(p, "protocol/" + p.name) for p in sorted(pd.glob("*.py")) if p.name not in PROTOCOL_HOST_ONLY]
     return out
 
 

@@ -31,6 +31,18 @@ _C_UNKNOWN = pm.C_UNKNOWN
 _C_SEQ_GAP = pm.C_SEQ_GAP
 
 
+def hello_values(out, role, status):
+    """Fill out[0:8] with this firmware's HELLO fields (protocol and software versions)."""
+    out[0] = pm.PROTOCOL_MAJOR
+    out[1] = pm.PROTOCOL_MINOR
+    out[2] = pm.FINGERPRINT
+    out[3] = version.SW_VERSION[0]
+    out[4] = version.SW_VERSION[1]
+    out[5] = version.SW_VERSION[2]
+    out[6] = role
+    out[7] = status
+
+
 class App:
     """The firmware's state and its tick (see the module docstring)."""
 
@@ -226,15 +238,7 @@ class App:
         return s
 
     def send_hello(self):
-        o = self.out
-        o[0] = pm.PROTOCOL_MAJOR
-        o[1] = pm.PROTOCOL_MINOR
-        o[2] = pm.FINGERPRINT
-        o[3] = version.SW_VERSION[0]
-        o[4] = version.SW_VERSION[1]
-        o[5] = version.SW_VERSION[2]
-        o[6] = self.role
-        o[7] = self.status()
+        hello_values(self.out, self.role, self.status())
         self._send(pm.HELLO)
 
     def _report(self):
