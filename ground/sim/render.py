@@ -64,25 +64,30 @@ def ground_texture(seed: int, extent: tuple[float, float, float, float],
     w = max(16, int(round((x1 - x0) * px_per_m)))
     h = max(16, int(round((y1 - y0) * px_per_m)))
     rng = np.random.default_rng(seed)
+    # The colour fields vary over metres: build them at a quarter of the resolution;
+    # only the brightness has centimetre detail and is built at full resolution.
+    q = 4
+    lw, lh = -(-w // q), -(-h // q)
 
-    def octave(cell_m: float) -> np.ndarray:
-        cell = max(2.0, cell_m * px_per_m)
-        gw, gh = int(w / cell) + 3, int(h / cell) + 3
+    def octave(cell_m: float, ww: int, hh: int, ppm: float) -> np.ndarray:
+        cell = max(2.0, cell_m * ppm)
+        gw, gh = int(ww / cell) + 3, int(hh / cell) + 3
         g = rng.random((gh, gw), dtype=np.float32)
         big = cv2.resize(g, (int(gw * cell), int(gh * cell)), interpolation=cv2.INTER_CUBIC)
-        return big[:h, :w]
+        return big[:hh, :ww]
 
-    def fbm(cells: tuple[float, ...], weights: tuple[float, ...]) -> np.ndarray:
-        acc = np.zeros((h, w), np.float32)
+    def fbm(cells: tuple[float, ...], weights: tuple[float, ...], ww: int, hh: int,
+            ppm: float) -> np.ndarray:
+        acc = np.zeros((hh, ww), np.float32)
         for c, wt in zip(cells, weights):
-            acc += wt * octave(c)
-        acc -= acc.min()
-        acc /= max(1e-6, float(acc.max()))
-        return acc
+            cv2.scaleAdd(octave(c, ww, hh, ppm), wt, acc, dst=acc)
+        lo, hi = float(acc.min()), float(acc.max())
+        return (acc - lo) * (1.0 / max(1e-6, hi - lo))
 
-    veg = fbm((6.0, 2.0, 0.7), (0.55, 0.3, 0.15))          # grass vs bare ground
-    bright = fbm((1.5, 0.3, 0.08, 0.03), (0.35, 0.3, 0.2, 0.15))
-    gravel = fbm((3.0, 0.5), (0.6, 0.4))                  # grey gravel patches
+    lppm = px_per_m / q
+    veg = fbm((6.0, 2.0, 0.7), (0.55, 0.3, 0.15), lw, lh, lppm)     # grass vs bare ground
+    gravel = fbm((3.0, 0.5), (0.6, 0.4), lw, lh, lppm)               # grey gravel patches
+    bright = fbm((1.5, 0.3, 0.08, 0.03), (0.35, 0.3, 0.2, 0.15), w, h, px_per_m)
     grass = np.array([78, 118, 98], np.float32)           # BGR, hue ~85 deg, s 0.34
     grass_dark = np.array([62, 92, 80], np.float32)
     dirt = np.array([98, 116, 128], np.float32)           # BGR, hue ~35 deg, s 0.23
@@ -91,12 +96,14 @@ def ground_texture(seed: int, extent: tuple[float, float, float, float],
     gmix = np.clip((gravel - 0.62) * 5.0, 0.0, 1.0)[..., None]
     base = dirt * (1 - t) + (grass * 0.6 + grass_dark * 0.4) * t
     base = base * (1 - gmix) + grey * gmix
-    shade = (0.72 + 0.56 * bright)[..., None]
-    img = np.clip(base * shade, 0, 255).astype(np.uint8)
-    # Cap saturation (never paint-like) without touching hue.
-    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    # Cap saturation (never paint-like) without touching hue; the shading below
+    # scales all channels alike, which keeps saturation.
+    hsv = cv2.cvtColor(base.astype(np.uint8), cv2.COLOR_BGR2HSV)
     np.minimum(hsv[..., 1], 76, out=hsv[..., 1])
-    img = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+    base = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR).astype(np.float32)
+    base = cv2.resize(base, (lw * q, lh * q), interpolation=cv2.INTER_LINEAR)[:h, :w]
+    shade = cv2.merge([0.72 + 0.56 * bright] * 3)
+    img = cv2.multiply(base, shade, dtype=cv2.CV_8U)
     img.setflags(write=False)
     return img
 
