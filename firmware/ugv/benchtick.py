@@ -45,7 +45,7 @@ class _CycleUart:
 
 def _allocated():
     if hasattr(micropython, "mem_total"):
-        return micropython.mem_total()
+        return getattr(micropython, "mem_total")()  # a build option (MICROPY_MEM_STATS)
     return gc.mem_alloc()
 
 
