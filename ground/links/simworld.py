@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -82,6 +83,8 @@ class SimVideo:
             if out is not None:
                 self.dropped += 1
             out = self.queue.popleft()[1]
+        if out is not None and isinstance(out.image, Future):
+            out.image = out.image.result()
         return out
 
 
@@ -91,7 +94,7 @@ class SimRig:
     def __init__(self, scenario: Any, seed: int = 0, mode: str = "sil",
                  latency_s: float = 0.05, pixel_noise_px: float = 0.3,
                  record: Any = None, render_noise: bool = True,
-                 board_period_s: float = 0.02):
+                 board_period_s: float = 0.02, render_thread: bool = True):
         from ground.sim.world import World
 
         if mode not in MODES:
@@ -115,6 +118,8 @@ class SimRig:
         self.render_s = 0.0
         self.firmware_s = 0.0
         self.board_period = float(board_period_s)
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="agc-render") \
+            if mode == "sil" and render_thread else None
         self._board_t = -math.inf
         self.fw = None
         # The firmware's settings implied by the scenario (gains, geometry, [firmware]).
@@ -182,9 +187,13 @@ class SimRig:
                           else None)
             in_view = px[0] is not None and px[1] is not None
         if self.mode == "sil":
-            t0 = time.perf_counter()
-            img = w.render(noise=self.render_noise)
-            self.render_s += time.perf_counter() - t0
+            if self._pool is None:
+                img: Any = self._render(pos, att, w.ugv.pose)
+            else:
+                # Rendered on the worker thread (OpenCV releases the GIL) while the
+                # world, the firmware and the session go on; one worker, in order, so
+                # the noise draws and the frames are the same as rendering inline.
+                img = self._pool.submit(self._render, pos, att, w.ugv.pose)
             frame = Frame(t, image=img, index=self.frame_index)
         else:
             if len(px) == 2 and px[0] is not None and px[1] is not None:
@@ -207,6 +216,13 @@ class SimRig:
                 "t": t, "uav": list(pos), "uav_att": list(att), "ugv": list(w.ugv.pose),
                 "in_view": in_view, "offset_m": offset,
                 "offset_nadir_m": math.hypot(rc_l[0], rc_l[1])})
+
+    def _render(self, pos, att, ugv_pose):
+        t0 = time.perf_counter()
+        w = self.world
+        img = w.renderer.render(pos, att, ugv_pose, rng=w.rng, noise=self.render_noise)
+        self.render_s += time.perf_counter() - t0
+        return img
 
     def session_config(self, compensate: bool = True, **over: Any) -> SessionConfig:
         """The session configuration of the scenario (gains, route, camera, limits)."""
@@ -258,6 +274,9 @@ class SimRig:
                 "scenario_data": scenario_to_dict(sc)}
 
     def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
         try:
             self.ugv_link.close()
         finally:

@@ -375,7 +375,9 @@ class SerialUgvLink(UgvLink):
         import serial
 
         try:
-            return self._ser.read(4096)
+            # One ioctl when nothing came (most control ticks), instead of select + read.
+            n = self._ser.in_waiting
+            return self._ser.read(max(n, 4096)) if n else b""
         except (serial.SerialException, OSError) as exc:
             raise LinkError(f"reading the UGV link {self.url!r} failed: {exc}; "
                             "is the board still connected?") from None

@@ -94,3 +94,15 @@ def test_unknown_scenario_and_bad_options_are_one_line_errors(tmp_path):
     assert res.exit_code == 2 and "seed" in res.output
     res = CliRunner().invoke(cli, ["plot", str(tmp_path / "missing.mcap")])
     assert res.exit_code != 0 and "no session record" in str(res.exception or res.output)
+
+
+def test_software_in_the_loop_is_deterministic_for_a_seed(tmp_path, scenario_factory):
+    def run(name):
+        sc = scenario_factory(duration=10.0)
+        run_simulation(sc, tmp_path / name, seed=5, mode="sil")
+        d = read_record(tmp_path / name / "record.mcap")
+        return ([m for _, m in d.messages("/sim/truth")],
+                [m["hex"] for _, m in d.messages("/ugv/wire")])
+
+    a, b = run("a"), run("b")
+    assert len(a[0]) > 250 and a == b
