@@ -94,7 +94,8 @@ class FirmwareProcess:
         self._closed = False
         ready = self._readline(startup_timeout_s)
         if not ready.startswith("R "):
-            self._die(f"unexpected start-up line {ready!r}")
+            self._buf = ready.encode() + b"\n" + self._buf
+            self._die("failed to start")
         parts = ready.split()
         self.firmware_version = parts[1]
         self.fingerprint = int(parts[2])
@@ -106,12 +107,24 @@ class FirmwareProcess:
 
     # -- child I/O ----------------------------------------------------------------------
     def _stderr_tail(self) -> str:
+        # MicroPython prints uncaught tracebacks on stdout: gather what is left there too
+        text = self._buf.decode(errors="replace")
+        try:
+            fd = self._out.fileno()
+            deadline = time.monotonic() + 1.0
+            while time.monotonic() < deadline and select.select([fd], [], [], 0.2)[0]:
+                chunk = os.read(fd, 65536)
+                if not chunk:
+                    break
+                text += chunk.decode(errors="replace")
+        except (OSError, ValueError):
+            pass
         try:
             self._stderr.seek(0)
-            text = self._stderr.read().decode(errors="replace").strip()
+            text += self._stderr.read().decode(errors="replace")
         except (OSError, ValueError):
-            return ""
-        return text[-800:]
+            pass
+        return text.strip()[-800:]
 
     def _die(self, what: str):
         tail = self._stderr_tail()
@@ -121,7 +134,7 @@ class FirmwareProcess:
         if code is not None:
             msg += f" (exit status {code})"
         if tail:
-            msg += "; its stderr ends with: " + tail.replace("\n", " | ")
+            msg += "; its output ends with: " + tail.replace("\n", " | ")
         raise AgcError(msg)
 
     def _readline(self, timeout_s: float) -> str:
