@@ -101,8 +101,11 @@ def test_software_in_the_loop_is_deterministic_for_a_seed(tmp_path, scenario_fac
         sc = scenario_factory(duration=10.0)
         run_simulation(sc, tmp_path / name, seed=5, mode="sil")
         d = read_record(tmp_path / name / "record.mcap")
+        # The robots' trajectories and every frame sent to the firmware, with its time.
+        # (Frames *from* the firmware are not compared: a pty may hand them over a
+        # tick later, see the report; the control path does not depend on them.)
         return ([m for _, m in d.messages("/sim/truth")],
-                [m["hex"] for _, m in d.messages("/ugv/wire")])
+                [(t, m["hex"]) for t, m in d.messages("/ugv/wire") if m["dir"] == "tx"])
 
     a, b = run("a"), run("b")
-    assert len(a[0]) > 250 and a == b
+    assert len(a[0]) > 250 and len(a[1]) > 300 and a == b
