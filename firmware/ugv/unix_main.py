@@ -2,10 +2,11 @@
 
 Usage (``ground/sil.py`` starts it this way; see README.md)::
 
-    micropython firmware/ugv/unix_main.py --fd N [--lockstep] [--config FILE]
+    micropython firmware/ugv/unix_main.py (--fd N | --pty PATH) [--lockstep] [--config FILE]
 
 ``--fd N``: an inherited file descriptor of a pty master, opened non-blocking by the
-parent; the ground side talks to the pty's slave.  The motors are ``unixhw`` fakes
+parent; the ground side talks to the pty's slave.  ``--pty PATH``: a pty slave opened
+by path (raw, non-blocking reads), e.g. one end of a ``socat`` pty pair.  The motors are ``unixhw`` fakes
 whose outputs are reported on stdout as lines
 
     O <t_ms> <state> <left_mm_s> <right_mm_s> <left_duty_e4> <right_duty_e4>
@@ -37,13 +38,16 @@ from protocol import messages as pm
 
 
 def _args(argv):
-    opts = {"fd": -1, "lockstep": False, "config": "config.json"}
+    opts = {"fd": -1, "pty": "", "lockstep": False, "config": "config.json"}
     i = 1
     while i < len(argv):
         a = argv[i]
         if a == "--fd":
             i += 1
             opts["fd"] = int(argv[i])
+        elif a == "--pty":
+            i += 1
+            opts["pty"] = argv[i]
         elif a == "--lockstep":
             opts["lockstep"] = True
         elif a == "--config":
@@ -52,16 +56,17 @@ def _args(argv):
         else:
             raise SystemExit("unix_main.py: unknown argument %r" % a)
         i += 1
-    if opts["fd"] < 0:
-        raise SystemExit("unix_main.py: --fd N (a pty master inherited from the parent) is required")
+    if opts["fd"] < 0 and not opts["pty"]:
+        raise SystemExit("unix_main.py: give --fd N (an inherited pty master) or --pty PATH (a pty slave)")
     return opts
 
 
-def _make_hw(fd):
+def _make_hw(opts):
     def make(board_, cfg):
         left, right = hw.motors(board_, cfg, unixhw.SimPWM, unixhw.SimPin)
         wdt = unixhw.SimWDT(cfg["wdt_ms"]) if cfg["wdt_ms"] else None
-        return unixhw.FdUart(fd), left, right, wdt
+        uart = unixhw.PtyUart(opts["pty"]) if opts["pty"] else unixhw.FdUart(opts["fd"])
+        return uart, left, right, wdt
 
     return make
 
@@ -105,7 +110,7 @@ def realtime(a):
 
 def main():
     opts = _args(sys.argv)
-    a = runner.start(board, opts["config"], _make_hw(opts["fd"]))
+    a = runner.start(board, opts["config"], _make_hw(opts))
     v = version.SW_VERSION
     sys.stdout.write("R %d.%d.%d %d %d\n" % (v[0], v[1], v[2], pm.FINGERPRINT, a.cfg["tick_ms"]))
     if a.error:

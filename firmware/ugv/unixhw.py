@@ -3,7 +3,7 @@
 ``FdUart(fd)`` reads and writes a pty master (opened non-blocking by the parent, see
 ``ground/sil.py``): ``readinto(buf)`` returns the byte count or None like
 ``machine.UART``; ``write`` drops what the pty cannot take (like a UART with nobody
-listening).  ``SimPWM`` and ``SimPin`` record what the motor drivers set, so the
+listening).  ``PtyUart(path)`` opens a pty slave by path instead.  ``SimPWM`` and ``SimPin`` record what the motor drivers set, so the
 outputs are data; ``SimWDT`` counts feeds.  Used only by ``unix_main.py`` and tests.
 """
 
@@ -29,6 +29,27 @@ class FdUart:
         if n < len(buf):
             self.dropped += len(buf) - n
         return n
+
+
+class PtyUart(FdUart):
+    """The slave side of a pty opened by path (e.g. one end of ``socat pty,raw pty,raw``):
+    raw mode with VMIN = VTIME = 0, so ``readinto`` returns at once with what is there."""
+
+    def __init__(self, path):
+        import termios
+
+        self.f = open(path, "r+b")
+        self.dropped = 0
+        fd = self.f.fileno()
+        termios.setraw(fd)
+        attrs = termios.tcgetattr(fd)
+        attrs[6][6] = 0  # VMIN
+        attrs[6][5] = 0  # VTIME
+        termios.tcsetattr(fd, termios.TCSANOW, attrs)
+
+    def readinto(self, buf):
+        n = FdUart.readinto(self, buf)
+        return n if n else None
 
 
 class SimPWM:

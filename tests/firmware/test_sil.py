@@ -105,3 +105,31 @@ def test_realtime_mode_reports_outputs():
             time.sleep(0.02)
         port.close()
         assert fw.output.state == pm.ST_DRIVING and fw.output.left_mm_s == 100
+
+
+def test_unix_board_on_a_pty_opened_by_path():
+    """``unix_main.py --pty PATH``: the child opens the pty slave itself (raw, VMIN = 0)."""
+    import os
+    import subprocess
+    import tty
+
+    from ground.firmware_files import firmware_dir
+
+    m, s = os.openpty()
+    tty.setraw(s)
+    p = subprocess.Popen(["micropython", str(firmware_dir() / "unix_main.py"), "--pty", os.ttyname(s),
+                          "--lockstep"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().startswith("R ")
+        os.write(m, host.encode("SETPOINT", d=1.15, alpha=0.0, wp_id=1))
+        p.stdin.write("A 0\n")
+        p.stdin.flush()
+        assert p.stdout.readline().split() == ["O", "0", "1", "100", "100", "1821", "1821"]
+        p.stdin.write("Q\n")
+        p.stdin.flush()
+        assert p.wait(5) == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+        os.close(m)
+        os.close(s)
