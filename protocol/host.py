@@ -12,8 +12,6 @@ SI field names are the wire names without their unit suffix (``d_mm`` -> ``d`` i
 their names and are ints; enumerations also accept their names (``mode="estop"``).
 """
 
-from __future__ import annotations
-
 import math
 
 from protocol import messages as m
@@ -22,7 +20,7 @@ from protocol.codec import Decoder, Encoder
 _SUFFIXES = ("_mm_s2", "_mm_s", "_mm", "_e4", "_ms", "_us")
 
 
-def si_name(wire_name: str, unit: str) -> str:
+def si_name(wire_name, unit):
     """SI name of a wire field: the unit suffix dropped when the field has a unit."""
     if unit:
         for suf in _SUFFIXES:
@@ -32,7 +30,7 @@ def si_name(wire_name: str, unit: str) -> str:
 
 
 # msg_id -> tuple of (si name, wire name, unit, exp, lo, hi, overflow)
-SI_FIELDS: dict[int, tuple] = {
+SI_FIELDS = {
     mid: tuple((si_name(f[0], f[5]), f[0], f[5], f[6], f[2], f[3], f[4]) for f in fields)
     for mid, (_, fields) in m.MESSAGES.items()
 }
@@ -45,7 +43,7 @@ _STATES = {"idle": m.ST_IDLE, "driving": m.ST_DRIVING, "failsafe": m.ST_FAILSAFE
 _MSG_IDS = {name.lower(): mid for mid, name in m.NAMES.items()}
 
 # (msg_id, field) -> {word: value}: enumerations accept and show names.
-ENUMS: dict[tuple[int, str], dict[str, int]] = {
+ENUMS = {
     (m.STOP, "mode"): _STOP_MODES,
     (m.ACK, "result"): _ACK_RESULTS,
     (m.ACK, "msg_id"): _MSG_IDS,
@@ -54,7 +52,7 @@ ENUMS: dict[tuple[int, str], dict[str, int]] = {
 }
 
 # (msg_id, field) -> {bit value: word}: bit flags shown by name.
-FLAGS: dict[tuple[int, str], dict[int, str]] = {
+FLAGS = {
     (m.SETPOINT, "flags"): {m.SP_PREDICTED: "predicted", m.SP_LAST_WP: "last_wp"},
     (m.HELLO, "status"): {m.HS_REFUSING: "refusing", m.HS_ESTOP: "estop",
                           m.HS_CONFIGURED: "configured"},
@@ -65,7 +63,7 @@ FLAGS: dict[tuple[int, str], dict[int, str]] = {
 # Fields that may be left out of encode() and what they default to; the rest are required.
 _TELEM_COUNTERS = ("wp_id", "flags", "rx_ok", "rx_crc", "rx_version", "rx_unknown",
                    "seq_gaps", "loop", "uptime")
-DEFAULTS: dict[int, dict[str, int | float]] = {
+DEFAULTS = {
     m.HELLO: {"major": m.PROTOCOL_MAJOR, "minor": m.PROTOCOL_MINOR,
               "fingerprint": m.FINGERPRINT, "sw_major": 0, "sw_minor": 0, "sw_patch": 0,
               "role": m.ROLE_GROUND, "status": 0},
@@ -89,7 +87,7 @@ class ProtocolError(ValueError):
     """A message or field the caller named does not exist, or a value is not a number."""
 
 
-def message_id(msg: str | int) -> int:
+def message_id(msg):
     """The id of a message given by name (any case) or id; ProtocolError when unknown."""
     if isinstance(msg, int) and not isinstance(msg, bool):
         if msg in m.MESSAGES:
@@ -99,7 +97,7 @@ def message_id(msg: str | int) -> int:
     raise ProtocolError(f"unknown message {msg!r}; known: {', '.join(m.IDS)}")
 
 
-def to_wire(value, exp: int) -> int:
+def to_wire(value, exp):
     """An SI value (float) as the nearest wire integer for scale 10**exp (not yet saturated)."""
     try:
         x = float(value)
@@ -112,14 +110,14 @@ def to_wire(value, exp: int) -> int:
     return int(round(x / 10.0 ** exp)) if exp else int(round(x))
 
 
-def from_wire(wire: int, exp: int, unit: str) -> int | float:
+def from_wire(wire, exp, unit):
     """A wire integer as its SI value: float when the field has a unit, else int."""
     if not unit:
         return wire
     return wire * 10.0 ** exp
 
 
-def _field_value(mid: int, si: str, exp: int, value) -> int:
+def _field_value(mid, si, exp, value):
     table = ENUMS.get((mid, si))
     if table is not None and isinstance(value, str):
         key = value.lower()
@@ -130,7 +128,7 @@ def _field_value(mid: int, si: str, exp: int, value) -> int:
     return to_wire(value, exp)
 
 
-def wire_values(msg: str | int, **si_fields) -> tuple[int, list[int]]:
+def wire_values(msg, **si_fields):
     """(msg_id, wire ints in field order) for SI field values; unknown/missing -> ProtocolError."""
     mid = message_id(msg)
     spec = SI_FIELDS[mid]
@@ -163,8 +161,8 @@ def wire_values(msg: str | int, **si_fields) -> tuple[int, list[int]]:
 _ENCODER = Encoder()
 
 
-def encode(msg: str | int, seq: int | None = None, **si_fields) -> bytes:
-    """One frame of `msg` (name or id) with SI field values; seq=None numbers frames in turn.
+def encode(msg, seq = None, **si_fields):
+    """One frame (bytes) of `msg` (name or id) with SI field values; seq=None numbers in turn.
 
     Out-of-range values are saturated (WRAP fields taken modulo their width), as on the
     board.  Raises ProtocolError for an unknown message or field, a missing field or a
@@ -174,7 +172,7 @@ def encode(msg: str | int, seq: int | None = None, **si_fields) -> bytes:
     return encode_wire(mid, values, seq)
 
 
-def encode_wire(msg_id: int, values, seq: int | None = None) -> bytes:
+def encode_wire(msg_id, values, seq = None):
     """One frame from wire integers (field order); seq=None numbers frames in turn."""
     n = _ENCODER.encode(message_id(msg_id), list(values), -1 if seq is None else seq & 0xFF)
     return bytes(_ENCODER.buf[:n])
@@ -183,16 +181,16 @@ def encode_wire(msg_id: int, values, seq: int | None = None) -> bytes:
 class FrameEncoder:
     """SI frames numbered by this encoder's own sequence (use one per link)."""
 
-    def __init__(self, seq: int = 0):
+    def __init__(self, seq = 0):
         self._enc = Encoder()
         self._enc.seq = seq & 0xFF
 
     @property
-    def seq(self) -> int:
+    def seq(self):
         """The sequence number the next frame will carry."""
         return self._enc.seq
 
-    def encode(self, msg: str | int, **si_fields) -> bytes:
+    def encode(self, msg, **si_fields):
         """One frame of `msg` with SI field values (as ``encode``), numbered in turn."""
         mid, values = wire_values(msg, **si_fields)
         n = self._enc.encode(mid, values)
@@ -220,7 +218,7 @@ class Message:
     def __repr__(self):
         return f"Message({self.name}, seq={self.seq}, {self.fields})"
 
-    def text(self) -> str:
+    def text(self):
         """One line: name, seq and every field in SI units with enumerations named."""
         parts = []
         for (si, wire_name, unit, exp, lo, hi, ovf), wire in zip(SI_FIELDS[self.msg_id], self.values):
@@ -245,11 +243,11 @@ class Rejected:
     def __repr__(self):
         return f"Rejected({self.reason!r}, offset={self.offset}, raw={self.raw.hex()})"
 
-    def text(self) -> str:
+    def text(self):
         return f"rejected at byte {self.offset}: {self.reason} [{self.raw.hex(' ')}]"
 
 
-def format_field(mid: int, si: str, wire: int, unit: str, exp: int) -> str:
+def format_field(mid, si, wire, unit, exp):
     """A field's SI value as text, with its unit, enumeration name or flag names."""
     enum = ENUMS.get((mid, si))
     if enum is not None:
@@ -270,7 +268,7 @@ def format_field(mid: int, si: str, wire: int, unit: str, exp: int) -> str:
     return f"{wire * 10.0 ** exp:.{digits}f} {unit}"
 
 
-def _message(dec: Decoder, offset: int, raw: bytes) -> Message:
+def _message(dec, offset, raw):
     mid = dec.msg_id
     vals = dec.values[: dec.nfields]
     fields = {s[0]: from_wire(v, s[3], s[2]) for s, v in zip(SI_FIELDS[mid], vals)}
@@ -281,35 +279,35 @@ class StreamDecoder:
     """Incremental decoder for a live link: ``feed(bytes) -> list`` of Message (and
     Rejected when ``report_rejects``); ``counters`` names the codec's counters."""
 
-    def __init__(self, report_rejects: bool = False):
+    def __init__(self, report_rejects = False):
         self.report_rejects = report_rejects
         self._dec = Decoder()
         setattr(self._dec, "on_reject", self._on_reject)  # the codec's hook (None there)
-        self._events: list = []  # (offset, counter)
-        self._out: list = []
+        self._events = []  # (offset, counter)
+        self._out = []
         self._tail = bytearray()  # bytes not yet consumed by the codec (for raw slices)
         self._tail_off = 0  # stream offset of _tail[0]
-        self._pending_skip: list = []  # [offset, count] of a run of skipped bytes
+        self._pending_skip = []  # [offset, count] of a run of skipped bytes
         self._covered = 0  # skipped bytes before this offset belong to a reported frame
         self._abs_base = 0
 
     @property
-    def counters(self) -> dict[str, int]:
+    def counters(self):
         return dict(zip(m.COUNTER_NAMES, self._dec.counters))
 
     @property
-    def decoder(self) -> Decoder:
+    def decoder(self):
         return self._dec
 
-    def _base(self) -> int:
+    def _base(self):
         """The codec's buffer origin as an absolute stream offset (its own wraps at 2**30)."""
         self._abs_base += (self._dec.base - self._abs_base) & 0x3FFFFFFF
         return self._abs_base
 
-    def _on_reject(self, counter: int, r: int) -> None:
+    def _on_reject(self, counter, r):
         self._events.append((self._base() + r, counter))
 
-    def _raw(self, start: int, n: int) -> bytes:
+    def _raw(self, start, n):
         i = start - self._tail_off
         return bytes(self._tail[max(0, i): max(0, i + n)])
 
@@ -321,7 +319,7 @@ class StreamDecoder:
                 self._out.append(Rejected(f"{REASONS[m.C_SKIPPED]} ({n} byte{'s' * (n != 1)} skipped)",
                                           off, self._raw(off, n)))
 
-    def _emit_events(self, frames: list[tuple[int, int]]):
+    def _emit_events(self, frames):
         """Turn codec reject events into Rejected items; frames = decoded (offset, length)."""
         for off, c in self._events:
             if c == m.C_SKIPPED:
@@ -363,13 +361,13 @@ class StreamDecoder:
             self._out.append(Rejected(reason, off, raw))
         self._events = []
 
-    def feed(self, data: bytes) -> list:
+    def feed(self, data):
         """Decode what `data` completes; returns Messages (and Rejected if reporting)."""
         dec = self._dec
         self._tail += data
         view = memoryview(bytes(data))
         pos = 0
-        found: list[tuple[int, int, Message]] = []
+        found = []
         while True:
             if pos < len(view):
                 pos += dec.feed(view[pos:pos + 128])
@@ -403,7 +401,7 @@ class StreamDecoder:
             self._tail_off = keep_from
         return out
 
-    def finish(self) -> list:
+    def finish(self):
         """At the end of a stream: what is left, reported as truncated or skipped."""
         dec = self._dec
         out = []
@@ -430,7 +428,7 @@ class StreamDecoder:
         return out
 
 
-def decode(data: bytes) -> list:
+def decode(data):
     """Every Message and Rejected in `data`, in stream order (a partial last frame is
     reported as truncated)."""
     sd = StreamDecoder(report_rejects=True)

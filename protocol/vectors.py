@@ -10,8 +10,6 @@ spec cannot drift from the code; ``tests/protocol/test_spec.py`` runs ``--check`
 interpreters.  CPython only (it formats text with f-strings and pathlib).
 """
 
-from __future__ import annotations
-
 import pathlib
 import sys
 
@@ -42,13 +40,13 @@ VECTORS = [
 ]
 
 
-def frame(name: str, seq: int, values) -> bytes:
+def frame(name, seq, values):
     enc = Encoder()
     n = enc.encode(m.IDS[name], values, seq)
     return bytes(enc.buf[:n])
 
 
-def decoded(fr: bytes) -> list[int]:
+def decoded(fr):
     dec = Decoder()
     dec.feed(fr)
     assert dec.poll() >= 0, fr.hex()
@@ -59,7 +57,7 @@ def _setpoint(seq=5):
     return frame("SETPOINT", seq, [1500, 3000, 2, 0])
 
 
-def reject_vectors() -> list[tuple[str, bytes, str]]:
+def reject_vectors():
     """(what, bytes, expected decoder result) for the rejection cases."""
     sp = _setpoint()
     bad_crc = bytearray(sp)
@@ -94,7 +92,7 @@ def reject_vectors() -> list[tuple[str, bytes, str]]:
     ]
 
 
-def expect_of(data: bytes) -> str:
+def expect_of(data):
     """The decoder's result for data as `counter=value ... [LAST MESSAGE]`."""
     dec = Decoder()
     dec.feed(data)
@@ -110,11 +108,11 @@ def expect_of(data: bytes) -> str:
     return " ".join(parts)
 
 
-def _hex(b: bytes) -> str:
+def _hex(b):
     return b.hex(" ")
 
 
-def fields_section() -> str:
+def fields_section():
     out = ["| message | id | CRC_EXTRA | payload bytes | frame bytes |",
            "| --- | --- | --- | --- | --- |"]
     for mid in sorted(m.MESSAGES):
@@ -154,7 +152,7 @@ def fields_section() -> str:
     return "\n".join(out)
 
 
-def vectors_section() -> str:
+def vectors_section():
     out = ["| message | seq | wire values sent | values decoded | frame (hex) |",
            "| --- | --- | --- | --- | --- |"]
     for name, seq, vals in VECTORS:
@@ -178,7 +176,7 @@ def vectors_section() -> str:
 SECTIONS = {"fields": fields_section, "vectors": vectors_section}
 
 
-def render(text: str) -> str:
+def render(text):
     """text with every generated section replaced by its current content."""
     for key, fn in SECTIONS.items():
         begin, end = f"<!-- {key}:begin -->", f"<!-- {key}:end -->"
@@ -187,7 +185,7 @@ def render(text: str) -> str:
     return text
 
 
-def main(argv: list[str]) -> int:
+def main(argv):
     text = SPEC.read_text()
     new = render(text)
     if "--write" in argv:
