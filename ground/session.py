@@ -48,7 +48,7 @@ from typing import Any, Callable, Protocol
 
 from ground.camera import CameraModel
 from ground.des import DESBank, DESParams
-from ground.errors import AgcError, LinkError
+from ground.errors import AgcError, LinkError, ProtocolMismatch
 from ground.frames import level_to_world_xy, world_to_level_xy
 from ground.links.uav import UavLink
 from ground.links.ugv import UgvLink
@@ -147,6 +147,7 @@ class SessionConfig:
     settle_s: float = 3.0
     image_hz: float = 2.0
     view_margin_px: float = 24.0
+    link_silence_s: float = 2.0
     record_wire: bool = True
 
     def __post_init__(self) -> None:
@@ -217,6 +218,7 @@ class Session:
         self.frames_dropped = 0
         self.ticks = 0
         self.view_limited = 0
+        self._last_rx = 0.0
         self.last_pose = None
         self.last_setpoint: tuple[float, float] | None = None
         self.stop_reason = ""
@@ -282,7 +284,7 @@ class Session:
             applied = self.ugv.configure(c.K, c.L, c.vmax, c.accel, c.link_timeout,
                                          c.telem_hz, pump=self.clock.pump)
             self._log(f"UGV configured: {applied}")
-        self.t = self.clock.now()
+        self.t = self._last_rx = self.clock.now()
         self._set_phase(TAKEOFF, f"climbing to {c.hover_altitude:g} m")
 
     def meta_record(self) -> dict[str, Any]:
@@ -306,11 +308,21 @@ class Session:
         c = self.cfg
         self.uav.poll(t)
         for msg in self.ugv.poll():
+            self._last_rx = t
             if self.rec is not None:
                 self.rec.write("/ugv/telemetry", t, {"t": t, "name": msg.name, "seq": msg.seq,
                                                      "fields": msg.fields})
-            if msg.name == "TELEMETRY" and msg.values[0] == pm.ST_ERROR:
-                self._log("the UGV board reports an error state", "warning")
+            if msg.name == "TELEMETRY":
+                state, flags = msg.values[0], msg.values[1]
+                if flags & pm.TF_REFUSING:
+                    raise ProtocolMismatch(
+                        "the UGV board refuses to drive (it received frames of another protocol "
+                        "version): reflash it with `agc flash` so both sides run the same protocol")
+                if state == pm.ST_ERROR:
+                    self._log("the UGV board reports an error state", "warning")
+        if c.telem_hz > 0 and t - self._last_rx > c.link_silence_s:
+            raise LinkError(f"the UGV board has sent nothing for {c.link_silence_s:g} s: check the "
+                            "radio link and the board's power")
         pos = self.uav.latest_position
         if self.rec is not None and pos is not None and self.ticks % 2 == 0:
             att = self.uav.latest_attitude

@@ -171,7 +171,8 @@ class LawBoard:
         if hz > 0 and t_ms - self.last_tel_ms >= 1000 // hz:
             self.last_tel_ms = t_ms
             flags = (pm.TF_SATURATED if self.saturated and self.state == pm.ST_DRIVING else 0) \
-                | (pm.TF_TIMEOUT if self.timed_out else 0)
+                | (pm.TF_TIMEOUT if self.timed_out else 0) \
+                | (pm.TF_REFUSING if self.refusing else 0)
             self.timed_out = False
             c = self.dec.counters
             self._send(pm.TELEMETRY, (self.state, flags, self.wp_id, self.slew.left,

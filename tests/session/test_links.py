@@ -24,9 +24,19 @@ class _Peer:
         self.kind = kind
         self.t = 0.0
         self.fw = None
+        self.master = None
         if kind == "inprocess":
             self.board = LawBoard()
             self.link = InProcessUgvLink(self.board)
+        elif kind == "pty-stub":
+            # The in-process board behind a real serial port: the ground side is the
+            # same SerialUgvLink a USB radio gets; the stub peer is served by pump().
+            self.board = LawBoard()
+            self.master, slave = os.openpty()
+            tty.setraw(slave)
+            self._slave = slave
+            os.set_blocking(self.master, False)
+            self.link = SerialUgvLink(os.ttyname(slave), 9600)
         else:
             from ground.sil import FirmwareProcess
 
@@ -35,7 +45,16 @@ class _Peer:
 
     def pump(self) -> float:
         self.t = round(self.t + 0.01, 6)
+        if self.master is not None:
+            try:
+                self.board.feed(os.read(self.master, 4096))
+            except BlockingIOError:
+                pass
         self.out = self.board.step(self.t)
+        if self.master is not None:
+            data = self.board.read()
+            if data:
+                os.write(self.master, data)
         return self.t
 
     def run(self, seconds: float) -> None:
@@ -46,9 +65,12 @@ class _Peer:
         self.link.close()
         if self.fw is not None:
             self.fw.close()
+        if self.master is not None:
+            os.close(self.master)
+            os.close(self._slave)
 
 
-@pytest.fixture(params=["inprocess", "sil"])
+@pytest.fixture(params=["inprocess", "pty-stub", "sil"])
 def peer(request):
     p = _Peer(request.param)
     yield p

@@ -109,3 +109,25 @@ def test_software_in_the_loop_is_deterministic_for_a_seed(tmp_path, scenario_fac
 
     a, b = run("a"), run("b")
     assert len(a[0]) > 250 and len(a[1]) > 300 and a == b
+
+
+def test_a_board_that_goes_silent_or_refuses_stops_the_session(tmp_path, scenario_factory):
+    from ground.errors import LinkError, ProtocolMismatch
+
+    def silence(session, t):
+        if t >= 6.0:
+            session.ugv.board.cfg[5] = 0  # telemetry off, as if the radio died
+
+    with pytest.raises(LinkError, match="has sent nothing"):
+        run_simulation(scenario_factory(duration=30.0), tmp_path / "silent", mode="dynamics",
+                       on_tick=silence)
+    data = read_record(tmp_path / "silent" / "record.mcap")
+    assert data.messages("/session/phase")[-1][1]["phase"] == "stop"
+
+    def refuse(session, t):
+        if t >= 6.0:
+            session.ugv.board.refusing = True  # it then flags TF_REFUSING in TELEMETRY
+
+    with pytest.raises(ProtocolMismatch, match="agc flash"):
+        run_simulation(scenario_factory(duration=30.0), tmp_path / "refuse", mode="dynamics",
+                       on_tick=refuse)
