@@ -80,6 +80,7 @@ class App:
         self.seen_timeouts = 0
         self.peer_major = -1
         self.error = error  # a boot-time problem (bad config.json): refuse to drive
+        self.keepalive = None  # runner.keep_alive's timer once the loop was interrupted
         self._apply(cfg)
         left.stop()
         right.stop()

@@ -4,7 +4,8 @@
 ERROR with the defaults, refusing to drive), builds the hardware with
 ``make_hw(board, cfg) -> (uart, left, right, wdt)`` and returns the ``App`` after sending
 its boot HELLO.  ``run(app, on_output=None)`` ticks every ``tick_ms`` on the board's
-clock forever, measuring each tick into ``app.loop_us``.
+clock forever, measuring each tick into ``app.loop_us``; leaving it (Ctrl-C) stops the
+motors.
 """
 
 import time
@@ -29,6 +30,33 @@ def start(board, cfg_path, make_hw):
 
 
 def run(a, on_output=None):
+    """Tick forever.  On Ctrl-C (``mpremote`` taking over the REPL) the motors stop and a
+    timer keeps feeding the watchdog, which on the RP2040 and ESP32 cannot be disabled,
+    so the board stays at the REPL for flashing instead of resetting under it."""
+    try:
+        _loop(a, on_output)
+    except KeyboardInterrupt:
+        keep_alive(a)
+        raise
+    finally:
+        a.left.stop()
+        a.right.stop()
+
+
+def keep_alive(a):
+    if a.wdt is None:
+        return
+    from machine import Timer
+
+    wdt = a.wdt
+    period = a.cfg["wdt_ms"] // 4 or 1
+    try:
+        a.keepalive = Timer(-1, period=period, mode=Timer.PERIODIC, callback=lambda t: wdt.feed())
+    except (ValueError, TypeError):
+        a.keepalive = Timer(0, period=period, mode=Timer.PERIODIC, callback=lambda t: wdt.feed())
+
+
+def _loop(a, on_output):
     tick_ms = a.cfg["tick_ms"]
     nxt = time.ticks_ms()
     while True:

@@ -155,6 +155,15 @@ def wait_for_port(port: str, timeout: float) -> None:
     time.sleep(0.5)
 
 
+def reset(port: str) -> None:
+    """Hard-reset the board; the USB port vanishing under mpremote is expected, not an error
+    (whether the board came back is checked by the next step)."""
+    try:
+        mpremote(port, "reset", timeout=30.0)
+    except LinkError:
+        pass
+
+
 def identify(port: str) -> dict:
     from protocol import host
 
@@ -204,7 +213,7 @@ def run_flash(port: str, board: str | None, mpy: bool, config_path: Path | None,
     if "AGC-CLEAN" not in out:
         raise LinkError(f"could not tidy the board's files: {out.strip()[-200:]!r}")
     if board != "unix":
-        mpremote(port, "reset", timeout=30.0)
+        reset(port)
         wait_for_port(port, 20.0)
     info = identify(port)
     h = info["hello"]
@@ -214,7 +223,7 @@ def run_flash(port: str, board: str | None, mpy: bool, config_path: Path | None,
                                f"{int(h['fingerprint'])}), this ground station {pm.PROTOCOL_MAJOR}."
                                f"{pm.PROTOCOL_MINOR} ({pm.FINGERPRINT}): flash again from this checkout")
     if board != "unix":
-        mpremote(port, "reset", timeout=30.0)  # identify interrupted main.py: run the firmware again
+        reset(port)  # identify interrupted main.py: run the firmware again
     fw_version = f"{int(h['sw_major'])}.{int(h['sw_minor'])}.{int(h['sw_patch'])}"
     echo(f"board:  agc firmware {fw_version}, protocol {board_proto[0]}.{board_proto[1]} "
          f"(fingerprint {int(h['fingerprint'])}), MicroPython {info['micropython']} on {info['platform']}")

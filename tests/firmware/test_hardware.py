@@ -130,3 +130,58 @@ def test_build_makes_the_real_board_objects():
         sys.modules.pop("machine", None)
     assert uart.uid == 2 and uart.baudrate == 57600 and wdt.timeout == 500
     assert left.dir is not None and left.a.hz == 20000
+
+
+def test_interrupting_the_loop_stops_the_motors_and_keeps_the_watchdog_fed(monkeypatch):
+    m = fakes.install()
+    timers = []
+
+    class Timer:
+        PERIODIC = 1
+
+        def __init__(self, tid, period, mode, callback):
+            timers.append(self)
+            self.period, self.callback = period, callback
+
+    m.Timer = Timer
+    try:
+        import time as _time
+
+        import runner
+        import unixhw
+        from boards import unix
+
+        ticks = iter(range(0, 10**6, 10))
+        monkeypatch.setattr(_time, "ticks_ms", lambda: next(ticks), raising=False)
+        monkeypatch.setattr(_time, "ticks_us", lambda: 0, raising=False)
+        monkeypatch.setattr(_time, "ticks_diff", lambda a, b: a - b, raising=False)
+        monkeypatch.setattr(_time, "ticks_add", lambda a, b: a + b, raising=False)
+        monkeypatch.setattr(_time, "sleep_ms", lambda ms: None, raising=False)
+
+        def make_hw(board, cfg):
+            import hw
+
+            left, right = hw.motors(board, cfg, unixhw.SimPWM, unixhw.SimPin)
+            return fakes.UART(0), left, right, fakes.WDT(cfg["wdt_ms"])
+
+        a = runner.start(unix, "/nonexistent/config.json", make_hw)
+        from protocol import host
+
+        a.uart.rxq += host.encode("SETPOINT", d=2.0, alpha=0.0, wp_id=1)
+        calls = [0]
+
+        def interrupt(app):
+            calls[0] += 1
+            if calls[0] == 3:
+                assert app.left.a.duty > 0  # driving when Ctrl-C arrives
+                raise KeyboardInterrupt
+
+        with pytest.raises(KeyboardInterrupt):
+            runner.run(a, interrupt)
+    finally:
+        sys.modules.pop("machine", None)
+    assert a.left.a.duty == a.left.b.duty == a.right.a.duty == 0
+    assert len(timers) == 1 and timers[0].period == 250
+    fed = a.wdt.feeds
+    timers[0].callback(timers[0])
+    assert a.wdt.feeds == fed + 1
