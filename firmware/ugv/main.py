@@ -14,10 +14,14 @@ if sys.platform == "esp32":
 else:
     from boards import pico as board
 
-import hw
+# Straight from the pin map, before importing anything that could fail: every motor
+# input low = every H-bridge coasting.
+for _wiring in (board.LEFT, board.RIGHT):
+    for _n in _wiring[1:]:
+        if _n is not None:
+            Pin(_n, Pin.OUT, value=0)
 
-hw.stop_all(board, lambda n: Pin(n, Pin.OUT, value=0))
-
-import runner  # noqa: E402  (after the motors are stopped, on purpose)
+import hw  # noqa: E402  (after the motors are stopped, on purpose)
+import runner  # noqa: E402
 
 runner.run(runner.start(board, "config.json", hw.build))
