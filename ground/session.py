@@ -89,6 +89,69 @@ class Clock(Protocol):
         ...
 
 
+class CaptureVideo:
+    """A live video source (``ground.vision.source.VideoSource``: a camera index, a
+    file or a stream URL) read on a thread, for real runs.
+
+    The thread keeps only the newest frame (a control loop wants the latest view,
+    not a backlog); its capture time is taken on ``clock`` when the frame was
+    grabbed, minus ``latency_s`` (the camera-to-ground-station delay, to be measured
+    for a given radio link), so ``UavLink.attitude_at`` finds the attitude of the
+    instant the picture was taken.  A file is read at its own frame rate.
+    """
+
+    def __init__(self, source: str, clock: "Clock", latency_s: float = 0.0):
+        import threading
+
+        from ground.vision.source import VideoSource as _Capture
+
+        self._cap = _Capture(source)
+        self.clock = clock
+        self.latency = float(latency_s)
+        self._lock = threading.Lock()
+        self._latest: Frame | None = None
+        self._returned = -1
+        self.error: Exception | None = None
+        self.ended = False
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="agc-video", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        t0 = self.clock.now()
+        try:
+            for index, t_file, image in self._cap.frames():
+                if self._stop:
+                    break
+                if self._cap.kind == "file":
+                    # Pace a file to its timestamps, as if it were live.
+                    ahead = t0 + t_file - self.clock.now()
+                    if ahead > 0:
+                        time.sleep(ahead)
+                t = self.clock.now() - self.latency
+                with self._lock:
+                    self._latest = Frame(t, image=image, index=index)
+        except Exception as exc:  # noqa: BLE001 - handed to the session's thread
+            self.error = exc
+        finally:
+            self.ended = True
+
+    def read(self, now: float) -> Frame | None:
+        if self.error is not None:
+            raise self.error
+        with self._lock:
+            f = self._latest
+        if f is None or f.index == self._returned:
+            return None
+        self._returned = f.index
+        return f
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join(timeout=2.0)
+        self._cap.close()
+
+
 class WallClock:
     """Real time (``time.monotonic``), for runs with real robots."""
 
