@@ -173,6 +173,18 @@ def test_version_mismatch_refuses_to_drive_and_says_so(how):
     assert a.safety.state == pm.ST_DRIVING and a.left_mm_s > 0
 
 
+@pytest.mark.parametrize("chunk", [1, 2, 3, 5])
+def test_a_foreign_hello_is_noticed_however_the_bytes_are_chunked(chunk):
+    a = make()
+    data = foreign_hello(3)
+    t = 0
+    for i in range(0, len(data), chunk):
+        a.uart.rxq += data[i:i + chunk]
+        a.tick(t)
+        t += 10
+    assert a.safety.refusing and a.peer_major == 3
+
+
 def test_watchdog_is_fed_only_by_a_healthy_loop():
     a = make()
     run(a, 0, 90)
