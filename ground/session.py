@@ -182,6 +182,10 @@ class SessionConfig:
     ``gains``: the UAV servo's PD gains and tilt limit.  ``des``: DES parameters of
     the servo channels (x_rc, y_rc) and of the waypoint channels (d, alpha).
     ``hover_altitude`` (m); ``yaw`` (rad) to hold, None = the UAV's yaw at start.
+    ``compensate``: de-rotate detections by roll and pitch; ``attitude_at_capture``:
+    use the attitude at the frame's capture time (False: the latest one; both
+    switches exist for the comparisons).  ``view_margin_px``: the keep-in-view tilt
+    limit's margin (< 0 disables it).
     """
 
     waypoints: list[tuple[float, float]]
@@ -211,6 +215,7 @@ class SessionConfig:
     image_hz: float = 2.0
     view_margin_px: float = 24.0
     link_silence_s: float = 2.0
+    attitude_at_capture: bool = True
     record_wire: bool = True
 
     def __post_init__(self) -> None:
@@ -455,8 +460,11 @@ class Session:
         if not det.found:
             return
         self.frames_detected += 1
-        att = self.uav.attitude_at(frame.t)
-        pos = self.uav.position_at(frame.t)
+        # The attitude and position of the instant the picture was taken (False: the
+        # latest report, which is what a loop without timestamps would use).
+        t_att = frame.t if c.attitude_at_capture else self.t
+        att = self.uav.attitude_at(t_att)
+        pos = self.uav.position_at(t_att)
         roll, pitch = (att.roll, att.pitch) if c.compensate else (0.0, 0.0)
         pose = self.estimator.estimate(det, roll, pitch, pos.z if pos.z > 0.05 else None)
         if pose is None:

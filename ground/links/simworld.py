@@ -345,7 +345,8 @@ class SimRun:
 def run_simulation(scenario: Any = "paper", out_dir: str | Path | None = None, *, seed: int = 0,
                    mode: str = "sil", realtime: bool = False, compensate: bool = True,
                    record: bool = True, on_tick: Callable[[Session, float], None] | None = None,
-                   duration_s: float | None = None, **session_over: Any) -> SimRun:
+                   duration_s: float | None = None, latency_s: float = 0.05,
+                   **session_over: Any) -> SimRun:
     """Run one scenario end to end; write ``record.mcap`` into ``out_dir`` when given."""
     from ground.record import Recorder, read_record, record_metrics
     from ground.sim.scenario import Scenario, load_scenario
@@ -359,7 +360,7 @@ def run_simulation(scenario: Any = "paper", out_dir: str | Path | None = None, *
         rec = Recorder(rec_path)
     wall0 = time.perf_counter()
     try:
-        rig = SimRig(sc, seed=seed, mode=mode, record=rec)
+        rig = SimRig(sc, seed=seed, mode=mode, record=rec, latency_s=latency_s)
     except BaseException:
         if rec is not None:
             rec.close({"reason": "could not start the simulation"})

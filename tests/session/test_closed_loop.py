@@ -113,3 +113,30 @@ def test_same_seed_same_run_other_seed_other_noise(tmp_path, scenario_factory):
     a, b, c = truth(3, "a"), truth(3, "b"), truth(4, "c")
     assert a == b
     assert a != c
+
+
+def _estimate_error_rms(path):
+    """RMS (m) of the session's R_c estimate against the truth at the frame's capture."""
+    from ground.frames import world_to_level_xy
+
+    data = read_record(path, topics=["/sim/truth", "/session/estimate"])
+    truth = {round(t, 6): m for t, m in data.messages("/sim/truth")}
+    errs = []
+    for _, e in data.messages("/session/estimate"):
+        m = truth[round(e["t_capture"], 6)]
+        (ux, uy, _), (gx, gy, _), yaw = m["uav"], m["ugv"], m["uav_att"][2]
+        x, y = world_to_level_xy(gx - ux, gy - uy, yaw)
+        errs.append((e["rc"][0] - x) ** 2 + (e["rc"][1] - y) ** 2)
+    return math.sqrt(sum(errs) / len(errs))
+
+
+def test_de_rotating_by_the_attitude_at_capture_time_beats_the_latest_attitude(tmp_path):
+    # 50 ms of video latency (the rig's default): the attitude moves meanwhile, and
+    # de-rotating by the newer attitude feeds an error back (it grows into a wobble).
+    kw = dict(mode="dynamics", latency_s=0.05, duration_s=60.0)
+    run_simulation("paper", tmp_path / "capture", **kw)
+    run_simulation("paper", tmp_path / "latest", attitude_at_capture=False, **kw)
+    at_capture = _estimate_error_rms(tmp_path / "capture" / "record.mcap")
+    latest = _estimate_error_rms(tmp_path / "latest" / "record.mcap")
+    assert at_capture < 0.01  # pixel noise only
+    assert latest > 5.0 * at_capture
