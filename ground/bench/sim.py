@@ -55,9 +55,10 @@ def bench_sim(scenario: str, seed: int, frames: int, out: Path | None, as_json: 
         sil = run_simulation(scenario, out / "sil", seed=seed, mode="sil")
         m = sil.metrics
         click.echo(f"sil      {scenario}: {sil.sim_s:.1f} sim s in {sil.wall_s:.1f} s wall "
-                   f"= {sil.realtime_factor:.1f}x real time (render {sil.render_s:.1f} s, "
-                   f"firmware {sil.firmware_s:.1f} s, vision+session+record "
-                   f"{sil.wall_s - sil.render_s - sil.firmware_s:.1f} s)")
+                   f"= {sil.realtime_factor:.1f}x real time (rendering {sil.render_s:.1f} s on "
+                   f"its worker thread, overlapped; firmware round trips "
+                   f"{sil.firmware_s:.1f} s; the rest of the main thread "
+                   f"{sil.wall_s - sil.firmware_s:.1f} s)")
         try:
             unc_run = run_simulation(scenario, out / "uncompensated", seed=seed, mode="sil",
                                      compensate=False)
