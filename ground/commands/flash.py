@@ -179,6 +179,18 @@ def identify(port: str) -> dict:
     raise LinkError(f"the firmware copied to {port} did not start: {out.strip()[-300:]!r}")
 
 
+def identify_with_retries(port: str, attempts: int) -> dict:
+    """``identify``, retried while a freshly reset board's USB port settles."""
+    for i in range(attempts):
+        try:
+            return identify(port)
+        except LinkError:
+            if i == attempts - 1:
+                raise
+            time.sleep(1.0)
+    raise AssertionError("unreachable")
+
+
 def run_flash(port: str, board: str | None, mpy: bool, config_path: Path | None, echo=click.echo) -> dict:
     from protocol import messages as pm
 
@@ -215,7 +227,7 @@ def run_flash(port: str, board: str | None, mpy: bool, config_path: Path | None,
     if board != "unix":
         reset(port)
         wait_for_port(port, 20.0)
-    info = identify(port)
+    info = identify_with_retries(port, 1 if board == "unix" else 4)
     h = info["hello"]
     board_proto = (int(h["major"]), int(h["minor"]))
     if board_proto[0] != pm.PROTOCOL_MAJOR or int(h["fingerprint"]) != pm.FINGERPRINT:
