@@ -147,3 +147,33 @@ def test_any_chunking_gives_the_same_messages(msgs, chunks):
     got, dec = decode_all(stream, chunks)
     assert got == [(mid, seq, tuple(v)) for mid, v, seq in msgs]
     assert dec.counters[m.C_CRC] == dec.counters[m.C_SKIPPED] == 0
+
+
+def _flipped(frame, bits):
+    g = bytearray(frame)
+    for x in bits:
+        g[x // 8] ^= 1 << (x % 8)
+    return bytes(g)
+
+
+def test_every_1_to_3_bit_error_is_detected():
+    from itertools import combinations
+    for frame in (encode(m.SETPOINT, [1500, 3000, 2, 0], 0), encode(m.STOP, [1], 9)):
+        nbits = len(frame) * 8
+        for k in (1, 2, 3):
+            for bits in combinations(range(nbits), k):
+                got, _ = decode_all(_flipped(frame, bits), [len(frame)])
+                assert got == [], bits
+
+
+def test_every_burst_of_up_to_16_bits_is_detected():
+    frame = encode(m.TELEMETRY, [1, 0, 2, 120, 80, 500, 1, 0, 0, 2, 850, 61234], 3)
+    for start in range(8, len(frame) * 8 - 1):  # bursts after the SYNC byte
+        for length in range(2, 17):
+            if start + length > len(frame) * 8:
+                break
+            for inner in (0, (1 << (length - 2)) - 1, 0x5555 & ((1 << (length - 2)) - 1)):
+                mask = 1 | (inner << 1) | (1 << (length - 1))
+                bits = [start + i for i in range(length) if mask >> i & 1]
+                got, _ = decode_all(_flipped(frame, bits), [len(frame)])
+                assert got == [], (start, length)
