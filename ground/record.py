@@ -324,9 +324,10 @@ def read_record(path: str | Path, topics: Iterable[str] | None = None) -> Record
     wanted = set(topics) if topics is not None else None
     try:
         with open(p, "rb") as fh:
-            reader = make_reader(fh)
             try:
-                for _schema, channel, message in reader.iter_messages(topics=wanted, log_time_order=False):
+                reader = make_reader(fh)
+                for _schema, channel, message in reader.iter_messages(
+                        topics=wanted, log_time_order=False):
                     out.topics.setdefault(channel.topic, []).append(
                         (message.log_time * 1e-9, json.loads(message.data)))
             except (McapError, EOFError, json.JSONDecodeError, ValueError, KeyError) as exc:
