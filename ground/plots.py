@@ -36,7 +36,7 @@ def _plt():
 
 def _series(data: RecordData, topic: str, *keys: str) -> tuple[list[float], ...]:
     msgs = data.messages(topic)
-    cols: list[list[float]] = [[m[0] for m in msgs]]
+    cols: list[list[Any]] = [[m[0] for m in msgs]]
     for k in keys:
         cols.append([(m[1].get(k) if m[1].get(k) is not None else math.nan) for m in msgs])
     return tuple(cols)

@@ -392,8 +392,9 @@ class Session:
             raise LinkError(f"the UGV board has sent nothing for {c.link_silence_s:g} s: check the "
                             "radio link and the board's power")
         pos = self.uav.latest_position
-        if self.rec is not None and pos is not None and self.ticks % 2 == 0:
-            att = self.uav.latest_attitude
+        att_now = self.uav.latest_attitude
+        if self.rec is not None and pos is not None and att_now is not None and self.ticks % 2 == 0:
+            att = att_now
             self.rec.pose("/uav/pose", t, pos.x, pos.y, pos.z, att.roll, att.pitch, att.yaw)
 
         frame = self.video.read(t)
@@ -433,10 +434,11 @@ class Session:
     def _command(self, t: float, roll: float, pitch: float, e: tuple[float, float] | None,
                  mode: str) -> None:
         c = self.cfg
-        self.uav.send_attitude_target(t, roll, pitch, self._yaw, c.hover_altitude)
+        yaw = self._yaw if self._yaw is not None else 0.0
+        self.uav.send_attitude_target(t, roll, pitch, yaw, c.hover_altitude)
         if self.rec is not None:
             self.rec.write("/uav/command", t, {
-                "t": t, "roll": roll, "pitch": pitch, "yaw": self._yaw, "z": c.hover_altitude,
+                "t": t, "roll": roll, "pitch": pitch, "yaw": yaw, "z": c.hover_altitude,
                 "e_x": e[0] if e else None, "e_y": e[1] if e else None, "mode": mode})
 
     def _process_frame(self, frame: Frame) -> None:

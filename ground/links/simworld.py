@@ -238,7 +238,7 @@ class SimRig:
         des = DESParams(d=(g.des.d.gamma, g.des.d.lam), alpha=(g.des.alpha.gamma, g.des.alpha.lam),
                         x_rc=(g.des.x_rc.gamma, g.des.x_rc.lam),
                         y_rc=(g.des.y_rc.gamma, g.des.y_rc.lam), lost_after=g.des.lost_after_s)
-        kw = dict(
+        kw: dict[str, Any] = dict(
             waypoints=[tuple(w) for w in sc.route.waypoints], camera=self.camera,
             marker_spacing=sc.ugv.marker_spacing, L=g.L, K=g.K, vmax=fw["vmax_mm_s"] * 1e-3,
             accel=fw["accel_mm_s2"] * 1e-3, link_timeout=fw["timeout_ms"] * 1e-3,
