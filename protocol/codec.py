@@ -270,7 +270,7 @@ class Decoder:
         self.length = 0  # payload length of the last message (longer = newer minor)
         self._last_seq = -1
         self.base = 0  # stream offset of buf[0] (mod 2**30), for tools that report offsets
-        self.on_reject = None  # optional callable(counter_index, buf_offset), for tools
+        self.on_reject = None  # optional callable(counter_index, buf_offset); the whole header is in buf
 
     @property
     def nfields(self):

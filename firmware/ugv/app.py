@@ -79,7 +79,6 @@ class App:
         self.seen_version = 0
         self.seen_timeouts = 0
         self.peer_major = -1
-        self.foreign_ver = -1  # version byte of a foreign frame whose id is still to come
         self.error = error  # a boot-time problem (bad config.json): refuse to drive
         self.keepalive = None  # runner.keep_alive's timer once the loop was interrupted
         self._apply(cfg)
@@ -126,10 +125,6 @@ class App:
     def _receive(self):
         n = self.uart.readinto(self.rx)
         if n:
-            if self.foreign_ver >= 0:
-                if self.rx[0] == pm.HELLO:
-                    self._foreign_hello(self.foreign_ver)
-                self.foreign_ver = -1
             self.dec.feed(self.rx, n)
         mid = self.dec.poll()
         while mid >= 0:
@@ -178,16 +173,13 @@ class App:
 
     def _rejected(self, counter, offset):
         # A frame of another major whose id byte says HELLO: a ground station of another
-        # protocol version is talking to us.  Refuse to drive until it speaks ours.
+        # protocol version is talking to us.  Refuse to drive until it speaks ours.  The
+        # decoder judges a frame only once its whole header is buffered, so the id byte
+        # at offset + 2 is always there.
         if counter == _C_VERSION:
             b = self.dec.buf
-            if offset + 2 < getattr(self.dec, "_w", 0):
-                if b[offset + 2] == pm.HELLO:
-                    self._foreign_hello(b[offset + 1])
-            else:
-                # rejected on its version byte before the id arrived: the id is the first
-                # byte of the next chunk
-                self.foreign_ver = b[offset + 1]
+            if b[offset + 2] == pm.HELLO:
+                self._foreign_hello(b[offset + 1])
 
     def _foreign_hello(self, ver):
         self.peer_major = ver & 0x0F
