@@ -374,8 +374,12 @@ def _read_stream(p: Path, out: RecordData, wanted: set[str] | None, first: Excep
 # ``agc bench sim`` and the tests all use these).
 
 
-def fit_time_constant(ts: list[float], es: list[float]) -> float | None:
-    """Least-squares fit of e(t) = e0 exp(-t / tau) on positive samples; tau (s) or None."""
+def fit_time_constant(ts: list[float], es: list[float], min_r2: float = 0.98) -> float | None:
+    """Least-squares fit of e(t) = e0 exp(-t / tau) on positive samples; tau (s) or None.
+
+    None also when the samples are not an exponential decay: fewer than 5, not
+    decreasing, or a log-linear fit explaining less than ``min_r2`` of the variance.
+    """
     pts = [(t, math.log(e)) for t, e in zip(ts, es) if e is not None and e > 0.0]
     if len(pts) < 5:
         return None
@@ -383,10 +387,15 @@ def fit_time_constant(ts: list[float], es: list[float]) -> float | None:
     mt = sum(p[0] for p in pts) / n
     ml = sum(p[1] for p in pts) / n
     sxx = sum((p[0] - mt) ** 2 for p in pts)
-    if sxx <= 0.0:
+    syy = sum((p[1] - ml) ** 2 for p in pts)
+    if sxx <= 0.0 or syy <= 0.0:
         return None
-    slope = sum((p[0] - mt) * (p[1] - ml) for p in pts) / sxx
-    return -1.0 / slope if slope < 0.0 else None
+    sxy = sum((p[0] - mt) * (p[1] - ml) for p in pts)
+    slope = sxy / sxx
+    r2 = sxy * sxy / (sxx * syy)
+    if slope >= 0.0 or r2 < min_r2:
+        return None
+    return -1.0 / slope
 
 
 def tau_segments(data: RecordData, floor_m: float = 0.02, min_span_s: float = 3.0,

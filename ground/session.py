@@ -431,6 +431,18 @@ class Session:
     def _hover(self, t: float, mode: str) -> None:
         self._command(t, 0.0, 0.0, None, mode)
 
+    def _brake(self, t: float) -> None:
+        """UGV out of sight: stop the UAV where it is (the servo law on zero offset and
+        the UAV's own reported velocity) -- a level attitude would coast on."""
+        pos = self.uav.latest_position
+        att = self.uav.latest_attitude
+        if pos is None or att is None:
+            self._hover(t, "lost")
+            return
+        vx, vy = world_to_level_xy(pos.vx, pos.vy, att.yaw)
+        roll, pitch = servo_law((0.0, 0.0), (-vx, -vy), self.cfg.gains)
+        self._command(t, roll, pitch, None, "lost")
+
     def _command(self, t: float, roll: float, pitch: float, e: tuple[float, float] | None,
                  mode: str) -> None:
         c = self.cfg
@@ -499,7 +511,7 @@ class Session:
                 self._log("UGV lost: stopping it until it is seen again", "warning")
             self.ugv.send_stop(pm.STOP_NOW)
             self._setpoint_record(t, math.nan, math.nan, stop=True)
-            self._hover(t, "lost")
+            self._brake(t)
             if t - self._lost_since > c.lost_abort_s:
                 raise AgcError(f"the UGV has been out of view for {c.lost_abort_s:g} s: "
                                "session aborted")

@@ -70,3 +70,5 @@ def test_quaternions_and_the_time_constant_fit():
     assert fit_time_constant(ts, [2.0 * math.exp(-t / 7.0) for t in ts]) == pytest.approx(7.0)
     assert fit_time_constant(ts, [1.0 + t for t in ts]) is None  # growing: no decay
     assert fit_time_constant(ts[:3], [1.0, 0.5, 0.25]) is None  # too few samples
+    wobble = [math.exp(-t / 7.0) * (1.0 + 0.8 * math.sin(3.0 * t)) for t in ts]
+    assert fit_time_constant(ts, wobble) is None  # not an exponential decay
