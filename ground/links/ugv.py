@@ -338,7 +338,7 @@ class SerialUgvLink(UgvLink):
     """The UGV link over ``serial.serial_for_url(url, baudrate=baud)``.
 
     ``url``: ``/dev/ttyUSB0``, ``COM3``, ``loop://``, ``socket://host:port``,
-    ``spy://PORT`` (logs the traffic), or a pty path.  ``baud``: the radio's UART rate
+    ``spy:///dev/ttyUSB0?file=traffic.txt`` (a hex dump of the traffic), or a pty path.  ``baud``: the radio's UART rate
     (the paper's ZigBee modules: 9600).
     """
 
