@@ -185,7 +185,9 @@ class SessionConfig:
     ``compensate``: de-rotate detections by roll and pitch; ``attitude_at_capture``:
     use the attitude at the frame's capture time (False: the latest one; both
     switches exist for the comparisons).  ``view_margin_px``: the keep-in-view tilt
-    limit's margin (< 0 disables it).
+    limit's margin (< 0 disables it).  ``start_at``: begin the loop at this clock
+    time (the simulator's: so the run does not depend on how many round trips the
+    handshake took).
     """
 
     waypoints: list[tuple[float, float]]
@@ -216,6 +218,7 @@ class SessionConfig:
     view_margin_px: float = 24.0
     link_silence_s: float = 2.0
     attitude_at_capture: bool = True
+    start_at: float | None = None
     record_wire: bool = True
 
     def __post_init__(self) -> None:
@@ -352,6 +355,8 @@ class Session:
             applied = self.ugv.configure(c.K, c.L, c.vmax, c.accel, c.link_timeout,
                                          c.telem_hz, pump=self.clock.pump)
             self._log(f"UGV configured: {applied}")
+        if c.start_at is not None and self.clock.now() < c.start_at:
+            self.clock.wait_until(c.start_at)
         self.t = self._last_rx = self.clock.now()
         self._set_phase(TAKEOFF, f"climbing to {c.hover_altitude:g} m")
 

@@ -88,6 +88,43 @@ class SimVideo:
         return out
 
 
+class _SilUgvLink(SerialUgvLink):
+    """``SerialUgvLink`` on the firmware process's pty, made deterministic.
+
+    A pty hands written bytes to the other side asynchronously (a kernel worker moves
+    them), so a firmware tick run right after a write may not see them yet and the run
+    would depend on the machine's load.  Before each lockstep step the rig waits until
+    everything written since the last step is readable on the firmware's side
+    (FIONREAD on the pty master, which the firmware drains at every tick).
+    """
+
+    def __init__(self, fw: Any, baud: int):
+        super().__init__(fw.port, baud)
+        self._master = getattr(fw, "_master", None)
+        self._pending = 0
+
+    def _write(self, data: bytes) -> None:
+        super()._write(data)
+        self._pending += len(data)
+
+    def wait_delivered(self, timeout_s: float = 1.0) -> None:
+        if not self._pending or self._master is None:
+            self._pending = 0
+            return
+        import array
+        import fcntl
+        import termios
+
+        buf = array.array("i", [0])
+        deadline = time.monotonic() + timeout_s
+        while True:
+            fcntl.ioctl(self._master, termios.FIONREAD, buf, True)
+            if buf[0] >= self._pending or time.monotonic() > deadline:
+                break
+            time.sleep(0)
+        self._pending = 0
+
+
 class SimRig:
     """World, board, links, video and clock for one simulated session."""
 
@@ -135,7 +172,7 @@ class SimRig:
                                "run with the dynamics-only mode") from exc
             self.fw = FirmwareProcess(config=self.firmware_config, lockstep=True)
             self.board = self.fw
-            self.ugv_link: UgvLink = SerialUgvLink(self.fw.port, 9600)
+            self.ugv_link: UgvLink = _SilUgvLink(self.fw, 9600)
         else:
             self.board = LawBoard(self.firmware_config)
             self.ugv_link = InProcessUgvLink(self.board)
@@ -150,6 +187,8 @@ class SimRig:
         w = self.world
         if step_board or w.t - self._board_t >= self.board_period - 1e-9:
             t0 = time.perf_counter()
+            if isinstance(self.ugv_link, _SilUgvLink):
+                self.ugv_link.wait_delivered()
             out = self.board.step(w.t)
             self.firmware_s += time.perf_counter() - t0
             self._board_t = w.t
@@ -248,7 +287,7 @@ class SimRig:
             reach_distance=sc.route.reach_distance, compensate=compensate,
             takeoff_timeout_s=max(sc.limits.takeoff_s * 3.0, 10.0),
             duration_s=sc.limits.duration_s, settle_s=sc.limits.settle_s,
-            image_hz=2.0 if self.mode == "sil" else 0.0)
+            image_hz=2.0 if self.mode == "sil" else 0.0, start_at=0.5)
         kw.update(over)
         return SessionConfig(**kw)
 
