@@ -23,7 +23,10 @@ computed between the UGV's markers and that point, both in the level frame.
 
 Waypoint sequencing (decided here, documented for users): the next waypoint is sent
 when the DES-smoothed d has stayed at or below ``reach_distance`` (the scenario's
-``route.reach_distance``, > L since d -> L) for ``reach_hold_s`` seconds.  The
+``route.reach_distance``, > L since d -> L), with |alpha| <= ``reach_alpha``, for
+``reach_hold_s`` seconds.  The angle condition matters for a waypoint straight
+behind the UGV: the law backs up onto it (alpha ~ pi), and d passes below the
+tolerance before the UGV has crossed it and turned to face it.  The
 UGV's own report is not used: the firmware only knows d and alpha, so "reached" is a
 ground-side decision, as in the paper, where the operator clicks the next waypoint
 when the UGV has reached the last one.
@@ -205,6 +208,7 @@ class SessionConfig:
     yaw: float | None = None
     reach_distance: float = 0.25
     reach_hold_s: float = 0.5
+    reach_alpha: float = 0.25
     control_hz: float = 50.0
     compensate: bool = True
     configure_ugv: bool = True
@@ -366,6 +370,7 @@ class Session:
              "L": c.L, "K": c.K, "K1": c.gains.k1, "K2": c.gains.k2,
              "max_tilt": c.gains.max_tilt, "vmax": c.vmax, "hover_altitude": c.hover_altitude,
              "reach_distance": c.reach_distance, "reach_hold_s": c.reach_hold_s,
+             "reach_alpha": c.reach_alpha,
              "control_hz": c.control_hz, "compensate": c.compensate, "settle_s": c.settle_s,
              "camera": {"fx": c.camera.fx, "fy": c.camera.fy, "cx": c.camera.cx,
                         "cy": c.camera.cy, "width": c.camera.width, "height": c.camera.height},
@@ -541,7 +546,7 @@ class Session:
         self.ugv.send_setpoint(d, alpha, self.wp_id, flags)
         self.last_setpoint = (d, alpha)
         self._setpoint_record(t, d, alpha, predicted=not self._fresh)
-        if d <= c.reach_distance:
+        if d <= c.reach_distance and abs(alpha) <= c.reach_alpha:
             if self._reach_since is None:
                 self._reach_since = t
             elif t - self._reach_since >= c.reach_hold_s:
