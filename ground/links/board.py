@@ -19,27 +19,12 @@ another protocol, for the handshake tests.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
-from pathlib import Path
 
+from ground.firmware_files import load_firmware_module
 from ground.links.ugv import UgvLink
 from protocol import messages as pm
 from protocol.codec import Decoder, Encoder
-
-
-def _firmware_module(name: str):
-    try:
-        from ground.firmware_files import load_firmware_module  # the firmware helper's loader
-    except ImportError:
-        load_firmware_module = None
-    if load_firmware_module is not None:
-        return load_firmware_module(name)
-    # Fallback while the loader is not there: the repository's firmware folder.
-    fw = Path(__file__).resolve().parents[2] / "firmware" / "ugv"
-    if str(fw) not in sys.path:
-        sys.path.append(str(fw))
-    return __import__(name)
 
 
 @dataclass(frozen=True)
@@ -65,8 +50,8 @@ class LawBoard:
     def __init__(self, config: dict | None = None, *,
                  major: int = pm.PROTOCOL_MAJOR, fingerprint: int = pm.FINGERPRINT,
                  refusing: bool = False):
-        law_mod = _firmware_module("law")
-        cfg_mod = _firmware_module("config")
+        law_mod = load_firmware_module("law")
+        cfg_mod = load_firmware_module("config")
         cfg = dict(cfg_mod.DEFAULTS)
         cfg.update(config or {})
         self._wire_keys = tuple(f[0] for f in pm.MESSAGES[pm.CONFIG][1])

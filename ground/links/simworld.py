@@ -268,11 +268,11 @@ class SimRig:
         from ground.des import DESParams
         from ground.servo import ServoGains
 
-        from ground.links.board import _firmware_module
+        from ground.firmware_files import load_firmware_module
 
         sc = self.sc
         g = sc.gains
-        fw = dict(_firmware_module("config").DEFAULTS)
+        fw = dict(load_firmware_module("config").DEFAULTS)
         fw.update(self.firmware_config)
         des = DESParams(d=(g.des.d.gamma, g.des.d.lam), alpha=(g.des.alpha.gamma, g.des.alpha.lam),
                         x_rc=(g.des.x_rc.gamma, g.des.x_rc.lam),

@@ -10,7 +10,8 @@ import tty
 import pytest
 
 from ground.errors import LinkError, ProtocolMismatch
-from ground.links.board import InProcessUgvLink, LawBoard, _firmware_module
+from ground.firmware_files import load_firmware_module
+from ground.links.board import InProcessUgvLink, LawBoard
 from ground.links.uav import AttitudeSample, PositionSample, UavLink
 from ground.links.ugv import SerialUgvLink, to_si, to_wire
 from protocol import messages as pm
@@ -89,7 +90,7 @@ def test_contract_handshake_config_setpoint_stop_timeout(peer):
     assert applied["timeout"] == pytest.approx(0.2)
 
     # A setpoint drives the wheels exactly as the firmware's law says, and TELEMETRY says so.
-    law = _firmware_module("law")
+    law = load_firmware_module("law")
     d, alpha = 2.0, 0.4
     want = law.wheel_speeds(2000, 4000, 1000, 150, 200, 500)
     for _ in range(30):  # 0.3 s of 50 Hz setpoints
