@@ -484,8 +484,11 @@ def record_metrics(data: RecordData) -> dict[str, Any]:
     nad = [m["offset_nadir_m"] for m in settled]
     out["nadir_offset_rms_m"] = (math.sqrt(sum(o * o for o in nad) / len(nad))
                                  if nad else None)
+    out["offset_source"] = "truth"
     if not truth:
-        # A real run has no ground truth: the offset the session itself measured.
+        # A real run has no ground truth: the offset the session itself measured (of
+        # R_c from the nadir, in the level frame).
+        out["offset_source"] = "estimate"
         est = [m for t, m in data.messages("/session/estimate") if is_settled(t)]
         if est:
             out["image_offset_rms_m"] = math.sqrt(

@@ -36,10 +36,15 @@ def print_summary(metrics: dict, run=None, figures=(), record_path=None) -> None
     m = metrics
     lines = [
         f"waypoints reached      {m.get('waypoints_reached')}/{m.get('waypoints_total')}",
-        f"duration               {_fmt(m.get('duration_s'), '.1f', ' s')} (simulated)",
-        f"UGV in view            {_fmt(100 * m['in_view_fraction'] if m.get('in_view_fraction') is not None else None, '.1f', ' %')} of frames after take-off",
-        f"UGV image offset RMS   {_fmt(m.get('image_offset_rms_m'), '.3f', ' m')} (from the image centre, on the ground, after settling)",
+        f"duration               {_fmt(m.get('duration_s'), '.1f', ' s')}",
     ]
+    if m.get("in_view_fraction") is not None:
+        lines.append(f"UGV in view            {100 * m['in_view_fraction']:.1f} % of frames after take-off")
+    if m.get("detected_fraction") is not None:
+        lines.append(f"UGV detected           {100 * m['detected_fraction']:.1f} % of frames after take-off")
+    where = ("from the image centre, on the ground" if m.get("offset_source", "truth") == "truth"
+             else "measured: R_c from the nadir, level frame")
+    lines.append(f"UGV image offset RMS   {_fmt(m.get('image_offset_rms_m'), '.3f', ' m')} ({where}, after settling)")
     if m.get("tau_fit_s"):
         taus = ", ".join(f"{t:.2f}" for t in m["tau_fit_s"])
         lines.append(f"e_X time constant      {taus} s (1/K = {1 / m['K']:.2f} s; worst error "
