@@ -405,14 +405,19 @@ def run_simulation(scenario: Any = "paper", out_dir: str | Path | None = None, *
             rec.close({"reason": "could not start the simulation"})
         raise
     with rig:
-        rig.clock.realtime = realtime
-        if duration_s is not None:
-            session_over["duration_s"] = duration_s
-        cfg = rig.session_config(compensate=compensate, **session_over)
-        tracker = make_tracker("color") if mode == "sil" else None
-        session = Session(cfg, rig.video, tracker, rig.ugv_link, rig.uav_link, rig.clock,
-                          record=rec, on_tick=on_tick, meta=rig.meta())
-        result = session.run()
+        try:
+            rig.clock.realtime = realtime
+            if duration_s is not None:
+                session_over["duration_s"] = duration_s
+            cfg = rig.session_config(compensate=compensate, **session_over)
+            tracker = make_tracker("color") if mode == "sil" else None
+            session = Session(cfg, rig.video, tracker, rig.ugv_link, rig.uav_link, rig.clock,
+                              record=rec, on_tick=on_tick, meta=rig.meta())
+        except BaseException:
+            if rec is not None:
+                rec.close({"reason": "could not start the session"})
+            raise
+        result = session.run()  # closes the record, whatever happens
         wall = time.perf_counter() - wall0
         sim_s = rig.world.t
         render_s, fw_s = rig.render_s, rig.firmware_s
