@@ -107,6 +107,15 @@ class _SilUgvLink(SerialUgvLink):
         super()._write(data)
         self._pending += len(data)
 
+    def wait_readable(self, timeout_s: float) -> bool:
+        """Wait (wall time) until bytes from the firmware are readable; True if any."""
+        import select
+
+        try:
+            return bool(select.select([self._ser.fileno()], [], [], timeout_s)[0])
+        except (OSError, ValueError):
+            return False
+
     def wait_delivered(self, timeout_s: float = 1.0) -> None:
         if not self._pending or self._master is None:
             self._pending = 0
@@ -360,7 +369,14 @@ class SimClock:
                 time.sleep(lag)
 
     def pump(self) -> float:
+        """One step while the session waits for an answer (handshake, CONFIG)."""
         self.rig.advance()
+        link = self.rig.ugv_link
+        if isinstance(link, _SilUgvLink):
+            # The firmware answered within this step, but the pty hands its bytes over
+            # asynchronously: give them a moment of wall time, so that how many steps
+            # the handshake takes does not depend on the machine's load.
+            link.wait_readable(0.05)
         return self.rig.world.t
 
 
