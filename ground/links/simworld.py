@@ -6,7 +6,7 @@
 * the UGV link: in ``mode="sil"`` the real firmware in the real ``micropython``
   interpreter (``ground.sil.FirmwareProcess``, lockstep) behind
   ``SerialUgvLink(fw.port)`` -- its wheel outputs drive the simulated UGV; in
-  ``mode="dynamics"`` the in-process ``LawBoard`` (the firmware's law module on
+  ``mode="dynamics"`` the in-process ``InProcessBoard`` (the firmware's own main loop on
   CPython) behind ``InProcessUgvLink`` -- for tests and sweeps where the firmware
   is not the subject;
 * the UAV link: ``SimUavLink`` on the world's quadcopter, sampled every step;
@@ -45,7 +45,7 @@ import numpy as np
 
 from ground.errors import AgcError
 from ground.frames import world_to_level_xy
-from ground.links.board import InProcessUgvLink, LawBoard
+from ground.links.board import InProcessBoard, InProcessUgvLink
 from ground.links.uav import SimUavLink
 from ground.links.ugv import SerialUgvLink, UgvLink
 from ground.session import Frame, Session, SessionConfig, SessionResult
@@ -183,7 +183,7 @@ class SimRig:
             self.board = self.fw
             self.ugv_link: UgvLink = _SilUgvLink(self.fw, 9600)
         else:
-            self.board = LawBoard(self.firmware_config)
+            self.board = InProcessBoard(self.firmware_config)
             self.ugv_link = InProcessUgvLink(self.board)
         self.clock = SimClock(self)
 

@@ -11,7 +11,7 @@ import pytest
 
 from ground.errors import LinkError, ProtocolMismatch
 from ground.firmware_files import load_firmware_module
-from ground.links.board import InProcessUgvLink, LawBoard
+from ground.links.board import InProcessBoard, InProcessUgvLink
 from ground.links.uav import AttitudeSample, PositionSample, UavLink
 from ground.links.ugv import SerialUgvLink, to_si, to_wire
 from protocol import messages as pm
@@ -27,12 +27,12 @@ class _Peer:
         self.fw = None
         self.master = None
         if kind == "inprocess":
-            self.board = LawBoard()
+            self.board = InProcessBoard()
             self.link = InProcessUgvLink(self.board)
         elif kind == "pty-stub":
             # The in-process board behind a real serial port: the ground side is the
             # same SerialUgvLink a USB radio gets; the stub peer is served by pump().
-            self.board = LawBoard()
+            self.board = InProcessBoard()
             self.master, slave = os.openpty()
             tty.setraw(slave)
             self._slave = slave
@@ -125,7 +125,7 @@ def test_contract_handshake_config_setpoint_stop_timeout(peer):
 
 
 def test_config_out_of_range_is_one_clear_error():
-    board = LawBoard()
+    board = InProcessBoard()
     link = InProcessUgvLink(board)
     t = [0.0]
 
@@ -139,13 +139,38 @@ def test_config_out_of_range_is_one_clear_error():
         link.configure(0.1, 5.0, 0.5, pump=pump)  # L = 5 m: beyond the firmware's 2 m
 
 
+class _ForeignBoard:
+    """A peer that answers HELLO as a board of another message set, major version, or
+    one that refuses to drive would (decodable frames: what the handshake must judge)."""
+
+    def __init__(self, major=pm.PROTOCOL_MAJOR, fingerprint=pm.FINGERPRINT, refusing=False):
+        from protocol.codec import Decoder, Encoder
+
+        self.hello = [major, pm.PROTOCOL_MINOR, fingerprint, 0, 1, 0, pm.ROLE_UNIX,
+                      pm.HS_REFUSING if refusing else 0]
+        self.dec, self.enc, self.out = Decoder(), Encoder(), bytearray()
+
+    def feed(self, data: bytes) -> None:
+        self.dec.feed(data)
+        while (mid := self.dec.poll()) >= 0:
+            if mid == pm.HELLO:
+                self.out += self.enc.buf[:self.enc.encode(pm.HELLO, self.hello)]
+
+    def read(self) -> bytes:
+        out, self.out = bytes(self.out), bytearray()
+        return out
+
+    def step(self, t_s: float) -> None:
+        return None
+
+
 @pytest.mark.parametrize("kw, words", [
     ({"fingerprint": 12345}, "reflash the board with `agc flash`"),
     ({"major": 2}, "speaks protocol 2."),
     ({"refusing": True}, "refuses to drive"),
 ])
 def test_board_of_another_protocol_is_a_mismatch(kw, words):
-    board = LawBoard(**kw)
+    board = _ForeignBoard(**kw)
     link = InProcessUgvLink(board)
     with pytest.raises(ProtocolMismatch, match="agc flash") as exc:
         link.handshake(pump=lambda: (board.step(0.0), 0.01)[1] + len(board.out) * 0)

@@ -116,7 +116,7 @@ def test_a_board_that_goes_silent_or_refuses_stops_the_session(tmp_path, scenari
 
     def silence(session, t):
         if t >= 6.0:
-            session.ugv.board.cfg[5] = 0  # telemetry off, as if the radio died
+            session.ugv.board.read = lambda: b""  # the downlink died: nothing reaches us
 
     with pytest.raises(LinkError, match="has sent nothing"):
         run_simulation(scenario_factory(duration=30.0), tmp_path / "silent", mode="dynamics",
@@ -125,8 +125,16 @@ def test_a_board_that_goes_silent_or_refuses_stops_the_session(tmp_path, scenari
     assert data.messages("/session/phase")[-1][1]["phase"] == "stop"
 
     def refuse(session, t):
-        if t >= 6.0:
-            session.ugv.board.refusing = True  # it then flags TF_REFUSING in TELEMETRY
+        if t >= 6.0 and not refused:
+            # Another ground station of protocol major 2 says HELLO on the same radio
+            # channel: the firmware refuses to drive and flags TF_REFUSING in TELEMETRY.
+            from protocol.host import encode
+
+            session.ugv.board.feed(encode("HELLO", major=2, minor=0, fingerprint=1, sw_major=0,
+                                          sw_minor=1, sw_patch=0, role=pm.ROLE_GROUND, status=0))
+            refused.append(t)
+
+    refused: list[float] = []
 
     with pytest.raises(ProtocolMismatch, match="agc flash"):
         run_simulation(scenario_factory(duration=30.0), tmp_path / "refuse", mode="dynamics",
