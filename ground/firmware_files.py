@@ -60,16 +60,36 @@ def board_files() -> list[tuple[Path, str]]:
 
 
 def load_firmware_module(name: str) -> ModuleType:
-    """Import firmware module ``name`` (e.g. "law", "config") on CPython."""
-    d = str(firmware_dir())
+    """Import firmware module ``name`` (e.g. "law", "config", "boards.unix") on CPython.
+
+    The firmware imports its modules flat, as on the board (``import config``), so in
+    this process they are top-level modules.  Its folder therefore goes first on
+    sys.path, and every firmware name already imported is checked to come from that
+    folder: a same-named module from elsewhere (a ``config`` or ``app`` package in the
+    environment) would otherwise be run as firmware without a word.
+    """
+    fw = firmware_dir()
+    d = str(fw)
     if d not in sys.path:
-        sys.path.append(d)
+        sys.path.insert(0, d)
     root = str(_ROOT)
     if root not in sys.path:
         sys.path.append(root)
     try:
-        return importlib.import_module(name)
+        mod = importlib.import_module(name)
     except ModuleNotFoundError as exc:
         if exc.name == name:
             raise AgcError(f"no firmware module {name!r} in {d}") from None
         raise
+    for own in _firmware_names(fw):
+        other = sys.modules.get(own)
+        origin = getattr(other, "__file__", None) if other is not None else None
+        if other is not None and (origin is None or not Path(origin).resolve().is_relative_to(fw)):
+            raise AgcError(f"the module {own!r} loaded from {origin or 'a built-in'} shadows the "
+                           f"firmware's {own}.py in {d}: run agc in an environment without a "
+                           f"top-level {own!r} module")
+    return mod
+
+
+def _firmware_names(fw: Path) -> list[str]:
+    return [p.stem for p in fw.glob("*.py")] + [p.name for p in fw.iterdir() if (p / "__init__.py").is_file()]
