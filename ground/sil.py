@@ -18,6 +18,8 @@ Without lockstep the firmware runs in real time and ``.output`` holds the last r
 
 from __future__ import annotations
 
+import array
+import fcntl
 import json
 import os
 import select
@@ -172,6 +174,20 @@ class FirmwareProcess:
                 self._parse(line)
 
     # -- public API ---------------------------------------------------------------------
+    def input_waiting(self) -> int:
+        """Bytes the ground side wrote to ``port`` that the firmware has not read yet.
+
+        A pty hands bytes over asynchronously; a lockstep caller that wants the next
+        ``step`` to see what it just wrote waits until this count has reached what it
+        wrote (the firmware drains its UART at every tick).
+        """
+        buf = array.array("i", [0])
+        try:
+            fcntl.ioctl(self._master, termios.FIONREAD, buf, True)
+        except OSError:
+            return 0
+        return buf[0]
+
     def step(self, t_s: float) -> WheelOutput:
         """Advance the firmware's clock to t_s seconds (lockstep) and return its outputs."""
         if not self.lockstep:

@@ -100,7 +100,7 @@ class _SilUgvLink(SerialUgvLink):
 
     def __init__(self, fw: Any, baud: int):
         super().__init__(fw.port, baud)
-        self._master = getattr(fw, "_master", None)
+        self._fw = fw
         self._pending = 0
 
     def _write(self, data: bytes) -> None:
@@ -117,20 +117,10 @@ class _SilUgvLink(SerialUgvLink):
             return False
 
     def wait_delivered(self, timeout_s: float = 1.0) -> None:
-        if not self._pending or self._master is None:
-            self._pending = 0
-            return
-        import array
-        import fcntl
-        import termios
-
-        buf = array.array("i", [0])
-        deadline = time.monotonic() + timeout_s
-        while True:
-            fcntl.ioctl(self._master, termios.FIONREAD, buf, True)
-            if buf[0] >= self._pending or time.monotonic() > deadline:
-                break
-            time.sleep(0)
+        if self._pending:
+            deadline = time.monotonic() + timeout_s
+            while self._fw.input_waiting() < self._pending and time.monotonic() < deadline:
+                time.sleep(0)
         self._pending = 0
 
 
