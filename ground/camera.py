@@ -30,7 +30,6 @@ with an ``UncalibratedCameraWarning`` when no file is given.
 from __future__ import annotations
 
 import math
-import tomllib
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +38,7 @@ import numpy as np
 
 from ground.errors import ConfigError
 from ground.frames import R_BODY_CAM, body_to_level
+from ground.tomlfile import read_toml
 
 
 @dataclass
@@ -212,16 +212,7 @@ def camera_from_dict(data: dict, where: str = "camera") -> CameraModel:
 def load_camera(path: str | Path) -> CameraModel:
     """Read a camera TOML file; ``ConfigError`` (naming the file and key) if it is bad."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"camera file {p} not found; make one with `agc calibrate`") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read camera file {p}: {exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    data, _ = read_toml(p, "camera", "make one with `agc calibrate`")
     return camera_from_dict(data, str(p))
 
 

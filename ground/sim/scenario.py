@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +26,7 @@ from typing import Any
 
 from ground.camera import CameraModel
 from ground.errors import ConfigError
+from ground.tomlfile import read_toml
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
@@ -458,19 +458,8 @@ def _merge(base: dict, over: dict) -> dict:
 
 
 def _read(path: Path, seen: tuple = ()) -> tuple[dict, _Src]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read scenario file {path}: {exc}") from None
+    raw, text = read_toml(path, "scenario", "give a built-in name (" + ", ".join(builtin_scenarios()) + ") or an existing .toml file")
     src = _Src(path, text)
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        msg = str(exc)
-        m = re.search(r"line (\d+)", msg)
-        line = int(m.group(1)) if m else max(1, len(src.lines))
-        raise ConfigError(f"scenario {path}, line {line}: not valid TOML ({msg}); "
-                          "fix the syntax there") from None
     parent = raw.pop("extends", None)
     if parent is not None:
         if not isinstance(parent, str):

@@ -29,13 +29,13 @@ reject orange, magenta, purple and cyan.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from ground.errors import ConfigError
+from ground.tomlfile import read_toml
 
 #: The marker paint of the contract (BGR), used by the renderer and the synthetic frames.
 PAINT_RC_BGR = (40, 40, 220)
@@ -159,16 +159,7 @@ def colors_from_dict(data: dict, where: str = "colours") -> ColorConfig:
 def load_colors(path: str | Path) -> ColorConfig:
     """Read a colours TOML file; ConfigError with the reason when missing or malformed."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"colour file {p} not found; create one with `agc colors IMAGE --at X,Y --out {p}`") from None
-    except OSError as exc:
-        raise ConfigError(f"cannot read colour file {p}: {exc.strerror}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"colour file {p} is not valid TOML: {exc}") from None
+    data, _ = read_toml(p, "colour", f"create one with `agc colors IMAGE --at X,Y --out {p}`")
     return colors_from_dict(data, where=str(p))
 
 
