@@ -11,7 +11,7 @@ Runs, in one process and on one machine load:
 2. the same with tilt compensation switched off -- the baseline the compensation is
    measured against (``image_offset_rms_m_uncompensated``; that run usually loses
    the UGV and aborts, which is the point);
-3. the session in the dynamics-only mode (law in process, projected markers, record
+3. the session in the dynamics-only mode (firmware in process, projected markers, record
    on) -> ``realtime_factor_session_dynamics``;
 4. the simulator's own figures (``ground.sim.bench``): ``realtime_factor_dynamics``
    (both robots, the firmware's law and the UAV position loop, no rendering, vision,
@@ -67,7 +67,7 @@ def bench_sim(scenario: str, seed: int, frames: int, out: Path | None, as_json: 
             unc_reason = f"aborted: {exc}"
         unc = record_metrics(read_record(out / "uncompensated" / "record.mcap"))
         dyn = run_simulation(scenario, out / "dynamics", seed=seed, mode="dynamics")
-        click.echo(f"session  {scenario}, dynamics-only mode (law in process, projected "
+        click.echo(f"session  {scenario}, dynamics-only mode (firmware in process, projected "
                    f"markers, record on): {dyn.sim_s:.1f} sim s in {dyn.wall_s:.2f} s wall "
                    f"= {dyn.realtime_factor:.0f}x real time")
         from ground.sim import bench as world_bench

@@ -74,7 +74,8 @@ def print_summary(metrics: dict, run=None, figures=(), record_path=None) -> None
               help="Do not de-rotate detections by the UAV's roll and pitch (for comparison).")
 @click.option("--mode", type=click.Choice(["sil", "dynamics"]), default="sil", show_default=True,
               help="sil: the real firmware in MicroPython, rendered video and marker tracking; "
-                   "dynamics: in-process law and projected markers (fast, no firmware).")
+                   "dynamics: the same firmware code run in process on CPython and projected "
+                   "markers instead of rendered video (fast, no MicroPython).")
 @click.option("--duration", type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="Stop after this many simulated seconds (default: the scenario's limit).")
 def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool, no_comp: bool,

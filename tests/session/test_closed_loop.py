@@ -1,4 +1,4 @@
-"""Closed-loop behaviour in the fast dynamics-only mode (the firmware's law in process,
+"""Closed-loop behaviour in the fast dynamics-only mode (the firmware's own code in process,
 markers projected through the camera model): signs in every direction and the
 paper's claims in numbers."""
 
