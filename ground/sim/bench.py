@@ -20,10 +20,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ground.firmware_files import load_firmware_module
 from ground.frames import world_to_level_xy
 from ground.pose import alpha_d
 from ground.servo import ServoGains, servo_law
-from ground.sim.firmware import firmware_module
 from ground.sim.scenario import Scenario, load_scenario
 from ground.sim.world import World
 
@@ -32,7 +32,7 @@ SETPOINT_PERIOD_S = 0.02        # the ground sends SETPOINT at 50 Hz
 
 def load_law_module():
     """The firmware's ``law`` module (fixed-point kinematic law), imported on CPython."""
-    return firmware_module("law")
+    return load_firmware_module("law")
 
 
 def setpoint_wire(d_m: float, alpha_rad: float) -> tuple[int, int]:

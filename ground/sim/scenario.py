@@ -526,8 +526,8 @@ _DERIVED_FROM = {"k_e4": "gains.K", "l_mm": "gains.L", "vmax_mm_s": "ugv.max_whe
 def _check_firmware(sc: Scenario, src: _Src) -> None:
     """``[firmware]`` keys must be the firmware's own (same ranges, ``config.py``) and
     must not contradict the gains and geometry the simulator uses for the UGV."""
-    from ground.sim.firmware import firmware_module
-    cfg = firmware_module("config")
+    from ground.firmware_files import load_firmware_module
+    cfg = load_firmware_module("config")
     derived = sc.derived_firmware_config()
     for key, value in sc.firmware.items():
         why = cfg.check_value(key, value)
