@@ -285,15 +285,9 @@ class Renderer:
         # For each distorted output pixel, the ideal (undistorted) pixel it shows.
         uu, vv = np.meshgrid(np.arange(cam.width, dtype=np.float64),
                              np.arange(cam.height, dtype=np.float64))
-        xn, yn = (uu - cam.cx) / cam.fx, (vv - cam.cy) / cam.fy
-        k1, k2, p1, p2, k3 = (list(cam.dist) + [0.0] * 5)[:5]
-        x, y = xn.copy(), yn.copy()
-        for _ in range(12):  # same fixed-point iteration as CameraModel.undistort
-            r2 = x * x + y * y
-            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-            dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-            dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-            x, y = (xn - dx) / radial, (yn - dy) / radial
+        # CameraModel.undistort itself (it is elementwise, so it takes the whole grid):
+        # the image then matches pixel_to_level's own undistortion exactly.
+        x, y = cam.undistort(uu, vv)
         iu, iv = cam.fx * x + cam.cx, cam.fy * y + cam.cy
         pad_l = int(math.ceil(max(0.0, -iu.min()))) + 2
         pad_t = int(math.ceil(max(0.0, -iv.min()))) + 2
