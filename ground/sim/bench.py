@@ -75,9 +75,8 @@ def run_dynamics(scenario: Scenario | str = "paper", seed: int = 0, *,
     world = World(sc, seed)
     law_mod = load_law_module()
     g = sc.gains
-    law = law_mod.Law(int(round(g.K * 1e4)), int(round(g.L * 1000)),
-                      int(round(sc.ugv.track_width * 1000)),
-                      int(round(sc.ugv.max_wheel_speed * 1000)))
+    fw = sc.derived_firmware_config()   # the same wire units the board is started with
+    law = law_mod.Law(fw["k_e4"], fw["l_mm"], fw["track_mm"], fw["vmax_mm_s"])
     gains = ServoGains(k1=g.K1, k2=g.K2, max_tilt=math.radians(g.max_tilt_deg))
     route = [(float(w[0]), float(w[1])) for w in (waypoints if waypoints is not None else sc.route.waypoints)]
     reach = sc.route.reach_distance
@@ -85,7 +84,6 @@ def run_dynamics(scenario: Scenario | str = "paper", seed: int = 0, *,
     t_end = sc.limits.duration_s if seconds is None else seconds
     takeoff = sc.limits.takeoff_s
     z_hover = sc.uav.hover_altitude
-    spacing = sc.ugv.marker_spacing
     ugv, uav = world.ugv, world.uav
     uav.command(0.0, 0.0, sc.uav.yaw, z_hover)
 
@@ -104,15 +102,13 @@ def run_dynamics(scenario: Scenario | str = "paper", seed: int = 0, *,
         if t >= next_setpoint - 1e-9:
             next_setpoint += SETPOINT_PERIOD_S
             if wp_i < len(route):
-                c, s = math.cos(ugv.yaw), math.sin(ugv.yaw)
-                alpha, d = alpha_d((ugv.x, ugv.y), (ugv.x + spacing * c, ugv.y + spacing * s),
-                                   route[wp_i])
+                rc, rh = ugv.markers()
+                alpha, d = alpha_d(rc, rh, route[wp_i])
                 if t >= takeoff and d < reach:
                     run.reached.append((wp_i, t))
                     wp_i += 1
                     if wp_i < len(route):
-                        alpha, d = alpha_d((ugv.x, ugv.y), (ugv.x + spacing * c, ugv.y + spacing * s),
-                                           route[wp_i])
+                        alpha, d = alpha_d(rc, rh, route[wp_i])
                 if t >= takeoff and wp_i < len(route):
                     law.compute(*setpoint_wire(d, alpha))
                     ugv.command(law.left * 1e-3, law.right * 1e-3)
