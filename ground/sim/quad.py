@@ -124,8 +124,7 @@ class Quadcopter:
 
     def set_hover(self) -> None:
         """Rotor speeds for a level hover (used when a run starts in the air)."""
-        o = math.sqrt(self.m * G / (4.0 * self.b))
-        self.o1 = self.o2 = self.o3 = self.o4 = o
+        self.o1 = self.o2 = self.o3 = self.o4 = self.hover_omega
 
     @property
     def hover_omega(self) -> float:
