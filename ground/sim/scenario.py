@@ -512,8 +512,9 @@ def _check(sc: Scenario, src: _Src) -> None:
     if sc.camera.ground_filter not in ("auto", "linear", "nearest"):
         raise src.error(("camera", "ground_filter"),
                         f"must be \"auto\", \"linear\" or \"nearest\", got {sc.camera.ground_filter!r}")
-    if sc.camera.cx >= sc.camera.width or sc.camera.cy >= sc.camera.height:
-        raise src.error(("camera", "cx"), "principal point must lie inside the image (or -1 for the centre)")
+    for key, size in (("cx", sc.camera.width), ("cy", sc.camera.height)):
+        if getattr(sc.camera, key) >= size:
+            raise src.error(("camera", key), "principal point must lie inside the image (or -1 for the centre)")
     _check_firmware(sc, src)
     if sc.uav.omega_max ** 2 * 4 * sc.uav.thrust_coeff <= sc.uav.mass * 9.81:
         raise src.error(("uav", "omega_max"), "gives less total thrust than the weight: the UAV cannot hover")
