@@ -26,6 +26,7 @@ from typing import Any
 
 from ground.camera import CameraModel
 from ground.errors import ConfigError
+from ground.sim.quad import G
 from ground.tomlfile import read_toml
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
@@ -516,7 +517,7 @@ def _check(sc: Scenario, src: _Src) -> None:
         if getattr(sc.camera, key) >= size:
             raise src.error(("camera", key), "principal point must lie inside the image (or -1 for the centre)")
     _check_firmware(sc, src)
-    if sc.uav.omega_max ** 2 * 4 * sc.uav.thrust_coeff <= sc.uav.mass * 9.81:
+    if sc.uav.omega_max ** 2 * 4 * sc.uav.thrust_coeff <= sc.uav.mass * G:
         raise src.error(("uav", "omega_max"), "gives less total thrust than the weight: the UAV cannot hover")
 
 
