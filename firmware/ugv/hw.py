@@ -1,7 +1,7 @@
 """Board hardware from a pin map: the one place that turns pin numbers into machine objects.
 
-``stop_all(board, pin_factory)`` drives every motor input low (coast) and is the first
-thing ``main.py`` does at boot.  ``motors(board, cfg, pwm_factory, pin_factory)`` builds the
+At boot ``main.py`` drives every motor input low straight from the pin map, before it
+imports this module.  ``motors(board, cfg, pwm_factory, pin_factory)`` builds the
 two ``motor.Motor`` drivers from the board's wiring tuples; the factories are
 ``machine.PWM(machine.Pin(n))`` / ``machine.Pin(n, Pin.OUT)`` on a real board and the
 recording fakes of ``unixhw`` on the host.  ``build(board, cfg)`` returns
@@ -9,18 +9,6 @@ recording fakes of ``unixhw`` on the host.  ``build(board, cfg)`` returns
 """
 
 from motor import Motor
-
-
-def motor_pins(wiring):
-    """Every pin number of one motor wiring tuple."""
-    return [p for p in wiring[1:] if p is not None]
-
-
-def stop_all(board, pin_factory):
-    """Drive every motor input of the board low (motors coast) before anything else."""
-    for wiring in (board.LEFT, board.RIGHT):
-        for n in motor_pins(wiring):
-            pin_factory(n).value(0)
 
 
 def make_motor(wiring, cfg, invert, pwm_factory, pin_factory):
