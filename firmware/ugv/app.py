@@ -75,7 +75,6 @@ class App:
         self.now_ms = 0
         self.next_telem_ms = 0
         self.configured = False
-        self.mismatch = False  # frames of another version seen since the last TELEMETRY
         self.seen_version = 0
         self.seen_timeouts = 0
         self.peer_major = -1
@@ -259,7 +258,7 @@ class App:
         """TELEMETRY flags (TF_*) since the last TELEMETRY."""
         c = self.dec.counters
         f = 0
-        if self.mismatch or c[_C_VERSION] != self.seen_version:
+        if c[_C_VERSION] != self.seen_version:  # frames of another version since the last one
             f |= pm.TF_MISMATCH
         if self.safety.timeouts != self.seen_timeouts:
             f |= pm.TF_TIMEOUT
