@@ -14,8 +14,7 @@ min_duty_e4=0, deadband_e4=0, brake=False)``:
 ``set(duty_e4)`` takes a signed duty in 1e-4 of full scale (-10000..10000; positive =
 forward after ``invert``).  Commands with ``|duty| <= deadband_e4`` stop; others map
 linearly onto ``min_duty_e4..10000`` so the motor's static friction is overcome.
-``stop()`` coasts or brakes.  ``duty_e4`` is the last signed duty applied (after
-inversion, before the minimum-duty mapping): what telemetry and the unix board report.
+``stop()`` coasts or brakes.
 PWM objects need ``duty_u16(v)`` and ``freq(hz)``; pins need ``value(v)``.
 Allocation-free after construction.
 """
@@ -44,7 +43,6 @@ class Motor:
         self.min_duty = min_duty_e4
         self.deadband = deadband_e4
         self.brake = brake
-        self.duty_e4 = 0
         a.freq(freq_hz)
         if b is not None:
             b.freq(freq_hz)
@@ -52,7 +50,6 @@ class Motor:
 
     def stop(self):
         """Coast (outputs low) or brake (outputs high), as configured."""
-        self.duty_e4 = 0
         if self.b is not None:
             v = _U16 if self.brake else 0
             self.a.duty_u16(v)
@@ -81,7 +78,6 @@ class Motor:
         if m <= self.deadband or m == 0:
             self.stop()
             return
-        self.duty_e4 = d
         u = (self.min_duty + m * (_FULL - self.min_duty) // _FULL) * _U16 // _FULL
         if self.b is not None:
             if d > 0:
