@@ -31,7 +31,7 @@ Public API
   the parameters (values assumed range-checked by ``config.check``).
   ``wheel_speeds(d_mm, alpha_e4, k_e4=1000, l_mm=150, track_mm=200, vmax_mm_s=500)``
   returns ``(left_mm_s, right_mm_s)`` (convenience for host code; allocates a tuple).
-  ``slew(prev_mm_s, target_mm_s, other_prev, other_target, step_mm_s)``: see ``Slew``.
+  ``Slew()``: ``.update(left, right, step_mm_s)`` limits the change of both wheel speeds.
   ``sin_q20(alpha_e4)``: sine of an angle in 1e-4 rad, scaled by 2**20.
   ``float_reference(d_m, alpha_rad, k, l_m, track_m, vmax_m_s)`` -> (v_l, v_r) m/s.
 """
