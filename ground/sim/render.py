@@ -156,7 +156,6 @@ class _Solid:
     """An obstacle as a prism: footprint polygon (world, m) extruded to ``height``."""
 
     def __init__(self, footprint: np.ndarray, height: float, color):
-        self.foot = footprint
         self.height = height
         self.color = tuple(int(c) for c in color)
         n = len(footprint)
@@ -167,7 +166,6 @@ class _Solid:
         self.n = n
         self.side_color = _shade(self.color, 0.7)    # walls darker than the lit top
         self.center = footprint.mean(axis=0)
-        self.radius = float(np.max(np.hypot(*(footprint - self.center).T)))
 
 
 def _obstacle_solids(sc: Scenario) -> list[_Solid]:
@@ -328,7 +326,7 @@ class Renderer:
                                   flags=self._ground_flags(uav_position[2]),
                                   borderMode=cv2.BORDER_CONSTANT, borderValue=self._off_map)
         self._sky_down(img, uav_attitude)
-        self._draw_solids_down(img, p34, uav_position)
+        self._draw_solids_down(img, p34)
         if ugv_pose is not None:
             self._draw_ugv(img, p34, ugv_pose)
         if self._maps is not None:
@@ -375,7 +373,7 @@ class Renderer:
                 poly.append(p0 + (p1 - p0) * (s0 / (s0 - s1)))
         _fill(img, np.array(poly), tuple(int(c) for c in SKY_HORIZON_BGR), aa=False)
 
-    def _draw_solids_down(self, img: np.ndarray, p34: np.ndarray, uav_position) -> None:
+    def _draw_solids_down(self, img: np.ndarray, p34: np.ndarray) -> None:
         if not self.solids:
             return
         uv_all, depth_all = _project(p34, self._solid_pts)   # one product for all
