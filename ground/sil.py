@@ -70,7 +70,9 @@ class FirmwareProcess:
             self.config = cfg_mod.merged(config or {})
         except ValueError as exc:
             raise ConfigError(f"firmware config: {exc}") from None
+        exe = micropython_command()  # before any pty or temporary file exists
         self.lockstep = lockstep
+        self._thread = None
         self._tmp = tempfile.TemporaryDirectory(prefix="agc-sil-")
         cfg_path = os.path.join(self._tmp.name, "config.json")
         with open(cfg_path, "w") as f:
@@ -83,7 +85,7 @@ class FirmwareProcess:
         os.set_blocking(self._master, False)
         self.port = os.ttyname(self._slave)
         self._stderr = tempfile.TemporaryFile()
-        argv = [micropython_command(), str(firmware_dir() / "unix_main.py"), "--fd", str(self._master),
+        argv = [exe, str(firmware_dir() / "unix_main.py"), "--fd", str(self._master),
                 "--config", cfg_path]
         if lockstep:
             argv.append("--lockstep")
@@ -102,7 +104,6 @@ class FirmwareProcess:
         self.firmware_version = parts[1]
         self.fingerprint = int(parts[2])
         self.tick_ms = int(parts[3])
-        self._thread = None
         if not lockstep:
             self._thread = threading.Thread(target=self._follow, daemon=True)
             self._thread.start()
@@ -217,11 +218,15 @@ class FirmwareProcess:
                     self._proc.kill()
                     self._proc.wait(timeout=5)
         finally:
+            if self._thread is not None and self._thread is not threading.current_thread():
+                self._thread.join(timeout=2.0)  # it sees the pipe's end once the process is gone
             for fd in (self._master, self._slave):
                 try:
                     os.close(fd)
                 except OSError:
                     pass
+            self._out.close()
+            self._stderr.close()
             self._tmp.cleanup()
 
     def __enter__(self):
