@@ -272,13 +272,10 @@ class Session:
         self.on_tick = on_tick
         self.meta = dict(meta or {})
         self.estimator = PoseEstimator(config.camera, config.marker_spacing)
-        d = config.des
         # Two banks: the servo channels are continuous over the whole run, while d and
         # alpha belong to one waypoint and start afresh when it changes.
-        self.des_servo = DESBank(DESParams(d=d.d, alpha=d.alpha, x_rc=d.x_rc, y_rc=d.y_rc,
-                                           lost_after=d.lost_after))
-        self.des_wp = DESBank(DESParams(d=d.d, alpha=d.alpha, x_rc=d.x_rc, y_rc=d.y_rc,
-                                        lost_after=d.lost_after))
+        self.des_servo = DESBank(config.des)
+        self.des_wp = DESBank(config.des)
         self.phase = TAKEOFF
         self.t_phase = 0.0
         self.wp_index = 0
