@@ -287,7 +287,6 @@ class Session:
         self._last_image_t = -math.inf
         self.frames = 0
         self.frames_detected = 0
-        self.frames_dropped = 0
         self.ticks = 0
         self.view_limited = 0
         self._last_rx = 0.0
@@ -399,9 +398,8 @@ class Session:
             raise LinkError(f"the UGV board has sent nothing for {c.link_silence_s:g} s: check the "
                             "radio link and the board's power")
         pos = self.uav.latest_position
-        att_now = self.uav.latest_attitude
-        if self.rec is not None and pos is not None and att_now is not None and self.ticks % 2 == 0:
-            att = att_now
+        att = self.uav.latest_attitude
+        if self.rec is not None and pos is not None and att is not None and self.ticks % 2 == 0:
             self.rec.pose("/uav/pose", t, pos.x, pos.y, pos.z, att.roll, att.pitch, att.yaw)
 
         frame = self.video.read(t)
