@@ -65,11 +65,6 @@ class _Marker:
         self.pos: tuple[float, float] | None = None
         self.vel = (0.0, 0.0)
         self.area = 0.0
-        self.lost_frames = 0
-
-    def predict(self) -> tuple[float, float]:
-        assert self.pos is not None
-        return self.pos[0] + self.vel[0], self.pos[1] + self.vel[1]
 
     def accept(self, u: float, v: float, area: float, fresh: bool) -> None:
         if self.pos is not None and not fresh:
@@ -81,7 +76,6 @@ class _Marker:
             self.vel = (0.0, 0.0)
         self.pos = (u, v)
         self.area = area if self.area <= 0 else 0.8 * self.area + 0.2 * area
-        self.lost_frames = 0
 
 
 class ColorTracker:
@@ -273,20 +267,17 @@ class ColorTracker:
         rc_m, rh_m = self.markers
         for m, r in zip(self.markers, res):
             if r is None:
-                m.lost_frames += 1
-                if m.lost_frames > 0:
-                    m.pos = None
+                m.pos = None
         if res[0] is None or res[1] is None:
             for m, r in zip(self.markers, res):
                 if r is not None:
                     m.accept(r[0], r[1], r[2], fresh=acquired)
             which = "both markers" if res[0] is None and res[1] is None else (
                 "red marker R_c" if res[0] is None else "blue marker R_h")
-            det = Detection(False, None if res[0] is None else (res[0][0], res[0][1]),
-                            None if res[1] is None else (res[1][0], res[1][1]),
-                            0.0 if res[0] is None else res[0][2], 0.0 if res[1] is None else res[1][2],
-                            0.0, f"{which} not found", acquired)
-            return det
+            return Detection(False, None if res[0] is None else (res[0][0], res[0][1]),
+                             None if res[1] is None else (res[1][0], res[1][1]),
+                             0.0 if res[0] is None else res[0][2], 0.0 if res[1] is None else res[1][2],
+                             0.0, f"{which} not found", acquired)
         a, b = res
         quality, reason = 1.0, None
         # Area consistency: each blob against its own recent area.
