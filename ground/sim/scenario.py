@@ -36,6 +36,11 @@ SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 PAINT_RC_BGR = (40, 40, 220)
 PAINT_RH_BGR = (220, 80, 30)
 
+# The renderer builds the ground texture in memory at texture_px_per_m over the whole
+# extent: 100 m x 100 m at 100 px/m takes ~20 s and a few GB; beyond that a typo in the
+# extent would exhaust the memory instead of giving an error.
+MAX_TEXTURE_PX = 100_000_000
+
 
 def _f(default: float, *, lo: float | None = None, hi: float | None = None,
        lo_open: bool = False, doc: str = "") -> Any:
@@ -483,6 +488,12 @@ def _check(sc: Scenario, src: _Src) -> None:
     x0, y0, x1, y1 = sc.world.extent
     if not (x1 > x0 and y1 > y0):
         raise src.error(("world", "extent"), "must be [x_min, y_min, x_max, y_max] with max > min")
+    tex_w, tex_h = round((x1 - x0) * sc.world.texture_px_per_m), round((y1 - y0) * sc.world.texture_px_per_m)
+    if tex_w * tex_h > MAX_TEXTURE_PX:
+        raise src.error(("world", "extent"),
+                        f"{list(sc.world.extent)} at world.texture_px_per_m = {sc.world.texture_px_per_m} "
+                        f"needs a {tex_w} x {tex_h} px ground texture (at most {MAX_TEXTURE_PX // 10**6} "
+                        "million px): shrink the extent or lower texture_px_per_m")
 
     def inside(p: tuple[float, float]) -> bool:
         return x0 <= p[0] <= x1 and y0 <= p[1] <= y1

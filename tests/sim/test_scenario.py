@@ -94,6 +94,7 @@ def _err(tmp_path, text: str) -> str:
     ('[uav]\nomega_max = 200.0\n', "uav.omega_max", 2),
     ('extends = "paper"\n[camera]\nground_filter = "cubic"\n', "camera.ground_filter", 3),
     ('extends = "paper"\n[camera]\ncx = 100.0\ncy = 900.0\n', "camera.cy", 4),
+    ('extends = "paper"\n[world]\nextent = [-600.0, -600.0, 600.0, 600.0]\n', "world.extent", 3),
     ('extends = "paper"\n[firmware]\ntimeout_ms = 5\n', "firmware.timeout_ms", 3),
     ('extends = "paper"\n[firmware]\ntelem_hz = 10\nfoo = 1\n', "firmware.foo", 4),
     ('extends = "paper"\n[firmware]\ntrack_mm = 250\n', "firmware.track_mm", 3),
