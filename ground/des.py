@@ -35,17 +35,8 @@ import math
 from dataclasses import dataclass
 
 from ground.errors import ConfigError
-
-_PI = math.pi
-_TWO_PI = 2.0 * math.pi
-
-
-def _wrap(a: float) -> float:
-    # Same result as ground.frames.wrap_angle, inlined for the hot path: (-pi, pi].
-    a = math.fmod(a + _PI, _TWO_PI)
-    if a <= 0.0:
-        a += _TWO_PI
-    return a - _PI
+from ground.frames import PI as _PI
+from ground.frames import wrap_angle as _wrap
 
 
 def _check(name: str, gamma: float, lam: float) -> tuple[float, float]:

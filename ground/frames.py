@@ -37,6 +37,7 @@ import math
 
 import numpy as np
 
+PI = math.pi
 TWO_PI = 2.0 * math.pi
 
 # Camera axes expressed in the UAV body frame (columns: x_c, y_c, z_c).
@@ -49,10 +50,10 @@ R_BODY_CAM = np.array(
 
 def wrap_angle(a: float) -> float:
     """Wrap an angle in radians to (-pi, pi]."""
-    a = math.fmod(a + math.pi, TWO_PI)
+    a = math.fmod(a + PI, TWO_PI)
     if a <= 0.0:
         a += TWO_PI
-    return a - math.pi
+    return a - PI
 
 
 def wrap_angles(a: np.ndarray) -> np.ndarray:
