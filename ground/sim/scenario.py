@@ -528,6 +528,8 @@ def _check(sc: Scenario, src: _Src) -> None:
         if getattr(sc.camera, key) >= size:
             raise src.error(("camera", key), "principal point must lie inside the image (or -1 for the centre)")
     _check_firmware(sc, src)
+    if sc.uav.omega_min >= sc.uav.omega_max:
+        raise src.error(("uav", "omega_min"), f"must be below uav.omega_max = {sc.uav.omega_max} rad/s")
     if sc.uav.omega_max ** 2 * 4 * sc.uav.thrust_coeff <= sc.uav.mass * G:
         raise src.error(("uav", "omega_max"), "gives less total thrust than the weight: the UAV cannot hover")
 

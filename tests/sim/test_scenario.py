@@ -92,6 +92,7 @@ def _err(tmp_path, text: str) -> str:
     ('[world]\n[[world.obstacles]]\ncolor = [30, 30, 230]\n', "world.obstacles[0].color", 3),
     ('extends = "paper"\n[gains.des.d]\ngamma = 1.5\n', "gains.des.d.gamma", 3),
     ('[uav]\nomega_max = 200.0\n', "uav.omega_max", 2),
+    ('extends = "paper"\n[uav]\nomega_min = 900.0\n', "uav.omega_min", 3),
     ('extends = "paper"\n[camera]\nground_filter = "cubic"\n', "camera.ground_filter", 3),
     ('extends = "paper"\n[camera]\ncx = 100.0\ncy = 900.0\n', "camera.cy", 4),
     ('extends = "paper"\n[world]\nextent = [-600.0, -600.0, 600.0, 600.0]\n', "world.extent", 3),
