@@ -76,12 +76,14 @@ class AttitudeTarget:
 
 
 class _History:
-    """Time-ordered samples kept for ``span`` seconds, looked up by time."""
+    """Time-ordered samples of ``what`` (attitude, position) kept for ``span`` seconds,
+    looked up by time."""
 
-    __slots__ = ("span", "times", "items")
+    __slots__ = ("span", "what", "times", "items")
 
-    def __init__(self, span: float):
+    def __init__(self, span: float, what: str):
         self.span = span
+        self.what = what
         self.times: list[float] = []
         self.items: list[Any] = []
 
@@ -98,10 +100,13 @@ class _History:
             del self.times[:cut]
             del self.items[:cut]
 
-    def around(self, t: float) -> tuple[Any, Any, float] | None:
-        """(before, after, fraction) bracketing t; clamps outside the kept span."""
+    def around(self, t: float) -> tuple[Any, Any, float]:
+        """(before, after, fraction) bracketing t; clamps outside the kept span.
+
+        Raises ``LinkError`` when the UAV has sent no sample yet.
+        """
         if not self.times:
-            return None
+            raise LinkError(f"the UAV has not reported its {self.what} yet; is the link up?")
         i = bisect.bisect_left(self.times, t)
         if i <= 0:
             return self.items[0], self.items[0], 0.0
@@ -122,8 +127,8 @@ class UavLink(ABC):
     """
 
     def __init__(self, history_s: float = 2.0):
-        self._att = _History(history_s)
-        self._pos = _History(history_s)
+        self._att = _History(history_s, "attitude")
+        self._pos = _History(history_s, "position")
         self.counters: dict[str, int] = {"attitude": 0, "position": 0, "commands": 0}
         self.last_command: AttitudeTarget | None = None
 
@@ -181,10 +186,7 @@ class UavLink(ABC):
 
         Raises ``LinkError`` when the UAV has sent no attitude yet.
         """
-        got = self._att.around(t)
-        if got is None:
-            raise LinkError("the UAV has not reported its attitude yet; is the link up?")
-        a, b, f = got
+        a, b, f = self._att.around(t)
         if f == 0.0:
             return a
         return AttitudeSample(t, a.roll + (b.roll - a.roll) * f,
@@ -193,10 +195,7 @@ class UavLink(ABC):
 
     def position_at(self, t: float) -> PositionSample:
         """Position interpolated at ``t``; raises ``LinkError`` before the first report."""
-        got = self._pos.around(t)
-        if got is None:
-            raise LinkError("the UAV has not reported its position yet; is the link up?")
-        a, b, f = got
+        a, b, f = self._pos.around(t)
         if f == 0.0:
             return a
         lerp = lambda p, q: p + (q - p) * f  # noqa: E731
