@@ -119,30 +119,39 @@ def _predict(bank: DESBank, t: float) -> tuple[float, float, float, float]:
     return p
 
 
-def run_des(sig: Signal, params: DESParams, against_truth: bool = True):
-    """Per-channel squared-error sums of the 1-step and 100 ms predictions, and a count."""
-    bank = DESBank(params)
+def _score(sig: Signal, step, predict, against_truth: bool):
+    """Per-channel squared-error sums of the 1-step and 100 ms predictions, and a count.
+
+    ``step(t, m)`` feeds a frame's measurements to the filter, ``predict(t)`` gives
+    its 4-channel prediction at time t; the same loop scores DES and the KF.
+    """
     s1 = [0.0] * 4
     sh = [0.0] * 4
     count = 0
     t, meas = sig.t, sig.meas
     for i in range(len(t) - 1):
-        bank.update(t[i], *meas[i])
+        step(t[i], meas[i])
         if i < WARMUP:
             continue
-        p = _predict(bank, t[i + 1])
+        p = predict(t[i + 1])
         ref = sig.truth_at_next[i] if against_truth else meas[i + 1]
         for c in range(4):
             e = p[c] - ref[c]
             s1[c] += (wrap_angle(e) if c == ANGLE else e) ** 2
         if against_truth:
-            p = _predict(bank, t[i] + HORIZON_S)
+            p = predict(t[i] + HORIZON_S)
             ref = sig.truth_ahead[i]
             for c in range(4):
                 e = p[c] - ref[c]
                 sh[c] += (wrap_angle(e) if c == ANGLE else e) ** 2
         count += 1
     return s1, sh, count
+
+
+def run_des(sig: Signal, params: DESParams, against_truth: bool = True):
+    """``_score`` of a ``DESBank`` with ``params``."""
+    bank = DESBank(params)
+    return _score(sig, lambda t, m: bank.update(t, *m), lambda t: _predict(bank, t), against_truth)
 
 
 def tune_des(sig: Signal) -> DESParams:
@@ -237,28 +246,9 @@ class JointKF:
 
 
 def run_kf(sig: Signal, q: tuple, against_truth: bool = True):
+    """``_score`` of a ``JointKF`` with per-channel ``q``."""
     f = JointKF(q, sig.meas[0])
-    s1 = [0.0] * 4
-    sh = [0.0] * 4
-    count = 0
-    t, meas = sig.t, sig.meas
-    for i in range(len(t) - 1):
-        f.step(t[i], meas[i])
-        if i < WARMUP:
-            continue
-        p = f.predict_to(t[i + 1])
-        ref = sig.truth_at_next[i] if against_truth else meas[i + 1]
-        for c in range(4):
-            e = p[c] - ref[c]
-            s1[c] += (wrap_angle(e) if c == ANGLE else e) ** 2
-        if against_truth:
-            p = f.predict_to(t[i] + HORIZON_S)
-            ref = sig.truth_ahead[i]
-            for c in range(4):
-                e = p[c] - ref[c]
-                sh[c] += (wrap_angle(e) if c == ANGLE else e) ** 2
-        count += 1
-    return s1, sh, count
+    return _score(sig, f.step, f.predict_to, against_truth)
 
 
 def tune_kf(sig: Signal) -> tuple:
