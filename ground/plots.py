@@ -34,6 +34,13 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _series(data: RecordData, topic: str, *keys: str) -> tuple[list[float], ...]:
     msgs = data.messages(topic)
     cols: list[list[Any]] = [[m[0] for m in msgs]]
@@ -103,10 +110,7 @@ def plot_trajectories(data: RecordData, path: Path) -> Path:
     ax.set_title("Trajectories of the UAV and the UGV")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_d_alpha(data: RecordData, path: Path) -> Path:
@@ -131,10 +135,7 @@ def plot_d_alpha(data: RecordData, path: Path) -> Path:
     ax2.set_ylabel("alpha (deg)")
     ax2.set_xlabel("t (s)")
     ax2.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_attitude(data: RecordData, path: Path) -> Path:
@@ -160,10 +161,7 @@ def plot_attitude(data: RecordData, path: Path) -> Path:
     for ax in (ax1, ax2, ax3):
         _mark_waypoints(ax, data)
         ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_tracking(data: RecordData, path: Path, metrics: dict[str, Any] | None = None) -> Path:
@@ -208,10 +206,7 @@ def plot_tracking(data: RecordData, path: Path, metrics: dict[str, Any] | None =
     ax2.set_ylabel("offset (m)")
     ax2.set_xlabel("t (s)")
     ax2.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def make_figures(record: RecordData | str | Path, out_dir: str | Path) -> list[Path]:
