@@ -19,50 +19,33 @@ import click
 from ground.errors import SourceError
 
 
-class PointType(click.ParamType):
-    """``X,Y``: a pixel position (integers >= 0)."""
+class IntsType(click.ParamType):
+    """Comma-separated integers, e.g. ``X,Y`` or ``X,Y,W,H``: the first two >= 0 (a
+    pixel position), the others > 0 (sizes)."""
 
-    name = "X,Y"
-
-    def convert(self, value, param, ctx):
-        if isinstance(value, tuple):
-            return value
-        parts = str(value).replace(" ", "").split(",")
-        try:
-            if len(parts) != 2:
-                raise ValueError
-            x, y = (int(p) for p in parts)
-        except ValueError:
-            self.fail(f"{value!r} is not a pixel position: write X,Y with two integers, e.g. 412,230",
-                      param, ctx)
-        if x < 0 or y < 0:
-            self.fail(f"{value!r}: pixel coordinates must be >= 0", param, ctx)
-        return (x, y)
-
-
-class RectType(click.ParamType):
-    """``X,Y,W,H``: a rectangle of pixels (top-left corner, width and height > 0)."""
-
-    name = "X,Y,W,H"
+    def __init__(self, name: str, what: str, example: str, rule: str):
+        self.name, self.what, self.example, self.rule = name, what, example, rule
+        self.count = name.count(",") + 1
 
     def convert(self, value, param, ctx):
         if isinstance(value, tuple):
             return value
         parts = str(value).replace(" ", "").split(",")
         try:
-            if len(parts) != 4:
+            if len(parts) != self.count:
                 raise ValueError
-            x, y, w, h = (int(p) for p in parts)
+            vals = tuple(int(p) for p in parts)
         except ValueError:
-            self.fail(f"{value!r} is not a rectangle: write X,Y,W,H with four integers, e.g. 400,220,24,24",
-                      param, ctx)
-        if x < 0 or y < 0 or w <= 0 or h <= 0:
-            self.fail(f"{value!r}: need X, Y >= 0 and W, H > 0", param, ctx)
-        return (x, y, w, h)
+            words = {2: "two", 4: "four"}.get(self.count, str(self.count))
+            self.fail(f"{value!r} is not {self.what}: write {self.name} with {words} integers, "
+                      f"e.g. {self.example}", param, ctx)
+        if min(vals[:2]) < 0 or any(v <= 0 for v in vals[2:]):
+            self.fail(f"{value!r}: {self.rule}", param, ctx)
+        return vals
 
 
-POINT = PointType()
-RECT = RectType()
+POINT = IntsType("X,Y", "a pixel position", "412,230", "pixel coordinates must be >= 0")
+RECT = IntsType("X,Y,W,H", "a rectangle", "400,220,24,24", "need X, Y >= 0 and W, H > 0")
 
 
 def marker_pixels(hsv, at=None, rect=None, radius: int = 20, hue_tol: int = 14, min_sat: int = 60):
