@@ -126,8 +126,12 @@ def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool,
         if bar is not None:
             bar.close()
     record_path = out_dir / "record.mcap"
-    if failure is not None and not record_path.is_file():
-        raise failure
+    if not record_path.is_file():
+        # Stopped before the record was opened: nothing to summarise.
+        if interrupted:
+            raise KeyboardInterrupt
+        if failure is not None:
+            raise failure
     data = read_record(record_path)
     metrics = run.metrics if run is not None else record_metrics(data)
     metrics = dict(metrics, K=sc.gains.K)
