@@ -11,12 +11,11 @@ blue -> rh).  An existing ``--out`` file keeps the other marker's range.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import click
 
-from ground.errors import SourceError
+from ground.errors import AgcError, SourceError
 
 
 class IntsType(click.ParamType):
@@ -52,7 +51,8 @@ def marker_pixels(hsv, at=None, rect=None, radius: int = 20, hue_tol: int = 14, 
     """HSV pixels (N x 3) of the marker at point ``at`` or inside ``rect``."""
     import cv2
     import numpy as np
-    from ground.errors import AgcError
+
+    from ground.vision.colors import mean_hue
 
     H, W = hsv.shape[:2]
     if rect is not None:
@@ -63,8 +63,7 @@ def marker_pixels(hsv, at=None, rect=None, radius: int = 20, hue_tol: int = 14, 
         sat = region[region[:, 1] >= min_sat]
         if len(sat) < 4:
             raise AgcError("no saturated (painted) pixels in the rectangle; draw it over the marker")
-        ang = sat[:, 0].astype(float) * (math.pi / 90.0)
-        h0 = (math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) * 90.0 / math.pi) % 180.0
+        h0 = mean_hue(sat[:, 0])
         dev = np.abs(((sat[:, 0].astype(float) - h0 + 90.0) % 180.0) - 90.0)
         return sat[dev <= hue_tol]
     if at is None:
@@ -99,7 +98,8 @@ def marker_pixels(hsv, at=None, rect=None, radius: int = 20, hue_tol: int = 14, 
 def colors(image, at, rect, marker, radius, out):
     """Propose an HSV range for a marker from the pixels around --at (or in --rect) of IMAGE."""
     import cv2
-    from ground.vision.colors import colors_to_toml, default_colors, load_colors, propose_range, save_colors
+    from ground.vision.colors import (colors_to_toml, default_colors, hue_distance, load_colors, mean_hue,
+                                      propose_range, save_colors)
 
     if (at is None) == (rect is None):
         raise click.UsageError("give exactly one of --at X,Y or --rect X,Y,W,H")
@@ -112,12 +112,8 @@ def colors(image, at, rect, marker, radius, out):
     px = marker_pixels(hsv, at, rect, radius)
     rng = propose_range(px)
     if marker == "auto":
-        import numpy as np
-        ang = px[:, 0].astype(float) * (math.pi / 90.0)
-        h0 = (math.atan2(np.sin(ang).mean(), np.cos(ang).mean()) * 90.0 / math.pi) % 180.0
-        red_d = min(h0, 180 - h0)
-        blue_d = abs(h0 - 112)
-        marker = "rc" if red_d < blue_d else "rh"
+        h0 = mean_hue(px[:, 0])
+        marker = "rc" if hue_distance(h0, 0.0) < hue_distance(h0, 112.0) else "rh"
     cfg = load_colors(out) if out and Path(out).exists() else default_colors()
     cfg = cfg.with_marker(marker, rng)
     name = {"rc": "red R_c", "rh": "blue R_h"}[marker]

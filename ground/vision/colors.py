@@ -191,6 +191,13 @@ def hue_distance(a: float, b: float) -> float:
     return min(d, 180.0 - d)
 
 
+def mean_hue(hues: np.ndarray) -> float:
+    """Circular mean of OpenCV hues (0..179, period 180), in [0, 180)."""
+    ang = np.asarray(hues, dtype=float) * (2.0 * math.pi / 180.0)
+    mean = math.atan2(float(np.sin(ang).mean()), float(np.cos(ang).mean()))
+    return (mean * 180.0 / (2.0 * math.pi)) % 180.0
+
+
 def propose_range(hsv_pixels: np.ndarray, margin_h: int = 6, margin_sv: int = 30,
                   coverage: float = 0.95) -> HSVRange:
     """Propose an HSV box from marker pixels (N x 3 uint8, OpenCV HSV).
@@ -203,9 +210,7 @@ def propose_range(hsv_pixels: np.ndarray, margin_h: int = 6, margin_sv: int = 30
     px = np.asarray(hsv_pixels).reshape(-1, 3).astype(float)
     if len(px) < 4:
         raise ConfigError("too few marker pixels to propose a colour range; pick a larger region")
-    ang = px[:, 0] * (2.0 * math.pi / 180.0)
-    mean = math.atan2(float(np.sin(ang).mean()), float(np.cos(ang).mean()))
-    h0 = (mean * 180.0 / (2.0 * math.pi)) % 180.0
+    h0 = mean_hue(px[:, 0])
     dev = np.abs(((px[:, 0] - h0 + 90.0) % 180.0) - 90.0)
     half = float(np.quantile(dev, coverage)) + margin_h
     half = min(max(half, 4.0), 29.0)
