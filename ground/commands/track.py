@@ -22,15 +22,17 @@ from ground.errors import AgcError
 HEADER = ["frame", "t_s", "found", "x_rc", "y_rc", "x_rh", "y_rh", "beta_rad", "z_m", "quality"]
 
 
-def _camera_for(path: str | None, width: int, height: int):
-    """The camera for ``width`` x ``height`` frames (``ground.camera.camera_or_default``);
-    its no-calibration warning becomes one ``agc: warning:`` line on stderr."""
+def _camera_for(camera, width: int, height: int):
+    """``camera`` (a loaded ``CameraModel``, or None for the default) fitted to ``width`` x
+    ``height`` frames; the no-calibration warning becomes one ``agc: warning:`` line on stderr."""
     import warnings
 
     from ground.camera import camera_or_default
+    if camera is not None:
+        return camera.for_frame(width, height)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        cam = camera_or_default(path, width, height)
+        cam = camera_or_default(None, width, height)
     for w in caught:
         click.echo(f"agc: warning: {w.message}", err=True)
     return cam
@@ -79,9 +81,10 @@ def run_track(source: str, csv_path: str, video_path: str | None = None, camera_
         tracker = make_tracker("aruco", tag_size_m=tag_size_m, spacing_m=spacing_m)
     else:
         tracker = make_tracker(backend, colors)
+    camera = None
     if camera_path is not None:
         from ground.camera import load_camera
-        load_camera(camera_path)  # a bad camera file fails before any output is written
+        camera = load_camera(camera_path)  # a bad camera file fails before any output is written
     src = VideoSource(source)
     try:
         out = open(csv_path, "w", newline="", encoding="utf-8")
@@ -101,7 +104,7 @@ def run_track(source: str, csv_path: str, video_path: str | None = None, camera_
         total = src.frame_count if max_frames is None else min(max_frames, src.frame_count or max_frames)
         for i, t, frame in src.frames(max_frames):
             if pose_est is None:
-                cam = _camera_for(camera_path, frame.shape[1], frame.shape[0])
+                cam = _camera_for(camera, frame.shape[1], frame.shape[0])
                 pose_est = PoseEstimator(cam, spacing_m)
                 # Created after the camera warning so the bar does not swallow it.
                 bar = tqdm(total=total, unit="frame", file=sys.stderr, leave=False,
