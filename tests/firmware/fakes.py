@@ -1,7 +1,13 @@
-"""Fakes for the board: a ``machine`` module (Pin, PWM, UART, WDT) and a byte-queue UART."""
+"""Fakes for the board: a ``machine`` module (Pin, PWM, UART, WDT) and a byte-queue UART.
+
+PWM and WDT are the unix board's recording fakes (``firmware/ugv/unixhw.py``) with the
+constructor signature of ``machine`` and an entry in ``LOG``.
+"""
 
 import sys
 import types
+
+import unixhw
 
 
 class Log(list):
@@ -27,22 +33,10 @@ class Pin:
         LOG.append(("value", self.n, v))
 
 
-class PWM:
+class PWM(unixhw.SimPWM):
     def __init__(self, pin):
-        self.pin = pin
-        self.hz = None
-        self.duty = None
+        super().__init__(pin)
         LOG.append(("PWM", pin.n))
-
-    def freq(self, hz=None):
-        if hz is None:
-            return self.hz
-        self.hz = hz
-
-    def duty_u16(self, v=None):
-        if v is None:
-            return self.duty
-        self.duty = v
 
 
 class UART:
@@ -66,14 +60,10 @@ class UART:
         return len(buf)
 
 
-class WDT:
+class WDT(unixhw.SimWDT):
     def __init__(self, timeout=5000):
-        self.timeout = timeout
-        self.feeds = 0
+        super().__init__(timeout)
         LOG.append(("WDT", timeout))
-
-    def feed(self):
-        self.feeds += 1
 
 
 def install():
