@@ -1,6 +1,7 @@
 """``ground.sil.FirmwareProcess``: the real firmware in micropython, driven over a pty in lockstep."""
 
 import shutil
+import time
 
 import pytest
 import serial
@@ -15,6 +16,15 @@ pytestmark = pytest.mark.skipif(shutil.which("micropython") is None, reason="the
 import law  # noqa: E402
 
 
+def send(fw, port, frame):
+    """Write a frame and wait (wall time, bounded) until the pty has handed it to the
+    firmware's side, so the next lockstep ``step`` sees it whatever the machine's load."""
+    port.write(frame)
+    deadline = time.monotonic() + 2.0
+    while fw.input_waiting() < len(frame) and time.monotonic() < deadline:
+        time.sleep(0)
+
+
 def scenario(fw):
     """SETPOINTs at 50 Hz for 1 s (a turn), then silence: returns the outputs every 10 ms."""
     port = serial.serial_for_url(fw.port, timeout=0)
@@ -22,7 +32,7 @@ def scenario(fw):
     for i in range(150):
         t = i * 0.01
         if i < 100 and i % 2 == 0:
-            port.write(host.encode("SETPOINT", d=2.0 - i * 0.01, alpha=0.5 - i * 0.004, wp_id=3))
+            send(fw, port, host.encode("SETPOINT", d=2.0 - i * 0.01, alpha=0.5 - i * 0.004, wp_id=3))
         outs.append(fw.step(t))
     rx = port.read(65536)
     port.close()
