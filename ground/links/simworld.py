@@ -159,10 +159,7 @@ class SimRig:
         self._board_t = -math.inf
         self.fw = None
         # The firmware's settings implied by the scenario (gains, geometry, [firmware]).
-        if hasattr(scenario, "firmware_config"):
-            self.firmware_config = dict(scenario.firmware_config())
-        else:
-            self.firmware_config = dict(scenario.firmware)
+        self.firmware_config = dict(scenario.firmware_config())
         if mode == "sil":
             try:
                 from ground.sil import FirmwareProcess
