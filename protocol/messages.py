@@ -183,13 +183,17 @@ def crc16_update(crc, data, start=0, end=-1):
     return crc
 
 
+def _field_text(f):
+    return "%s:%s:%d:%d:%d:%s:%d" % (f[0], TYPE_NAMES[f[1]], f[2], f[3], f[4], f[5], f[6])
+
+
 def schema_text(msg_id):
     """The canonical text of one message's base definition (what CRC_EXTRA hashes)."""
     name, fields = MESSAGES[msg_id]
     nbase = EXTENSIONS.get(msg_id, len(fields))
     parts = [name, str(msg_id)]
     for f in fields[:nbase]:
-        parts.append("%s:%s:%d:%d:%d:%s:%d" % (f[0], TYPE_NAMES[f[1]], f[2], f[3], f[4], f[5], f[6]))
+        parts.append(_field_text(f))
     return " ".join(parts)
 
 
@@ -204,10 +208,10 @@ def _fingerprint():
     h = 0x811C9DC5
     text = "agc %d|" % PROTOCOL_MAJOR
     for mid in sorted(MESSAGES):
-        name, fields = MESSAGES[mid]
+        fields = MESSAGES[mid][1]
         text += schema_text(mid) + "|"
         for f in fields[EXTENSIONS.get(mid, len(fields)):]:
-            text += "%s:%s:%d:%d:%d:%s:%d;" % (f[0], TYPE_NAMES[f[1]], f[2], f[3], f[4], f[5], f[6])
+            text += _field_text(f) + ";"
     for b in text.encode():
         h = ((h ^ b) * 0x01000193) & 0xFFFFFFFF
     return (h ^ (h >> 30)) & 0x3FFFFFFF
