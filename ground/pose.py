@@ -74,9 +74,13 @@ def altitude_from_markers(rc_px: Point, rh_px: Point, camera: CameraModel, spaci
     """
     if not spacing_m > 0.0:
         raise ValueError(f"marker spacing must be > 0 m, got {spacing_m!r}")
-    xc, yc = camera.pixel_to_level(rc_px[0], rc_px[1], 1.0, roll, pitch)
-    xh, yh = camera.pixel_to_level(rh_px[0], rh_px[1], 1.0, roll, pitch)
-    s1 = math.hypot(xh - xc, yh - yc)
+    return _altitude(camera.pixel_to_level(rc_px[0], rc_px[1], 1.0, roll, pitch),
+                     camera.pixel_to_level(rh_px[0], rh_px[1], 1.0, roll, pitch), spacing_m)
+
+
+def _altitude(rc1: Point, rh1: Point, spacing_m: float) -> float:
+    """z (m) from the markers' level-frame points at z = 1 m (see the module docstring)."""
+    s1 = math.hypot(rh1[0] - rc1[0], rh1[1] - rc1[1])
     if s1 < _MIN_SPACING_AT_1M:
         raise ValueError("the two markers coincide in the image: altitude is undefined")
     return spacing_m / s1
@@ -136,20 +140,19 @@ class PoseEstimator:
         """
         if not getattr(det, "found", False) or det.rc is None or det.rh is None:
             return None
-        if z is not None and z > 0.0:
-            z_m, source = float(z), "uav"
-        else:
-            try:
-                z_m = altitude_from_markers(det.rc, det.rh, self.camera, self.spacing_m,
-                                            roll, pitch)
-            except ValueError:
-                return None
-            if not self.min_z <= z_m <= self.max_z:
-                return None
-            source = "markers"
         try:
-            rc = self.camera.pixel_to_level(det.rc[0], det.rc[1], z_m, roll, pitch)
-            rh = self.camera.pixel_to_level(det.rh[0], det.rh[1], z_m, roll, pitch)
+            # Each marker's ground point at z = 1 m; pixel_to_level is linear in z, so
+            # these give the altitude and, scaled by it, the points themselves.
+            rc1 = self.camera.pixel_to_level(det.rc[0], det.rc[1], 1.0, roll, pitch)
+            rh1 = self.camera.pixel_to_level(det.rh[0], det.rh[1], 1.0, roll, pitch)
+            if z is not None and z > 0.0:
+                z_m, source = float(z), "uav"
+            else:
+                z_m, source = _altitude(rc1, rh1, self.spacing_m), "markers"
+                if not self.min_z <= z_m <= self.max_z:
+                    return None
+            rc = (rc1[0] * z_m, rc1[1] * z_m)
+            rh = (rh1[0] * z_m, rh1[1] * z_m)
             beta = heading(rc, rh)
         except ValueError:
             return None
