@@ -231,7 +231,7 @@ class SimRig:
                 img = self._pool.submit(self._render, pos, att, w.ugv.pose)
             frame = Frame(t, image=img, index=self.frame_index)
         else:
-            if len(px) == 2 and px[0] is not None and px[1] is not None:
+            if in_view:
                 n = self.rng.normal(0.0, self.pixel_noise, 4) if self.pixel_noise > 0 else (0,) * 4
                 det = _GeometricDetection((px[0][0] + n[0], px[0][1] + n[1]),
                                           (px[1][0] + n[2], px[1][1] + n[3]))
