@@ -46,7 +46,10 @@ def run(a, on_output=None):
 def keep_alive(a):
     if a.wdt is None:
         return
-    from machine import Timer
+    try:
+        from machine import Timer
+    except ImportError:  # the unix port: no Timer, and its watchdog is a recording fake
+        return
 
     wdt = a.wdt
     period = a.cfg["wdt_ms"] // 4 or 1
