@@ -17,7 +17,7 @@ centre at (u, v) = (col, row)), the same as the trackers report.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Iterator
 
 import cv2
@@ -221,8 +221,10 @@ def trajectory(n: int, width: int, height: int, spacing_px: float, kind: str = "
     """Marker positions (rc, rh) for ``n`` frames of a UGV driving in the image.
 
     ``loop``: a smooth closed curve (Lissajous) with the head leading along the
-    tangent, speeds of a few px per frame, sub-pixel positions everywhere.
-    ``exit``: drives out of the right edge, stays out, then comes back (re-acquisition).
+    tangent, ``speed_px`` (default 3 px at 1280 wide) per frame, sub-pixel positions
+    everywhere.
+    ``exit``: drives out of the right edge, stays out, then comes back (re-acquisition);
+    its speed follows from ``n``.
     ``static``: parked, with a new random sub-pixel position and heading per frame
     (each frame an independent acquisition).
     """
@@ -241,9 +243,7 @@ def trajectory(n: int, width: int, height: int, spacing_px: float, kind: str = "
             out.append(((x, y), (x + spacing_px * math.cos(hd), y + spacing_px * math.sin(hd))))
     elif kind == "exit":
         y = cym + rng.uniform(-0.1, 0.1) * height
-        v = speed_px or 6.0 * width / 1280.0
         x_out = width + 4 * spacing_px
-        t_out = (x_out - cxm) / v
         for i in range(n):
             # out and back along a line; pause outside for 20 % of the run
             half = n / 2.0
@@ -256,7 +256,6 @@ def trajectory(n: int, width: int, height: int, spacing_px: float, kind: str = "
             hd = 0.0 if i < half else math.pi
             yy = y + 0.37 * i
             out.append(((x, yy), (x + spacing_px * math.cos(hd), yy + spacing_px * math.sin(hd))))
-        del t_out
     elif kind == "static":
         for _ in range(n):
             x = rng.uniform(0.15, 0.85) * width
