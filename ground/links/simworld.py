@@ -168,7 +168,11 @@ class SimRig:
                                "run with the dynamics-only mode") from exc
             self.fw = FirmwareProcess(config=self.firmware_config, lockstep=True)
             self.board = self.fw
-            self.ugv_link: UgvLink = _SilUgvLink(self.fw, 9600)
+            try:
+                self.ugv_link: UgvLink = _SilUgvLink(self.fw, 9600)
+            except BaseException:
+                self.fw.close()  # no rig to close yet: do not leave the interpreter running
+                raise
         else:
             self.board = InProcessBoard(self.firmware_config)
             self.ugv_link = InProcessUgvLink(self.board)
