@@ -45,7 +45,7 @@ class ArucoTracker:
 
     def __init__(self, tag_size_m: float = 0.10, spacing_m: float = 0.15,
                  dictionary: str = "DICT_4X4_50", tag_id: int | None = None,
-                 refine_edges: bool = True, colors=None):
+                 refine_edges: bool = True):
         if not tag_size_m > 0 or not spacing_m > 0:
             raise ConfigError("ArUco tag size and marker spacing must be > 0 m")
         self.tag_size_m = float(tag_size_m)
