@@ -252,10 +252,3 @@ def camera_or_default(path: str | Path | None, width: int | None = None,
         cam = cam.for_frame(width, height)
     return cam
 
-
-def _selfcheck() -> None:  # pragma: no cover - quick manual check
-    cam = default_camera()
-    for (x, y) in [(1.0, 0.0), (0.0, 1.0), (-0.5, 0.3)]:
-        u, v = cam.level_to_pixel(x, y, 3.0, 0.1, -0.05)
-        xb, yb = cam.pixel_to_level(u, v, 3.0, 0.1, -0.05)
-        assert math.isclose(x, xb, abs_tol=1e-9) and math.isclose(y, yb, abs_tol=1e-9)
