@@ -18,9 +18,9 @@ class VideoSource:
     """Frames of a video source with their times.
 
     ``kind`` is ``"file"``, ``"camera"`` or ``"stream"``.  ``frames()`` yields
-    ``(index, t_s, frame_bgr)``: for a file t_s is the frame's timestamp in the file
-    (index / fps when the container has none); for live sources the time since opening
-    (monotonic clock).
+    ``(index, t_s, frame_bgr)``: for a file t_s is index / fps (the container's frame
+    rate, 30 when it gives none); for live sources the time since opening (monotonic
+    clock).
     """
 
     def __init__(self, source: str):
