@@ -131,4 +131,7 @@ def test_wrong_board_kind_and_bad_config_are_refused_before_copying(board, tmp_p
     bad.write_text(json.dumps({"k_e4": 0}))
     with pytest.raises(ConfigError, match="k_e4 = 0 is out of range"):
         fl.run_flash(board.port, "unix", False, bad, echo=lambda *_: None)
+    bad.write_bytes(b"\xff\xfe{")
+    with pytest.raises(ConfigError, match="not UTF-8"):
+        fl.run_flash(board.port, "unix", False, bad, echo=lambda *_: None)
     assert not (board.fs / "app.py").exists()
