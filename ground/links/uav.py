@@ -219,7 +219,7 @@ class SimUavLink(UavLink):
 
     def __init__(self, world: Any, history_s: float = 2.0):
         super().__init__(history_s)
-        quad = getattr(world, "quad", None) or getattr(world, "uav", None) or world
+        quad = getattr(world, "uav", world)  # a World holds its quadcopter as .uav
         if not hasattr(quad, "command") or not hasattr(quad, "attitude"):
             raise TypeError("SimUavLink needs a World (or Quadcopter) with .command and .attitude")
         self.quad = quad
