@@ -34,12 +34,12 @@ import time
 import click
 
 from ground.errors import AgcError
+from ground.firmware_files import protocol_dir, repo_root
 from ground.sil import micropython_command
 from protocol import host
 from protocol import messages as m
 from protocol.codec import Decoder, Encoder
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 BAUD = 9600
 BITS_PER_BYTE = 10  # 8N1: start + 8 data + stop
 SETPOINT_HZ = 50
@@ -179,7 +179,7 @@ def run_mpy(root: pathlib.Path, iterations: int, repeats: int) -> dict:
 def native_copy(dst: pathlib.Path) -> pathlib.Path:
     """A copy of protocol/ whose hot codec functions carry @micropython.native."""
     pkg = dst / "protocol"
-    shutil.copytree(ROOT / "protocol", pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(protocol_dir(), pkg, ignore=shutil.ignore_patterns("__pycache__"))
     src = (pkg / "codec.py").read_text()
     src = re.sub(_NATIVE_FUNCS, lambda mt: ("    " if mt.group(0).startswith(" ") else "")
                  + "@micropython.native\n" + mt.group(0), src, flags=re.M)
@@ -239,7 +239,7 @@ def bench_protocol(iterations: int, repeats: int, native: bool, as_json: bool) -
     te_bytes = m.payload_len(m.TELEMETRY) + m.OVERHEAD
     uplink = SETPOINT_HZ * sp_bytes * BITS_PER_BYTE / BAUD
     downlink = TELEMETRY_HZ * te_bytes * BITS_PER_BYTE / BAUD
-    r = run_mpy(ROOT, iterations, repeats)
+    r = run_mpy(repo_root(), iterations, repeats)
     if r["decoded"] < iterations or r["rejected"]:
         raise AgcError(f"the MicroPython decode loop accepted {r['decoded']} of its frames "
                        f"and rejected {r['rejected']}: the codec is broken")
