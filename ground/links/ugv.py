@@ -60,12 +60,13 @@ def to_wire(msg_id: int, **si: float) -> list[int]:
     are 0; the codec saturates out-of-range values (never wraps them).
     """
     names = _FIELDS[msg_id]
+    scale = _SCALE[msg_id]
     out = [0] * len(names)
     for i, (name, exp) in enumerate(names):
         v = si.pop(name, None)
         if v is None:
             continue
-        out[i] = int(round(v / (10.0 ** exp))) if exp else int(round(v))
+        out[i] = int(round(v / scale[i])) if exp else int(round(v))
     if si:
         raise ValueError(f"{pm.NAMES[msg_id]} has no field(s) {sorted(si)}")
     return out
