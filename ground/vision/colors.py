@@ -63,6 +63,11 @@ class HSVRange:
                 raise ConfigError(f"HSV bound {name} = {val!r} must be an integer in 0..{top}")
         if self.s_lo > self.s_hi or self.v_lo > self.v_hi:
             raise ConfigError(f"HSV range {self}: saturation and value need low <= high")
+        if self.wraps and (self.h_lo <= 120 or self.h_hi > 120):
+            # cv_bounds' one inRange needs it; checked here so a colour file is refused
+            # when it is read, naming the file, not when a tracker is built.
+            raise ConfigError(f"wrapping hue range {self.h_lo}..{self.h_hi} is too wide: "
+                              "a range through 0 must keep h_lo > 120 and h_hi <= 120")
 
     @property
     def wraps(self) -> bool:
@@ -74,16 +79,13 @@ class HSVRange:
 
         When ``swap_rb`` is true the image must be converted with ``COLOR_RGB2HSV``
         (a BGR image read as RGB): that reflects hue as h' = (120 - h) mod 180, which
-        maps a range wrapping through 0 onto a contiguous one.  Needs h_lo > 120 and
-        h_hi <= 120 for a wrapping range (true of any sensible red).
+        maps a range wrapping through 0 onto a contiguous one (a wrapping range keeps
+        h_lo > 120 and h_hi <= 120, checked on construction: true of any sensible red).
         """
         if not self.wraps:
             lo = np.array([self.h_lo, self.s_lo, self.v_lo], np.uint8)
             hi = np.array([self.h_hi, self.s_hi, self.v_hi], np.uint8)
             return False, lo, hi
-        if self.h_lo <= 120 or self.h_hi > 120:
-            raise ConfigError(f"wrapping hue range {self.h_lo}..{self.h_hi} is too wide: "
-                              "a range through 0 must keep h_lo > 120 and h_hi <= 120")
         lo = np.array([120 - self.h_hi, self.s_lo, self.v_lo], np.uint8)
         hi = np.array([300 - self.h_lo, self.s_hi, self.v_hi], np.uint8)
         return True, lo, hi
@@ -218,6 +220,4 @@ def propose_range(hsv_pixels: np.ndarray, margin_h: int = 6, margin_sv: int = 30
     hi = int(math.ceil(h0 + half)) % 180
     s_lo = int(max(0, np.quantile(px[:, 1], 1.0 - coverage) - margin_sv))
     v_lo = int(max(0, np.quantile(px[:, 2], 1.0 - coverage) - margin_sv))
-    if lo > hi and (lo <= 120 or hi > 120):  # pragma: no cover - half <= 29 prevents it
-        raise ConfigError("proposed hue range is too wide; pick pixels of the marker only")
     return HSVRange(lo, hi, s_lo, 255, v_lo, 255)

@@ -35,6 +35,7 @@ def test_partial_file_keeps_defaults(tmp_path):
     ("[green]\nh = [1, 2]\n", "unknown tables"),
     ("[rc\n", "not valid TOML"),
     ("[rc]\ns = [200, 100]\n", "low <= high"),
+    ("[rc]\nh = [100, 10]\n", r"bad\.toml: \[rc\]: wrapping hue range 100\.\.10 is too wide"),
 ])
 def test_malformed_files(tmp_path, text, match):
     p = tmp_path / "bad.toml"
