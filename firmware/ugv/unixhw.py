@@ -38,8 +38,7 @@ class PtyUart(FdUart):
     def __init__(self, path):
         import termios
 
-        self.f = open(path, "r+b")
-        self.dropped = 0
+        FdUart.__init__(self, path)  # open() takes a path as well as a descriptor
         fd = self.f.fileno()
         termios.setraw(fd)
         attrs = termios.tcgetattr(fd)
