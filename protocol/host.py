@@ -35,6 +35,12 @@ SI_FIELDS = {
     for mid, (_, fields) in m.MESSAGES.items()
 }
 
+# msg_id -> {field name: (index, exp)}: SI names take SI values, wire names wire integers.
+_BY_NAME = {
+    mid: {**{f[0]: (i, f[3]) for i, f in enumerate(spec)}, **{f[1]: (i, 0) for i, f in enumerate(spec)}}
+    for mid, spec in SI_FIELDS.items()
+}
+
 _STOP_MODES = {"now": m.STOP_NOW, "estop": m.STOP_ESTOP, "release": m.STOP_RELEASE}
 _ACK_RESULTS = {"ok": m.ACK_OK, "range": m.ACK_RANGE, "refused": m.ACK_REFUSED}
 _ROLES = {"ground": m.ROLE_GROUND, "pico": m.ROLE_PICO, "esp32": m.ROLE_ESP32, "unix": m.ROLE_UNIX}
@@ -132,10 +138,7 @@ def wire_values(msg, **si_fields):
     """(msg_id, wire ints in field order) for SI field values; unknown/missing -> ProtocolError."""
     mid = message_id(msg)
     spec = SI_FIELDS[mid]
-    by_name = {}
-    for i, (si, wire_name, unit, exp, lo, hi, ovf) in enumerate(spec):
-        by_name[si] = (i, exp)
-        by_name[wire_name] = (i, 0)  # wire names take wire integers
+    by_name = _BY_NAME[mid]
     values = {}
     for key, value in si_fields.items():
         k = key.replace("-", "_")
