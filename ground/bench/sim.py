@@ -43,6 +43,7 @@ import click
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object as the last line.")
 def bench_sim(scenario: str, seed: int, frames: int, out: Path | None, as_json: bool) -> None:
     """Real-time factors, render time and the paper's tracking figures, in one run."""
+    from ground.commands.sim import _fmt as f
     from ground.errors import AgcError
     from ground.links.simworld import run_simulation
     from ground.record import read_record, record_metrics
@@ -78,9 +79,6 @@ def bench_sim(scenario: str, seed: int, frames: int, out: Path | None, as_json: 
         render_ms = world_bench.render_ms(640, 480, frames, scenario, seed)
         click.echo(f"render   640x480: {render_ms:.2f} ms per frame (ground.sim.bench, "
                    f"{frames} frames)")
-
-        def f(v, fmt):
-            return "n/a" if v is None else format(v, fmt)
 
         click.echo(f"waypoints reached {m['waypoints_reached']}/{m['waypoints_total']}; "
                    f"UGV in view {f(m['in_view_fraction'], '.4f')} of frames after take-off")
