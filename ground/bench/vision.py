@@ -68,6 +68,20 @@ def _per_frame_best(step, frames, repeats: int, prepare=None) -> tuple[float, fl
     return float(per.min(axis=0).mean()), float(np.median(per.mean(axis=1)))
 
 
+def _timing_steps(tracker, first):
+    """``prepare()``: the tracker reset and tracking from ``first`` (before a tracking
+    run); ``acquire(frame)``: one whole-frame acquisition from a reset tracker."""
+    def prepare():
+        tracker.reset()
+        tracker.update(first)
+
+    def acquire(f):
+        tracker.reset()
+        tracker.update(f)
+
+    return prepare, acquire
+
+
 def _aruco(n_frames: int, repeats: int, echo) -> dict:
     """The ArUco backend at 1280x720 (noise 4, JPEG 80): crop tracking, full-frame
     acquisition, centre error (px) and heading error (deg) of a moving 40 px tag."""
@@ -98,14 +112,7 @@ def _aruco(n_frames: int, repeats: int, echo) -> dict:
         got = math.atan2(d.rh[1] - d.rc[1], d.rh[0] - d.rc[0])
         e_h.append(abs(math.degrees(math.remainder(got - hd, 2 * math.pi))))
 
-    def prepare():
-        tr.reset()
-        tr.update(frames[0])
-
-    def acquire(f):
-        tr.reset()
-        tr.update(f)
-
+    prepare, acquire = _timing_steps(tr, frames[0])
     t_track, _ = _per_frame_best(tr.update, frames[1:], repeats, prepare)
     t_acq, _ = _per_frame_best(acquire, frames[:5], max(1, repeats // 2))
     res = {"aruco_track_ms_720p": t_track * 1e3, "aruco_acquire_ms_720p": t_acq * 1e3,
@@ -140,14 +147,7 @@ def run(n_frames: int = 120, repeats: int = 5, echo=print) -> dict:
             errs, miss, n = _errors(tr, frames, truths)
             nerrs, nmiss, _ = _errors(naive, frames, truths)
 
-            def prepare():
-                tr.reset()
-                tr.update(frames[0])
-
-            def acquire(f):
-                tr.reset()
-                tr.update(f)
-
+            prepare, acquire = _timing_steps(tr, frames[0])
             prepare()
             acq_before = tr.acquisitions
             t_track, t_track_typ = _per_frame_best(tr.update, frames[1:], repeats, prepare)
