@@ -16,12 +16,14 @@ pytestmark = pytest.mark.skipif(shutil.which("micropython") is None, reason="the
 import law  # noqa: E402
 
 
-def send(fw, port, frame):
-    """Write a frame and wait (wall time, bounded) until the pty has handed it to the
-    firmware's side, so the next lockstep ``step`` sees it whatever the machine's load."""
-    port.write(frame)
+def send(fw, port, *frames):
+    """Write frames (after a step: the firmware has read all before) and wait, bounded, until
+    the pty has handed them to the firmware's side, so the next lockstep ``step`` sees them
+    whatever the machine's load."""
+    data = b"".join(frames)
+    port.write(data)
     deadline = time.monotonic() + 2.0
-    while fw.input_waiting() < len(frame) and time.monotonic() < deadline:
+    while fw.input_waiting() < len(data) and time.monotonic() < deadline:
         time.sleep(0)
 
 
@@ -60,12 +62,12 @@ def test_lockstep_runs_the_law_then_fails_safe_and_is_deterministic():
 def test_hello_ack_and_config_through_the_pty():
     with FirmwareProcess(config={"telem_hz": 0, "l_mm": 200}) as fw:
         port = serial.serial_for_url(fw.port, timeout=0)
-        port.write(host.encode("HELLO", major=pm.PROTOCOL_MAJOR, minor=pm.PROTOCOL_MINOR,
-                               fingerprint=pm.FINGERPRINT, sw_major=0, sw_minor=1, sw_patch=0,
-                               role=pm.ROLE_GROUND, status=0))
-        port.write(host.encode("CONFIG", k=0.2, l=0.2, vmax=0.8, accel=0.0, timeout=0.2, telem_hz=0))
+        send(fw, port, host.encode("HELLO", major=pm.PROTOCOL_MAJOR, minor=pm.PROTOCOL_MINOR,
+                                   fingerprint=pm.FINGERPRINT, sw_major=0, sw_minor=1, sw_patch=0,
+                                   role=pm.ROLE_GROUND, status=0),
+             host.encode("CONFIG", k=0.2, l=0.2, vmax=0.8, accel=0.0, timeout=0.2, telem_hz=0))
         fw.step(0.0)
-        port.write(host.encode("SETPOINT", d=1.2, alpha=0.0, wp_id=1))
+        send(fw, port, host.encode("SETPOINT", d=1.2, alpha=0.0, wp_id=1))
         out = fw.step(0.01)
         msgs = [m for m in host.decode(port.read(4096)) if hasattr(m, "name")]
         port.close()
