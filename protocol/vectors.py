@@ -5,7 +5,7 @@
     python3 -m protocol.vectors --check  # exit 1 when SPEC.md is out of date
 
 The tables come from ``protocol.messages`` and the frames from ``protocol.codec``, so the
-spec cannot drift from the code; ``tests/protocol/test_spec.py`` runs ``--check``, and
+spec cannot drift from the code; ``tests/protocol/test_host.py`` checks SPEC.md is current, and
 ``tests/mpy/test_protocol_vectors.py`` decodes and re-encodes every vector on both
 interpreters.  CPython only (it formats text with f-strings and pathlib).
 """
