@@ -56,13 +56,6 @@ def wrap_angle(a: float) -> float:
     return a - PI
 
 
-def wrap_angles(a: np.ndarray) -> np.ndarray:
-    """Vectorised ``wrap_angle`` for numpy arrays (radians, to (-pi, pi])."""
-    w = np.mod(np.asarray(a, dtype=float) + math.pi, TWO_PI)
-    w = np.where(w <= 0.0, w + TWO_PI, w)
-    return w - math.pi
-
-
 def rot_x(a: float) -> np.ndarray:
     """Right-handed rotation by ``a`` radians about x."""
     c, s = math.cos(a), math.sin(a)
