@@ -6,7 +6,7 @@ One dict holds every setting, keys carrying their unit (``_mm``, ``_mm_s``, ``_e
 frames change the six link-settable keys at run time (``check_wire``/``apply_wire``, field
 order from ``protocol.messages``).  Nothing is applied when anything is out of range.
 
-Works on CPython too (``ground.firmware_files.load_firmware_module("config")``), so the
+Works on CPython too (``ground.infra.firmware_files.load_firmware_module("config")``), so the
 ground side validates a config file with the very same ranges before flashing it.
 """
 

@@ -2,7 +2,7 @@
 
 The paper's waypoint law (Harik et al., eq. cmd_law_lead), with d the distance from the
 UGV's axle centre (marker R_c) to the waypoint and alpha the steering angle to it
-(counter-clockwise positive, as ``ground/frames.py`` states for every angle):
+(counter-clockwise positive, as ``ground/core/frames.py`` states for every angle):
 
     u   = K (d cos(alpha) - L)            forward speed
     r   = K d sin(alpha) / L              yaw rate (counter-clockwise positive)

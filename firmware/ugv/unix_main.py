@@ -1,6 +1,6 @@
 """The unix board: the firmware's main loop in the MicroPython unix port, for the host.
 
-Usage (``ground/sil.py`` starts it this way; see README.md)::
+Usage (``ground/infra/sil.py`` starts it this way; see README.md)::
 
     micropython firmware/ugv/unix_main.py (--fd N | --pty PATH) [--lockstep] [--config FILE]
 

@@ -1,7 +1,7 @@
 """Hardware of the unix board: a UART on an inherited pty file descriptor, recording fakes.
 
 ``FdUart(fd)`` reads and writes a pty master (opened non-blocking by the parent, see
-``ground/sil.py``): ``readinto(buf)`` returns the byte count or None like
+``ground/infra/sil.py``): ``readinto(buf)`` returns the byte count or None like
 ``machine.UART``; ``write`` drops what the pty cannot take (like a UART with nobody
 listening).  ``PtyUart(path)`` opens a pty slave by path instead.  ``SimPWM`` and ``SimPin`` record what the motor drivers set, so the
 outputs are data; ``SimWDT`` counts feeds.  Used only by ``unix_main.py`` and tests.

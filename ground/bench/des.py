@@ -18,7 +18,7 @@ the prediction before the update.  q (per channel) is tuned by a log grid search
 decade, then 1/16 decade around the best) minimising the squared error of the 1-step
 prediction against the next *measurement* on the training signal (no truth needed).
 
-DES.  ``ground.des.DESBank``; gamma and lambda per channel tuned on the same training
+DES.  ``ground.core.des.DESBank``; gamma and lambda per channel tuned on the same training
 signal with the same criterion (grid of 0.05, then 0.01 around the best).
 
 Scores on the test signal: RMSE against the *truth* of the prediction to the next
@@ -41,9 +41,9 @@ from dataclasses import dataclass
 
 import click
 
-from ground.des import CHANNELS, DESBank, DESParams
+from ground.core.des import CHANNELS, DESBank, DESParams
 from ground.errors import AgcError
-from ground.frames import wrap_angle
+from ground.core.frames import wrap_angle
 
 SIGMA = (0.005, 0.02, 0.005, 0.005)           # measurement noise per channel (m, rad, m, m)
 ACCEL = (0.25, 2.0, 0.6, 0.6)                 # manoeuvre acceleration sigma (per s^2)

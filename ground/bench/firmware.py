@@ -11,7 +11,7 @@ Figures (the last line is one JSON object with ``--json``):
   d x alpha for the paper's configuration and the corners of the accepted ranges;
 * ``mpy_bytes_armv6m`` / ``mpy_bytes_xtensawin``: total ``mpy-cross`` output of every file
   ``agc flash --mpy`` copies;
-* ``sil_step_us_median``: round trip of ``ground.sil.FirmwareProcess.step`` (the simulator's
+* ``sil_step_us_median``: round trip of ``ground.infra.sil.FirmwareProcess.step`` (the simulator's
   cost per firmware step, one SETPOINT every second step).
 """
 
@@ -28,8 +28,8 @@ from pathlib import Path
 import click
 
 from ground.errors import AgcError
-from ground.firmware_files import board_files, firmware_dir, load_firmware_module, repo_root
-from ground.sil import FirmwareProcess, micropython_command
+from ground.infra.firmware_files import board_files, firmware_dir, load_firmware_module, repo_root
+from ground.infra.sil import FirmwareProcess, micropython_command
 
 CONFIGS = {
     "paper": (1000, 150, 200, 500),

@@ -34,8 +34,8 @@ import time
 import click
 
 from ground.errors import AgcError
-from ground.firmware_files import protocol_dir, repo_root
-from ground.sil import micropython_command
+from ground.infra.firmware_files import protocol_dir, repo_root
+from ground.infra.sil import micropython_command
 from protocol import host
 from protocol import messages as m
 from protocol.codec import Decoder, Encoder

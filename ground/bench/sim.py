@@ -45,8 +45,8 @@ def bench_sim(scenario: str, seed: int, frames: int, out: Path | None, as_json: 
     """Real-time factors, render time and the paper's tracking figures, in one run."""
     from ground.commands.sim import _fmt as f
     from ground.errors import AgcError
-    from ground.links.simworld import run_simulation
-    from ground.record import read_record, record_metrics
+    from ground.sim.rig import run_simulation
+    from ground.infra.record import read_record, record_metrics
 
     tmp = None
     if out is None:

@@ -5,7 +5,7 @@ video file (frames sampled evenly).  ``--board CxR`` counts the board's *inner*
 corners (a 10 x 7-square board is ``9x6``); ``--square`` is a square's side in metres
 (it fixes the board poses' scale, not the intrinsics).  The result -- fx, fy, cx, cy
 and the distortion k1, k2, p1, p2, k3 in pixels -- is written as a camera TOML file
-(``ground.camera``) with the RMS reprojection error, which is also printed.
+(``ground.core.camera``) with the RMS reprojection error, which is also printed.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import click
 from ground.errors import AgcError, ConfigError, SourceError
 
 if TYPE_CHECKING:
-    from ground.camera import CameraModel
+    from ground.core.camera import CameraModel
 
 IMAGE_EXTS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm"}
 VIDEO_EXTS = {".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".mjpeg"}
@@ -140,7 +140,7 @@ def calibrate_views(views: Iterable[tuple[str, Any]], board: tuple[int, int],
     """
     import cv2
     import numpy as np
-    from ground.camera import CameraModel
+    from ground.core.camera import CameraModel
 
     if not square_m > 0.0:
         raise ConfigError(f"--square must be > 0 m, got {square_m}")
@@ -203,7 +203,7 @@ def calibrate(source: str, board: tuple[int, int], square: float, out: str, max_
     SOURCE: a folder of images, a glob pattern in quotes ('shots/*.jpg'), an image
     or a video file.  Prints the RMS reprojection error (px).
     """
-    from ground.camera import save_camera
+    from ground.core.camera import save_camera
     if not (square > 0.0 and math.isfinite(square)):
         raise click.BadParameter(f"must be a positive length in metres, got {square}",
                                  param_hint="--square")

@@ -27,7 +27,7 @@ import click
 
 from ground import __version__
 from ground.errors import AgcError, ConfigError, LinkError, ProtocolMismatch
-from ground.firmware_files import board_files, load_firmware_module
+from ground.infra.firmware_files import board_files, load_firmware_module
 
 BOARDS = {
     # board -> (sys.platform on the board, mpy-cross architecture)

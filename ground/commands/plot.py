@@ -14,8 +14,8 @@ import click
 def plot(record: Path, out: Path | None) -> None:
     """Draw the figures of RECORD (a record.mcap, or the folder holding it) as PNG files."""
     from ground.commands.sim import print_summary
-    from ground.plots import make_figures
-    from ground.record import read_record, record_metrics
+    from ground.mission.plots import make_figures
+    from ground.infra.record import read_record, record_metrics
 
     if record.is_dir():
         record = record / "record.mcap"

@@ -85,9 +85,9 @@ def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool,
     Prints a summary and writes the session record (MCAP) and the figures
     (trajectories, d and alpha, roll and pitch, tracking) into --out.
     """
-    from ground.links.simworld import run_simulation
-    from ground.plots import make_figures
-    from ground.record import read_record, record_metrics
+    from ground.sim.rig import run_simulation
+    from ground.mission.plots import make_figures
+    from ground.infra.record import read_record, record_metrics
     from ground.sim.scenario import load_scenario
 
     sc = load_scenario(scenario)

@@ -3,9 +3,9 @@
 CSV columns (header exactly ``frame,t_s,found,x_rc,y_rc,x_rh,y_rh,beta_rad,z_m,quality``):
 frame index, time (s), found (1/0), the two markers' pixels in the full image (OpenCV
 centroid convention; empty when not found), beta = the UGV heading in the level frame
-(rad, CCW, ``ground.frames``; ``ground.pose.PoseEstimator``), z = the camera height
+(rad, CCW, ``ground.core.frames``; ``ground.core.pose.PoseEstimator``), z = the camera height
 above the markers from their known spacing (m), both smoothed by DES
-(``ground.des.AngleDES`` / ``DES``), and the detection quality (0..1).
+(``ground.core.des.AngleDES`` / ``DES``), and the detection quality (0..1).
 The UAV's attitude is not known from a bare video, so the frames are taken as level.
 """
 
@@ -27,7 +27,7 @@ def _camera_for(camera, width: int, height: int):
     ``height`` frames; the no-calibration warning becomes one ``agc: warning:`` line on stderr."""
     import warnings
 
-    from ground.camera import camera_or_default
+    from ground.core.camera import camera_or_default
     if camera is not None:
         return camera.for_frame(width, height)
     with warnings.catch_warnings(record=True) as caught:
@@ -71,8 +71,8 @@ def run_track(source: str, csv_path: str, video_path: str | None = None, camera_
     import cv2
     from tqdm import tqdm
 
-    from ground.des import AngleDES, DES, DESParams
-    from ground.pose import PoseEstimator
+    from ground.core.des import AngleDES, DES, DESParams
+    from ground.core.pose import PoseEstimator
     from ground.vision import load_colors, make_tracker
     from ground.vision.source import VideoSource
 
@@ -83,7 +83,7 @@ def run_track(source: str, csv_path: str, video_path: str | None = None, camera_
         tracker = make_tracker(backend, colors)
     camera = None
     if camera_path is not None:
-        from ground.camera import load_camera
+        from ground.core.camera import load_camera
         camera = load_camera(camera_path)  # a bad camera file fails before any output is written
     src = VideoSource(source)
     try:

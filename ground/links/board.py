@@ -6,7 +6,7 @@ drivers, CONFIG checks and TELEMETRY, imported, not copied -- on CPython, with a
 queue for its UART and the unix board's recording fakes for its motor outputs.  The
 simulator's dynamics-only mode uses it behind ``InProcessUgvLink`` (fast,
 deterministic, no MicroPython process); the same firmware in the real interpreter over
-a pty is ``ground.sil.FirmwareProcess``, whose ``step``/``WheelOutput`` this mirrors.
+a pty is ``ground.infra.sil.FirmwareProcess``, whose ``step``/``WheelOutput`` this mirrors.
 
 ``step(t)`` advances the board's clock to ``t`` seconds, running every firmware tick
 due (ticks at 0, tick_ms, 2 tick_ms, ... as in the unix board's lockstep mode), and
@@ -16,9 +16,9 @@ returns the wheel commands.
 from __future__ import annotations
 
 from ground.errors import ConfigError
-from ground.firmware_files import load_firmware_module
+from ground.infra.firmware_files import load_firmware_module
 from ground.links.ugv import UgvLink
-from ground.sil import WheelOutput
+from ground.infra.sil import WheelOutput
 from protocol import messages as pm
 
 

@@ -14,7 +14,7 @@ this interface                MAVLink
                               vx, vy, vz), converted to ENU
 ============================  ==============================================
 
-Everything here is in ``ground.frames`` conventions: ENU world (m), FLU body, ZYX
+Everything here is in ``ground.core.frames`` conventions: ENU world (m), FLU body, ZYX
 Euler angles (rad), times in seconds on the session clock (a MAVLink backend maps
 time_boot_ms onto it).  The NED/FRD conversion belongs in the MAVLink adapter only.
 
@@ -38,12 +38,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from ground.errors import LinkError
-from ground.frames import wrap_angle
+from ground.core.frames import wrap_angle
 
 
 @dataclass(frozen=True)
 class AttitudeSample:
-    """UAV attitude at time ``t`` (s): roll, pitch, yaw in rad (``ground.frames``)."""
+    """UAV attitude at time ``t`` (s): roll, pitch, yaw in rad (``ground.core.frames``)."""
 
     t: float
     roll: float

@@ -13,7 +13,7 @@ Backends:
 
 * ``SerialUgvLink(url, baud)``: anything ``serial.serial_for_url`` opens --
   ``/dev/ttyUSB0``, ``loop://``, ``socket://host:port``, ``spy://...``, and the pty
-  path of the simulator's firmware process (``ground.sil.FirmwareProcess.port``).
+  path of the simulator's firmware process (``ground.infra.sil.FirmwareProcess.port``).
   A port that cannot be opened is one ``LinkError`` saying what to check.
 * ``open_ugv_link(url, baud)``: the same, by URL.
 

@@ -2,9 +2,9 @@
 
 ``run_dynamics(scenario, seed, ...)`` flies a scenario with perfect knowledge: the
 UGV is driven by the firmware's own fixed-point law (``firmware/ugv/law.py``, loaded
-with ``ground.firmware_files.load_firmware_module``) on the true d and alpha at
+with ``ground.infra.firmware_files.load_firmware_module``) on the true d and alpha at
 50 Hz (the SETPOINT rate), waypoint by waypoint; the UAV is held over the UGV by the
-paper's PD servo law (``ground.servo.servo_law``) on the true UGV position in the
+paper's PD servo law (``ground.core.servo.servo_law``) on the true UGV position in the
 level frame.  No rendering, no vision, no link: it measures and checks the dynamics.
 
 ``dynamics_realtime_factor(seconds)`` and ``render_ms(width, height, frames)`` are
@@ -20,10 +20,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ground.firmware_files import load_firmware_module
-from ground.frames import world_to_level_xy
-from ground.pose import alpha_d
-from ground.servo import ServoGains, servo_law
+from ground.infra.firmware_files import load_firmware_module
+from ground.core.frames import world_to_level_xy
+from ground.core.pose import alpha_d
+from ground.core.servo import ServoGains, servo_law
 from ground.sim.scenario import Scenario, load_scenario
 from ground.sim.world import World
 

@@ -4,7 +4,7 @@ Model (S. Bouabdallah, R. Siegwart, "Full control of a quadrotor", IROS 2007, as
 by the reference paper), with the paper's parameter table:
 
 - rigid body of mass m and diagonal inertia (Ix, Iy, Iz), body frame FLU; attitude
-  as ZYX Euler angles (roll phi, pitch theta, yaw psi) exactly as ``ground.frames``:
+  as ZYX Euler angles (roll phi, pitch theta, yaw psi) exactly as ``ground.core.frames``:
   positive pitch accelerates +x, positive roll accelerates -y (at yaw 0);
 - four rotors in "+" configuration: 1 front (+x), 2 right (-y), 3 rear (-x),
   4 left (+y); rotors 1 and 3 spin counter-clockwise seen from above, 2 and 4
@@ -247,7 +247,7 @@ class Quadcopter:
 
     @property
     def attitude(self) -> tuple[float, float, float]:
-        """(roll, pitch, yaw) in rad, ``ground.frames`` convention."""
+        """(roll, pitch, yaw) in rad, ``ground.core.frames`` convention."""
         return (self.phi, self.theta, self.psi)
 
     @property

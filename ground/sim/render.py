@@ -1,8 +1,8 @@
 """The simulated cameras: the UAV's down-looking camera and the UGV's forward camera.
 
-UAV camera: the pinhole ``ground.camera.CameraModel`` of the scenario, fixed under
+UAV camera: the pinhole ``ground.core.camera.CameraModel`` of the scenario, fixed under
 the UAV looking down (image top = UAV nose), tilting with the UAV's roll and pitch,
-with the mounting and angle conventions of ``ground.frames``.  A ground point is
+with the mounting and angle conventions of ``ground.core.frames``.  A ground point is
 drawn exactly where ``CameraModel.level_to_pixel`` puts it, so the renderer and the
 tilt compensation ``pixel_to_level`` agree to floating-point precision (pixel
 centres at integer coordinates, OpenCV's convention).
@@ -35,8 +35,8 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from ground.camera import CameraModel
-from ground.frames import R_BODY_CAM, body_to_level
+from ground.core.camera import CameraModel
+from ground.core.frames import R_BODY_CAM, body_to_level
 
 from ground.sim.scenario import PAINT_RC_BGR, PAINT_RH_BGR, Scenario
 
@@ -314,7 +314,7 @@ class Renderer:
         """The UAV camera's frame (BGR uint8, height x width x 3).
 
         ``uav_position`` (x, y, z) m ENU, ``uav_attitude`` (roll, pitch, yaw) rad
-        (``ground.frames``), ``ugv_pose`` (x, y, yaw) of the axle centre, or None for
+        (``ground.core.frames``), ``ugv_pose`` (x, y, yaw) of the axle centre, or None for
         a frame without the UGV.  ``rng`` draws the noise window (defaults to the
         renderer's own seeded generator); ``noise=False`` gives the clean frame.
         """

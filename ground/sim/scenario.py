@@ -8,7 +8,7 @@ arrays and scalars replace.
 
 Units: metres, seconds, radians unless a key's name says otherwise (``*_deg`` in
 degrees, ``*_px`` in pixels, ``*_mm_s`` in mm/s).  Positions are ENU world
-coordinates (``ground.frames``); yaw is CCW from +x (east).
+coordinates (``ground.core.frames``); yaw is CCW from +x (east).
 
 Every defect of a file (TOML syntax, unknown key, wrong type, value out of range) is
 reported as one ``ConfigError`` naming the file, the key and its line.
@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ground.camera import CameraModel
+from ground.core.camera import CameraModel
 from ground.errors import ConfigError
 from ground.sim.quad import G
-from ground.tomlfile import read_toml
+from ground.infra.tomlfile import read_toml
 
 SCENARIO_DIR = Path(__file__).resolve().parent / "scenarios"
 
@@ -177,7 +177,7 @@ class CameraConfig:
     ugv_fx: float = _f(200.0, lo=0.0, lo_open=True)
 
     def model(self) -> CameraModel:
-        """The ``ground.camera.CameraModel`` of this camera."""
+        """The ``ground.core.camera.CameraModel`` of this camera."""
         cx = (self.width - 1) / 2.0 if self.cx < 0 else self.cx
         cy = (self.height - 1) / 2.0 if self.cy < 0 else self.cy
         return CameraModel(self.fx, self.fy, cx, cy, self.width, self.height,
@@ -541,7 +541,7 @@ _DERIVED_FROM = {"k_e4": "gains.K", "l_mm": "gains.L", "vmax_mm_s": "ugv.max_whe
 def _check_firmware(sc: Scenario, src: _Src) -> None:
     """``[firmware]`` keys must be the firmware's own (same ranges, ``config.py``) and
     must not contradict the gains and geometry the simulator uses for the UGV."""
-    from ground.firmware_files import load_firmware_module
+    from ground.infra.firmware_files import load_firmware_module
     cfg = load_firmware_module("config")
     derived = sc.derived_firmware_config()
     for key, value in sc.firmware.items():

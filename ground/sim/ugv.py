@@ -1,6 +1,6 @@
 """The simulated UGV: a differential-drive (unicycle) robot with lagging wheel speeds.
 
-World frame ENU (m), yaw CCW from +x (rad), as in ``ground.frames``.  The pose
+World frame ENU (m), yaw CCW from +x (rad), as in ``ground.core.frames``.  The pose
 (x, y) is the axle centre, where the red marker R_c sits; the blue marker R_h is
 ``marker_spacing`` ahead on the centre line.
 
@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import random
 
-from ground.frames import wrap_angle
+from ground.core.frames import wrap_angle
 
 
 class DiffDrive:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ground.camera import CameraModel
+from ground.core.camera import CameraModel
 from ground.sim.quad import Quadcopter
 from ground.sim.scenario import Scenario, load_scenario
 from ground.sim.ugv import DiffDrive
@@ -66,7 +66,7 @@ class World:
     def ugv_in_level_frame(self) -> tuple[float, float]:
         """True R_c position (m) in the UAV's level frame (x forward, y left; origin at
         the UAV's nadir): the quantity the vision pipeline estimates."""
-        from ground.frames import world_to_level_xy
+        from ground.core.frames import world_to_level_xy
         x, y, _ = self.uav.position
         return world_to_level_xy(self.ugv.x - x, self.ugv.y - y, self.uav.psi)
 

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ground.errors import ConfigError
-from ground.tomlfile import read_toml
+from ground.infra.tomlfile import read_toml
 
 #: The marker paint of the contract (BGR), used by the renderer and the synthetic frames.
 PAINT_RC_BGR = (40, 40, 220)

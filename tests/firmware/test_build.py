@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from ground.firmware_files import firmware_dir, firmware_files, repo_root
+from ground.infra.firmware_files import firmware_dir, firmware_files, repo_root
 
 BUILD = repo_root() / "build" / "firmware-ci"
 

@@ -6,7 +6,7 @@ import textwrap
 
 
 def test_firmware_modules_come_from_the_firmware_folder():
-    from ground.firmware_files import firmware_dir, load_firmware_module
+    from ground.infra.firmware_files import firmware_dir, load_firmware_module
 
     law = load_firmware_module("law")
     assert law.__file__.startswith(str(firmware_dir()))
@@ -22,7 +22,7 @@ def test_a_same_named_module_elsewhere_is_a_clear_error(tmp_path):
         sys.path.insert(0, {str(tmp_path)!r})
         import config  # the impostor, imported first by something else
         from ground.errors import AgcError
-        from ground.firmware_files import load_firmware_module
+        from ground.infra.firmware_files import load_firmware_module
         try:
             load_firmware_module("law")
         except AgcError as exc:

@@ -113,7 +113,7 @@ def test_a_port_without_micropython_is_one_clear_error(monkeypatch):
 def test_micropython_too_old_is_one_clear_error(board, monkeypatch):
     import ground.commands.flash as fl
     from ground.errors import AgcError
-    from ground.firmware_files import load_firmware_module
+    from ground.infra.firmware_files import load_firmware_module
 
     monkeypatch.setattr(load_firmware_module("version"), "MICROPYTHON_MIN", (99, 0, 0))
     with pytest.raises(AgcError, match="needs 99.0.0 or newer"):

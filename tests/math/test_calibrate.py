@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from ground.camera import (CameraModel, UncalibratedCameraWarning, camera_or_default,
+from ground.core.camera import (CameraModel, UncalibratedCameraWarning, camera_or_default,
                            default_camera, load_camera, save_camera)
 from ground.cli import cli
 from ground.commands.calibrate import calibrate_views, iter_source

@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ground.des import DES, AngleDES, DESBank, DESParams
+from ground.core.des import DES, AngleDES, DESBank, DESParams
 from ground.errors import ConfigError
-from ground.frames import wrap_angle
+from ground.core.frames import wrap_angle
 
 PI = math.pi
 

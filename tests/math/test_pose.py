@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ground.camera import default_camera
-from ground.frames import wrap_angle
-from ground.pose import Pose, PoseEstimator, alpha_d, altitude_from_markers, heading
+from ground.core.camera import default_camera
+from ground.core.frames import wrap_angle
+from ground.core.pose import Pose, PoseEstimator, alpha_d, altitude_from_markers, heading
 
 # The fields of ground.vision's Detection that the estimator reads.
 Det = namedtuple("Det", "found rc rh")

@@ -1,4 +1,4 @@
-"""The servo law's signs (those of ground.frames), values, clamp and errors."""
+"""The servo law's signs (those of ground.core.frames), values, clamp and errors."""
 
 import math
 
@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ground.errors import ConfigError
-from ground.servo import PointMassUav, ServoGains, servo_law, thrust_direction, tilt_of
+from ground.core.servo import PointMassUav, ServoGains, servo_law, thrust_direction, tilt_of
 
 G = ServoGains()
 
@@ -63,7 +63,7 @@ finite = st.floats(-20.0, 20.0, allow_nan=False)
 @settings(max_examples=300, deadline=None)
 @given(finite, finite, finite, finite)
 def test_the_model_accelerates_as_the_law_asks(ex, ey, vx, vy):
-    """Inverting eq. 22 with eq. 23 is exact: the paper's model (ground.frames,
+    """Inverting eq. 22 with eq. 23 is exact: the paper's model (ground.core.frames,
     a = g (cos roll sin pitch, -sin roll) at U1 = m g) driven at the law's attitude
     accelerates by K1 e + K2 e_dot (clamped), in that direction."""
     roll, pitch = servo_law((ex, ey), (vx, vy))

@@ -1,6 +1,6 @@
 """Tilt compensation, proved in closed loop.
 
-A point-mass UAV (``ground.servo.PointMassUav``: the paper's translational model with a
+A point-mass UAV (``ground.core.servo.PointMassUav``: the paper's translational model with a
 first-order attitude loop) hovers at 3 m or 8 m over a UGV; its camera is fixed under
 it and tilts with it.  Every frame (30 fps) the UGV's true level-frame position is
 projected to a pixel with the UAV's actual attitude (``level_to_pixel``), then taken
@@ -18,9 +18,9 @@ import math
 import numpy as np
 import pytest
 
-from ground.camera import default_camera
-from ground.des import DESBank
-from ground.servo import PointMassUav, ServoGains, servo_law, tilt_of
+from ground.core.camera import default_camera
+from ground.core.des import DESBank
+from ground.core.servo import PointMassUav, ServoGains, servo_law, tilt_of
 
 FPS = 30.0
 DT = 0.001

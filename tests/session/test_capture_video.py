@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ground.errors import SourceError
-from ground.session import CaptureVideo, WallClock
+from ground.mission.session import CaptureVideo, WallClock
 
 
 def test_capture_video_hands_the_newest_frame_once(tmp_path):

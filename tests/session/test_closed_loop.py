@@ -9,8 +9,8 @@ import math
 import pytest
 
 from ground.errors import AgcError
-from ground.links.simworld import run_simulation
-from ground.record import read_record, record_metrics
+from ground.sim.rig import run_simulation
+from ground.infra.record import read_record, record_metrics
 
 UGV0 = (-8.0, -8.0)
 
@@ -118,7 +118,7 @@ def test_same_seed_same_run_other_seed_other_noise(tmp_path, scenario_factory):
 
 def _estimate_error_rms(path):
     """RMS (m) of the session's R_c estimate against the truth at the frame's capture."""
-    from ground.frames import world_to_level_xy
+    from ground.core.frames import world_to_level_xy
 
     data = read_record(path, topics=["/sim/truth", "/session/estimate"])
     truth = {round(t, 6): m for t, m in data.messages("/sim/truth")}

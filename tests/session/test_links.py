@@ -10,7 +10,7 @@ import tty
 import pytest
 
 from ground.errors import LinkError, ProtocolMismatch
-from ground.firmware_files import load_firmware_module
+from ground.infra.firmware_files import load_firmware_module
 from ground.links.board import InProcessBoard, InProcessUgvLink
 from ground.links.uav import AttitudeSample, PositionSample, UavLink
 from ground.links.ugv import SerialUgvLink, to_si, to_wire
@@ -39,7 +39,7 @@ class _Peer:
             os.set_blocking(self.master, False)
             self.link = SerialUgvLink(os.ttyname(slave), 9600)
         else:
-            from ground.sil import FirmwareProcess
+            from ground.infra.sil import FirmwareProcess
 
             self.fw = self.board = FirmwareProcess(lockstep=True)
             self.link = SerialUgvLink(self.fw.port, 9600)

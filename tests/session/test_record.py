@@ -10,7 +10,7 @@ import shutil
 import pytest
 
 from ground.errors import AgcError
-from ground.record import (Recorder, euler_from_quaternion, fit_time_constant,
+from ground.infra.record import (Recorder, euler_from_quaternion, fit_time_constant,
                            quaternion_from_euler, read_record)
 
 

@@ -11,8 +11,8 @@ import pytest
 from click.testing import CliRunner
 
 from ground.cli import cli
-from ground.links.simworld import run_simulation
-from ground.record import TOPICS, read_record
+from ground.sim.rig import run_simulation
+from ground.infra.record import TOPICS, read_record
 from protocol import messages as pm
 from protocol.host import decode
 

@@ -1,4 +1,4 @@
-"""The quadcopter: Bouabdallah model signs (ground.frames), hover, take-off and
+"""The quadcopter: Bouabdallah model signs (ground.core.frames), hover, take-off and
 altitude step, attitude and yaw tracking, the mixer and rotor saturation."""
 
 import math

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from ground.frames import level_to_world_xy
+from ground.core.frames import level_to_world_xy
 from ground.sim.render import Renderer, ground_texture
 from ground.sim.scenario import PAINT_RC_BGR, PAINT_RH_BGR, load_scenario
 
@@ -63,7 +63,7 @@ def test_marker_positions_agree_with_level_to_pixel_at_other_heights(paper):
     for z in (1.5, 5.0):
         uav, att, ugv = (-8.3, -7.8, z), (0.1, -0.12, -0.4), (-8.0, -8.0, 2.0)
         img = r.render(uav, att, ugv, noise=False)
-        from ground.frames import world_to_level_xy
+        from ground.core.frames import world_to_level_xy
         xl, yl = world_to_level_xy(ugv[0] - uav[0], ugv[1] - uav[1], att[2])
         u, v = r.cam.level_to_pixel(xl, yl, z, att[0], att[1])
         cu, cv = paint_centroid(img, PAINT_RC_BGR)
@@ -183,8 +183,8 @@ def test_extreme_tilt_shows_sky_where_rays_miss_the_ground(renderer):
 def test_rendered_frames_through_tracker_and_pose_give_true_alpha_and_d(paper):
     """The whole perception chain on rendered frames: the UGV's heading, d and alpha
     towards a waypoint come out as the world's truth (tilted, yawed UAV, noisy frames)."""
-    from ground.frames import world_to_level_xy, wrap_angle
-    from ground.pose import PoseEstimator, alpha_d
+    from ground.core.frames import world_to_level_xy, wrap_angle
+    from ground.core.pose import PoseEstimator, alpha_d
     from ground.vision import make_tracker
     r = Renderer(paper, seed=11)
     est = PoseEstimator(r.cam, paper.ugv.marker_spacing)

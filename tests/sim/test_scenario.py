@@ -108,7 +108,7 @@ def test_malformed_file_names_key_and_line(tmp_path, text, key, line):
 
 
 def test_firmware_config_carries_gains_geometry_and_overrides(tmp_path):
-    from ground.firmware_files import load_firmware_module
+    from ground.infra.firmware_files import load_firmware_module
     cfg = load_firmware_module("config")
     paper = load_scenario("paper")
     fw = paper.firmware_config()

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from ground.camera import default_camera
-from ground.pose import PoseEstimator
+from ground.core.camera import default_camera
+from ground.core.pose import PoseEstimator
 from ground.vision import make_tracker
 from ground.vision.synthetic import render_aruco, textured_background
 

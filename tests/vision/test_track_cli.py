@@ -8,7 +8,7 @@ import cv2
 import pytest
 from click.testing import CliRunner
 
-from ground.camera import default_camera
+from ground.core.camera import default_camera
 from ground.cli import cli
 from ground.commands.track import HEADER
 from ground.vision.synthetic import CONDITIONS, SyntheticCamera, trajectory
@@ -114,7 +114,7 @@ def test_track_unreadable_file_and_bad_colors(tmp_path, video):
 
 
 def test_camera_file_and_bad_sources(tmp_path, video):
-    from ground.camera import CameraModel, save_camera
+    from ground.core.camera import CameraModel, save_camera
     from ground.errors import ConfigError, SourceError
     cam_file = tmp_path / "camera.toml"
     save_camera(CameraModel(800.0, 800.0, 320.0, 240.0, W, H), cam_file)

@@ -6,7 +6,7 @@
     |u|   <= sin(max_tilt)                                      (clamp before asin)
     phi_d  = asin(-u_y),  theta_d = asin(u_x / cos(phi_d))      (eq. 23, psi = 0)
 
-Signs are those of ``ground.frames`` (the paper's model): positive pitch accelerates
+Signs are those of ``ground.core.frames`` (the paper's model): positive pitch accelerates
 the UAV forward (+x), positive roll accelerates it to the right (-y).  So a UGV ahead
 of the nadir gives a positive pitch, a UGV to the left a negative roll.  The clamp
 limits the magnitude of the horizontal thrust fraction, keeping its direction; then

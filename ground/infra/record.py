@@ -144,7 +144,7 @@ def foxglove_time(t: float) -> dict[str, int]:
 
 
 def quaternion_from_euler(roll: float, pitch: float, yaw: float) -> dict[str, float]:
-    """Quaternion (x, y, z, w) of the ZYX Euler angles of ``ground.frames`` (rad)."""
+    """Quaternion (x, y, z, w) of the ZYX Euler angles of ``ground.core.frames`` (rad)."""
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
@@ -240,7 +240,7 @@ class Recorder:
 
     def pose(self, topic: str, t: float, x: float, y: float, z: float,
              roll: float, pitch: float, yaw: float, frame_id: str = "world") -> None:
-        """A foxglove.PoseInFrame (ENU position in m; attitude in rad, ``ground.frames``)."""
+        """A foxglove.PoseInFrame (ENU position in m; attitude in rad, ``ground.core.frames``)."""
         self.write(topic, t, {
             "timestamp": foxglove_time(t), "frame_id": frame_id,
             "pose": {"position": {"x": x, "y": y, "z": z},

@@ -2,7 +2,7 @@
 
 Intrinsics follow OpenCV (and the paper's G_x = f/dx, G_y = f/dy): fx, fy in pixels,
 principal point (cx, cy) in pixels, image size in pixels, distortion coefficients
-(k1, k2, p1, p2, k3).  Frame conventions are those of ``ground.frames``.
+(k1, k2, p1, p2, k3).  Frame conventions are those of ``ground.core.frames``.
 
 ``pixel_to_level`` is the tilt compensation every control law relies on: the ray
 through a pixel is rotated from the camera to the UAV body, de-rotated by the UAV's
@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from ground.errors import ConfigError
-from ground.frames import R_BODY_CAM, body_to_level
-from ground.tomlfile import read_toml
+from ground.core.frames import R_BODY_CAM, body_to_level
+from ground.infra.tomlfile import read_toml
 
 
 @dataclass
@@ -116,7 +116,7 @@ class CameraModel:
         """Ground point seen at pixel (u, v), in the level frame (m, x forward, y left).
 
         ``z`` is the camera's height above the ground (m, > 0); ``roll`` and ``pitch``
-        (rad, ``ground.frames`` convention) are the UAV's attitude when the frame was
+        (rad, ``ground.core.frames`` convention) are the UAV's attitude when the frame was
         captured.  Raises ValueError if the ray does not hit the ground.
         """
         xn, yn = self.undistort(u, v)
@@ -230,7 +230,7 @@ def save_camera(cam: CameraModel, path: str | Path, **extra) -> None:
     import tomli_w
     p = Path(path)
     try:
-        p.write_text("# agc camera intrinsics (pixels); see ground/camera.py\n"
+        p.write_text("# agc camera intrinsics (pixels); see ground/core/camera.py\n"
                      + tomli_w.dumps(camera_to_dict(cam, **extra)), encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot write camera file {p}: {exc}") from None

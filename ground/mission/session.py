@@ -38,7 +38,7 @@ happens at the end of the route, at the duration limit, on Ctrl-C and on any
 error; the error is then re-raised.
 
 Time comes from a ``Clock``: ``WallClock`` for real runs; the simulator's clock
-advances the simulated world in lockstep (``ground.links.simworld``), so the same
+advances the simulated world in lockstep (``ground.sim.rig``), so the same
 loop runs deterministically and faster than real time.
 """
 
@@ -49,14 +49,14 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
-from ground.camera import CameraModel
-from ground.des import DESBank, DESParams
+from ground.core.camera import CameraModel
+from ground.core.des import DESBank, DESParams
 from ground.errors import AgcError, LinkError, ProtocolMismatch
-from ground.frames import level_to_world_xy, world_to_level_xy
+from ground.core.frames import level_to_world_xy, world_to_level_xy
 from ground.links.uav import UavLink
 from ground.links.ugv import UgvLink
-from ground.pose import PoseEstimator, alpha_d
-from ground.servo import ServoGains, servo_law
+from ground.core.pose import PoseEstimator, alpha_d
+from ground.core.servo import ServoGains, servo_law
 from protocol import messages as pm
 
 
@@ -256,7 +256,7 @@ TAKEOFF, ACQUIRE, TRACK, STOPPED = "takeoff", "acquire", "track", "stop"
 class Session:
     """The session loop; ``run()`` until the route ends (see the module docstring).
 
-    ``record``: a ``ground.record.Recorder`` or None; the session closes it.
+    ``record``: a ``ground.infra.record.Recorder`` or None; the session closes it.
     ``on_tick``: optional ``callable(session, t)`` after each tick (progress bars,
     the simulator's truth recording).
     """

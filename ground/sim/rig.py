@@ -1,10 +1,10 @@
 """The simulated world behind the session's edges, and the clock that drives it.
 
-``SimRig(scenario, seed, mode)`` builds, for one run of ``ground.session.Session``:
+``SimRig(scenario, seed, mode)`` builds, for one run of ``ground.mission.session.Session``:
 
 * the world (``ground.sim.world.World``: the UGV and the quadcopter);
 * the UGV link: in ``mode="sil"`` the real firmware in the real ``micropython``
-  interpreter (``ground.sil.FirmwareProcess``, lockstep) behind
+  interpreter (``ground.infra.sil.FirmwareProcess``, lockstep) behind
   ``SerialUgvLink(fw.port)`` -- its wheel outputs drive the simulated UGV; in
   ``mode="dynamics"`` the in-process ``InProcessBoard`` (the firmware's own main loop on
   CPython) behind ``InProcessUgvLink`` -- for tests and sweeps where the firmware
@@ -44,11 +44,11 @@ from typing import Any, Callable
 import numpy as np
 
 from ground.errors import AgcError
-from ground.frames import world_to_level_xy
+from ground.core.frames import world_to_level_xy
 from ground.links.board import InProcessBoard, InProcessUgvLink
 from ground.links.uav import SimUavLink
 from ground.links.ugv import SerialUgvLink, UgvLink
-from ground.session import Frame, Session, SessionConfig, SessionResult
+from ground.mission.session import Frame, Session, SessionConfig, SessionResult
 
 MODES = ("sil", "dynamics")
 
@@ -162,7 +162,7 @@ class SimRig:
         self.firmware_config = dict(scenario.firmware_config())
         if mode == "sil":
             try:
-                from ground.sil import FirmwareProcess
+                from ground.infra.sil import FirmwareProcess
             except ImportError as exc:
                 raise AgcError(f"the firmware-in-the-loop runner is not available ({exc}); "
                                "run with the dynamics-only mode") from exc
@@ -265,10 +265,10 @@ class SimRig:
 
     def session_config(self, compensate: bool = True, **over: Any) -> SessionConfig:
         """The session configuration of the scenario (gains, route, camera, limits)."""
-        from ground.des import DESParams
-        from ground.servo import ServoGains
+        from ground.core.des import DESParams
+        from ground.core.servo import ServoGains
 
-        from ground.firmware_files import load_firmware_module
+        from ground.infra.firmware_files import load_firmware_module
 
         sc = self.sc
         g = sc.gains
@@ -394,7 +394,7 @@ def run_simulation(scenario: Any = "paper", out_dir: str | Path | None = None, *
                    duration_s: float | None = None, latency_s: float = 0.05,
                    **session_over: Any) -> SimRun:
     """Run one scenario end to end; write ``record.mcap`` into ``out_dir`` when given."""
-    from ground.record import Recorder, read_record, record_metrics
+    from ground.infra.record import Recorder, read_record, record_metrics
     from ground.sim.scenario import Scenario, load_scenario
     from ground.vision import make_tracker
 

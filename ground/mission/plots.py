@@ -1,4 +1,4 @@
-"""The paper's figures, drawn from a session record only (``ground.record``).
+"""The paper's figures, drawn from a session record only (``ground.infra.record``).
 
 ``make_figures(record, out_dir)`` writes PNG files:
 
@@ -22,7 +22,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from ground.record import RecordData, euler_from_quaternion, read_record, record_metrics
+from ground.infra.record import RecordData, euler_from_quaternion, read_record, record_metrics
 
 
 def _plt():

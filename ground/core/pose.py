@@ -1,6 +1,6 @@
 """The UGV's pose seen from the UAV: the paper's equations 1-3, written with atan2.
 
-Every quantity here lives in the level frame of ``ground.frames`` (x forward, y left,
+Every quantity here lives in the level frame of ``ground.core.frames`` (x forward, y left,
 origin at the UAV's nadir, metres; angles CCW-positive in (-pi, pi]).  Pixels enter only
 through ``CameraModel.pixel_to_level``, which de-rotates each pixel's ray by the UAV's
 roll and pitch at the frame's time: image v points down, so an atan2 taken directly on
@@ -24,8 +24,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from ground.camera import CameraModel
-from ground.frames import wrap_angle
+from ground.core.camera import CameraModel
+from ground.core.frames import wrap_angle
 
 Point = tuple[float, float]
 

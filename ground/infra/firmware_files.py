@@ -16,7 +16,7 @@ from types import ModuleType
 
 from ground.errors import AgcError
 
-_ROOT = Path(__file__).resolve().parents[1]
+_ROOT = Path(__file__).resolve().parents[2]
 
 
 def repo_root() -> Path:

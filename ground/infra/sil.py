@@ -13,7 +13,7 @@ the board's UART and the firmware's config overrides (wire units, keys of
 * ``.close()``; a context manager.
 
 Without lockstep the firmware runs in real time and ``.output`` holds the last reported
-``WheelOutput``.  ``python -m ground.sil`` starts one in real time and prints its port.
+``WheelOutput``.  ``python -m ground.infra.sil`` starts one in real time and prints its port.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import tty
 from typing import NamedTuple
 
 from ground.errors import AgcError, ConfigError
-from ground.firmware_files import firmware_dir, load_firmware_module
+from ground.infra.firmware_files import firmware_dir, load_firmware_module
 
 STATE_NAMES = ("IDLE", "DRIVING", "FAILSAFE", "ESTOP", "ERROR")
 
@@ -243,7 +243,7 @@ class FirmwareProcess:
 
 
 def _main(argv: list[str]) -> int:
-    """``python -m ground.sil``: run the firmware in real time, print its port, Ctrl-C stops."""
+    """``python -m ground.infra.sil``: run the firmware in real time, print its port, Ctrl-C stops."""
     with FirmwareProcess(lockstep=False) as fw:
         print(f"UGV firmware {fw.firmware_version} running; its UART is {fw.port}", flush=True)
         try:

@@ -27,7 +27,7 @@ unmirrored top view.
 
 "Level frame": the UAV's yaw-aligned horizontal frame (x forward, y left), origin at
 the UAV's nadir on the ground.  Every image measurement used by a control law is
-first taken to the level frame by ``ground.camera.CameraModel.pixel_to_level``,
+first taken to the level frame by ``ground.core.camera.CameraModel.pixel_to_level``,
 which de-rotates the pixel's ray by the UAV's roll and pitch at the frame's time.
 """
 

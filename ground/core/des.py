@@ -35,8 +35,8 @@ import math
 from dataclasses import dataclass
 
 from ground.errors import ConfigError
-from ground.frames import PI as _PI
-from ground.frames import wrap_angle as _wrap
+from ground.core.frames import PI as _PI
+from ground.core.frames import wrap_angle as _wrap
 
 
 def _check(name: str, gamma: float, lam: float) -> tuple[float, float]:
