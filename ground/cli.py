@@ -27,6 +27,7 @@ LAZY_COMMANDS: dict[str, str] = {
     "proto": "ground.commands.proto:proto",
     "flash": "ground.commands.flash:flash",
     "bench": "ground.bench.cli:bench",
+    "waypoints": "ground.commands.waypoints:waypoints",
 }
 
 
@@ -81,6 +82,7 @@ COMMAND_SUMMARIES = {
     "proto": "Encode and decode frames of the agc radio protocol.",
     "flash": "Copy the UGV firmware to a MicroPython board over mpremote.",
     "bench": "Benchmarks that print figures (and a JSON line).",
+    "waypoints": "Show a waypoint file's route in metres and convert between CSV, QGC WPL and .plan.",
 }
 
 

@@ -25,3 +25,8 @@ class LinkError(AgcError):
 
 class ProtocolMismatch(LinkError):
     """The peer speaks another major version (or another message set) of the protocol."""
+
+
+class WaypointFileError(ConfigError):
+    """A waypoint file (CSV, QGC WPL, QGroundControl .plan) is unreadable or malformed;
+    the message starts with "file:line:"."""
