@@ -177,7 +177,10 @@ def calibrate_views(views: Iterable[tuple[str, Any]], board: tuple[int, int],
     per_view = []
     for o, i, r, t in zip(obj_pts, img_pts, rvecs, tvecs):
         proj, _ = cv2.projectPoints(o, r, t, K, dist)
-        per_view.append(float(np.sqrt(np.mean(np.sum((proj - i) ** 2, axis=2)))))
+        # projectPoints gives (N, 1, 2), find_corners (N, 2): flatten both, or the
+        # difference broadcasts to (N, N, 2) and every view looks hundreds of px off.
+        err = proj.reshape(-1, 2) - np.asarray(i, dtype=np.float64).reshape(-1, 2)
+        per_view.append(float(np.sqrt(np.mean(np.sum(err ** 2, axis=1)))))
     d = [float(c) for c in dist.ravel()[:5]] + [0.0] * max(0, 5 - dist.size)
     cam = CameraModel(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]),
                       size[0], size[1], tuple(d), calibrated=True)

@@ -82,6 +82,16 @@ def test_calibration_recovers_the_intrinsics(views):
     assert cal.rms_px < 0.5
 
 
+def test_per_view_errors_agree_with_the_rms(views):
+    """Every view has the same number of corners, so OpenCV's overall RMS is the root
+    of the mean of the squared per-view figures; each view's must be of its size."""
+    cal = calibrate_views(views, BOARD, SQUARE)
+    pv = np.array(cal.per_view_px)
+    assert len(pv) == len(views)
+    assert math.sqrt(float(np.mean(pv ** 2))) == pytest.approx(cal.rms_px, rel=1e-3)
+    assert pv.max() < 3 * cal.rms_px and pv.max() < 0.5
+
+
 def test_agc_calibrate_writes_the_camera_file(views, tmp_path):
     folder = tmp_path / "shots"
     folder.mkdir()
