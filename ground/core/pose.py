@@ -29,6 +29,11 @@ from ground.core.frames import wrap_angle
 
 Point = tuple[float, float]
 
+# The agc UGV's marker spacing (m): R_c (red, over the axle centre) to R_h (blue, ahead
+# on the centre line).  The simulated UGV (``ground.sim.scenario.UgvConfig``), the session
+# and ``agc track`` all default to it, so a video of the robot needs no option.
+MARKER_SPACING_M = 0.2
+
 # Marker pairs closer than this (m at z = 1 m, i.e. a fraction of the focal length)
 # cannot give an altitude: the two centroids are practically one pixel.
 _MIN_SPACING_AT_1M = 1e-6

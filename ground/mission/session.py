@@ -55,7 +55,7 @@ from ground.errors import AgcError, LinkError, ProtocolMismatch
 from ground.core.frames import level_to_world_xy, world_to_level_xy
 from ground.links.uav import UavLink
 from ground.links.ugv import UgvLink
-from ground.core.pose import PoseEstimator, alpha_d
+from ground.core.pose import MARKER_SPACING_M, PoseEstimator, alpha_d
 from ground.core.servo import ServoGains, servo_law
 from protocol import messages as pm
 
@@ -195,7 +195,7 @@ class SessionConfig:
 
     waypoints: list[tuple[float, float]]
     camera: CameraModel
-    marker_spacing: float = 0.2
+    marker_spacing: float = MARKER_SPACING_M
     L: float = 0.15
     K: float = 0.1
     vmax: float = 0.5

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from ground.core.camera import CameraModel
+from ground.core.pose import MARKER_SPACING_M
 from ground.errors import ConfigError
 from ground.sim.quad import G
 from ground.infra.tomlfile import read_toml
@@ -97,7 +98,7 @@ class UgvConfig:
     body_length: float = _f(0.36, lo=0.0, lo_open=True)
     body_width: float = _f(0.16, lo=0.0, lo_open=True)
     body_rear: float = _f(0.1, lo=0.0)
-    marker_spacing: float = _f(0.2, lo=0.0, lo_open=True)
+    marker_spacing: float = _f(MARKER_SPACING_M, lo=0.0, lo_open=True)
     marker_diameter: float = _f(0.06, lo=0.0, lo_open=True)
     marker_height: float = _f(0.0, lo=0.0)
     camera_height: float = _f(0.15, lo=0.0, lo_open=True)
