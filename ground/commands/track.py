@@ -13,10 +13,13 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import sys
+from pathlib import Path
 
 import click
 
+from ground.core.pose import MARKER_SPACING_M
 from ground.errors import AgcError
 
 HEADER = ["frame", "t_s", "found", "x_rc", "y_rc", "x_rh", "y_rh", "beta_rad", "z_m", "quality"]
@@ -64,8 +67,21 @@ def annotate(frame, det, beta: float | None, z: float | None):
     return frame
 
 
+def _truncated(src, n: int, max_frames: int | None) -> int:
+    """The frame count a file announces when fewer frames could be decoded (else 0).
+
+    OpenCV reads a cut or damaged file until the first undecodable packet and then
+    reports the end of the stream; only the container's frame count tells them apart.
+    Some containers (Matroska, WebM) estimate that count from the duration, so a
+    shortfall of up to 2 frames or 2 % is not called a truncation."""
+    if src.kind != "file" or not src.frame_count:
+        return 0
+    expected = src.frame_count if max_frames is None else min(max_frames, src.frame_count)
+    return src.frame_count if expected - n > max(2, 0.02 * expected) else 0
+
+
 def run_track(source: str, csv_path: str, video_path: str | None = None, camera_path: str | None = None,
-              colors_path: str | None = None, spacing_m: float = 0.15, backend: str = "color",
+              colors_path: str | None = None, spacing_m: float = MARKER_SPACING_M, backend: str = "color",
               tag_size_m: float = 0.10, max_frames: int | None = None, progress: bool = True) -> dict:
     """Track a whole source; returns a summary (frames, found, fps of the source)."""
     import cv2
@@ -86,13 +102,19 @@ def run_track(source: str, csv_path: str, video_path: str | None = None, camera_
         from ground.core.camera import load_camera
         camera = load_camera(camera_path)  # a bad camera file fails before any output is written
     src = VideoSource(source)
+    # Rows go to FILE.part and replace the CSV only when the run ends (or is stopped with
+    # Ctrl-C, the usual end for a camera): a failed run leaves neither a header-only CSV
+    # nor a clobbered earlier one.
+    final = Path(csv_path)
+    part = final.with_name(final.name + ".part")
     try:
-        out = open(csv_path, "w", newline="", encoding="utf-8")
+        out = open(part, "w", newline="", encoding="utf-8")
     except OSError as exc:
         src.close()
         raise AgcError(f"cannot write CSV {csv_path}: {exc.strerror}") from None
     writer = None
     found = n = 0
+    keep = False
     try:
         w = csv.writer(out)
         w.writerow(HEADER)
@@ -102,47 +124,63 @@ def run_track(source: str, csv_path: str, video_path: str | None = None, camera_
         last_t = -math.inf
         bar = None
         total = src.frame_count if max_frames is None else min(max_frames, src.frame_count or max_frames)
-        for i, t, frame in src.frames(max_frames):
-            if pose_est is None:
-                cam = _camera_for(camera, frame.shape[1], frame.shape[0])
-                pose_est = PoseEstimator(cam, spacing_m)
-                # Created after the camera warning so the bar does not swallow it.
-                bar = tqdm(total=total, unit="frame", file=sys.stderr, leave=False,
-                           disable=not (progress and src.kind == "file"))
-                if video_path:
-                    writer = cv2.VideoWriter(video_path, cv2.VideoWriter.fourcc(*"mp4v"), src.fps,
-                                             (frame.shape[1], frame.shape[0]))
-                    if not writer.isOpened():
-                        raise AgcError(f"cannot write video {video_path}: give a writable .mp4 path")
-            det = tracker.update(frame)
-            pose = pose_est.estimate(det) if det.found else None
-            beta = z = None
-            if pose is not None:
-                # A gap longer than the DES's loss time starts a new track (S_1 = m_1).
-                if t - last_t > params.lost_after:
-                    beta_f.reset()
-                    z_f.reset()
-                beta, z = beta_f.update(pose.beta), z_f.update(pose.z)
-                last_t = t
-            n += 1
-            found += bool(det.found)
-            rc, rh = (det.rc, det.rh) if det.found else (None, None)
-            w.writerow([i, f"{t:.4f}", int(det.found),
-                        _fmt(rc[0] if rc else None), _fmt(rc[1] if rc else None),
-                        _fmt(rh[0] if rh else None), _fmt(rh[1] if rh else None),
-                        _fmt(beta, 5), _fmt(z, 4), f"{det.quality:.3f}"])
-            if writer is not None:
-                writer.write(annotate(frame, det, beta, z))
+        try:
+            for i, t, frame in src.frames(max_frames):
+                if pose_est is None:
+                    cam = _camera_for(camera, frame.shape[1], frame.shape[0])
+                    pose_est = PoseEstimator(cam, spacing_m)
+                    # Created after the camera warning so the bar does not swallow it.
+                    bar = tqdm(total=total, unit="frame", file=sys.stderr, leave=False,
+                               disable=not (progress and src.kind == "file"))
+                    if video_path:
+                        writer = cv2.VideoWriter(video_path, cv2.VideoWriter.fourcc(*"mp4v"), src.fps,
+                                                 (frame.shape[1], frame.shape[0]))
+                        if not writer.isOpened():
+                            raise AgcError(f"cannot write video {video_path}: give a writable .mp4 path")
+                det = tracker.update(frame)
+                pose = pose_est.estimate(det) if det.found else None
+                beta = z = None
+                if pose is not None:
+                    # A gap longer than the DES's loss time starts a new track (S_1 = m_1).
+                    if t - last_t > params.lost_after:
+                        beta_f.reset()
+                        z_f.reset()
+                    beta, z = beta_f.update(pose.beta), z_f.update(pose.z)
+                    last_t = t
+                n += 1
+                found += bool(det.found)
+                rc, rh = (det.rc, det.rh) if det.found else (None, None)
+                w.writerow([i, f"{t:.4f}", int(det.found),
+                            _fmt(rc[0] if rc else None), _fmt(rc[1] if rc else None),
+                            _fmt(rh[0] if rh else None), _fmt(rh[1] if rh else None),
+                            _fmt(beta, 5), _fmt(z, 4), f"{det.quality:.3f}"])
+                if writer is not None:
+                    writer.write(annotate(frame, det, beta, z))
+                if bar is not None:
+                    bar.update(1)
+        except KeyboardInterrupt:
+            keep = n > 0
+            raise
+        finally:
             if bar is not None:
-                bar.update(1)
-        if bar is not None:
-            bar.close()
+                bar.close()
+        keep = True
     finally:
         out.close()
         src.close()
         if writer is not None:
             writer.release()
-    return {"frames": n, "found": found, "fps": src.fps}
+        if keep:
+            os.replace(part, final)
+        else:
+            part.unlink(missing_ok=True)
+            if writer is not None and video_path:
+                Path(video_path).unlink(missing_ok=True)
+    truncated = _truncated(src, n, max_frames)
+    if truncated:
+        click.echo(f"agc: warning: {source}: the file announces {truncated} frames but only {n} "
+                   f"could be decoded (truncated or damaged?); {csv_path} has those {n}", err=True)
+    return {"frames": n, "found": found, "fps": src.fps, "announced": truncated or None}
 
 
 @click.command()
@@ -155,8 +193,9 @@ def run_track(source: str, csv_path: str, video_path: str | None = None, camera_
               help="Camera intrinsics TOML (from `agc calibrate`); default: a phone camera.")
 @click.option("--colors", "colors_path", type=click.Path(dir_okay=False),
               help="Marker colours TOML (from `agc colors`); default: the built-in ranges.")
-@click.option("--marker-spacing", "spacing_m", type=click.FloatRange(min=0.001), default=0.15,
-              show_default=True, help="True distance between R_c and R_h on the UGV (m); gives the altitude.")
+@click.option("--marker-spacing", "spacing_m", type=click.FloatRange(min=0.001), default=MARKER_SPACING_M,
+              show_default=True, help="True distance between R_c and R_h on the UGV (m); gives the "
+                                      "altitude.  The default is the agc UGV's (and the simulated one's).")
 @click.option("--backend", type=click.Choice(["color", "aruco"]), default="color", show_default=True,
               help="Marker backend: two colour discs, or one ArUco tag (DICT_4X4_50).")
 @click.option("--tag-size", "tag_size_m", type=click.FloatRange(min=0.001), default=0.10,
@@ -167,5 +206,7 @@ def track(source, csv_path, video_path, camera_path, colors_path, spacing_m, bac
     """Track the UGV's markers in SOURCE (video file, camera index or stream URL)."""
     summary = run_track(source, csv_path, video_path, camera_path, colors_path, spacing_m, backend,
                         tag_size_m, max_frames)
-    click.echo(f"{summary['frames']} frames, markers found in {summary['found']}; wrote {csv_path}"
+    click.echo(f"{summary['frames']} frames"
+               + (f" (of {summary['announced']} announced: truncated)" if summary.get("announced") else "")
+               + f", markers found in {summary['found']}; wrote {csv_path}"
                + (f" and {video_path}" if video_path else ""))

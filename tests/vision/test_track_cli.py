@@ -11,6 +11,7 @@ from click.testing import CliRunner
 from ground.core.camera import default_camera
 from ground.cli import cli
 from ground.commands.track import HEADER
+from ground.errors import AgcError
 from ground.vision.synthetic import CONDITIONS, SyntheticCamera, trajectory
 
 W, H = 640, 480
@@ -181,3 +182,59 @@ def test_track_aruco_backend(tmp_path):
         beta_true = math.atan2(-math.cos(-1.2), -math.sin(-1.2))
         assert abs(math.remainder(float(rec["beta_rad"]) - beta_true, 2 * math.pi)) < 0.03
         assert float(rec["z_m"]) == pytest.approx(2.0, rel=0.03)
+
+
+def _cut(src, dst, keep: int):
+    dst.write_bytes(src.read_bytes()[:keep])
+    return dst
+
+
+def test_truncated_video_warns_and_says_how_much_was_read(tmp_path, video):
+    path, _ = video
+    cut = _cut(path, tmp_path / "cut.avi", len(path.read_bytes()) // 2)
+    out = tmp_path / "cut.csv"
+    r = CliRunner().invoke(cli, ["track", str(cut), "--csv", str(out)])
+    assert r.exit_code == 0, r.output
+    _, rows = _rows(out)
+    assert 0 < len(rows) < 30
+    assert (f"agc: warning: {cut}: the file announces 30 frames but only {len(rows)} could be decoded"
+            in r.stderr)
+    assert f"{len(rows)} frames (of 30 announced: truncated)" in r.stdout
+    # The whole file: no warning.
+    r = CliRunner().invoke(cli, ["track", str(path), "--csv", str(out)])
+    assert r.exit_code == 0 and "announces" not in r.stderr and "30 frames, markers" in r.stdout
+
+
+def test_failed_track_leaves_no_csv_and_keeps_an_old_one(tmp_path, video):
+    from ground.errors import SourceError
+    path, _ = video
+    data = path.read_bytes()
+    # Cut inside the first frame: the file opens (its header is whole) but nothing decodes.
+    cut = _cut(path, tmp_path / "head.avi", data.index(b"00dc", data.index(b"movi")) + 64)
+    out = tmp_path / "poses.csv"
+    r = CliRunner().invoke(cli, ["track", str(cut), "--csv", str(out)])
+    assert isinstance(r.exception, SourceError) and "gave no frame" in str(r.exception)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["head.avi"]  # no CSV, no .part
+    out.write_text("an earlier run\n")
+    r = CliRunner().invoke(cli, ["track", str(path), "--csv", str(out), "--video",
+                                 str(tmp_path / "no" / "such" / "dir.mp4")])
+    assert isinstance(r.exception, AgcError) and "cannot write video" in str(r.exception)
+    assert out.read_text() == "an earlier run\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["head.avi", "poses.csv"]
+
+
+def test_marker_spacing_defaults_to_the_ugv_markers(tmp_path, video):
+    """Without --marker-spacing the altitude comes from the agc UGV's 0.2 m spacing, the
+    simulated UGV's too, so tracking a simulated run's video needs no option."""
+    from ground.core.camera import save_camera, CameraModel
+    from ground.sim.scenario import UgvConfig, load_scenario
+    assert UgvConfig().marker_spacing == load_scenario("paper").ugv.marker_spacing == 0.2
+    cam_file = tmp_path / "cam.toml"
+    save_camera(CameraModel(800.0, 800.0, 320.0, 240.0, W, H), cam_file)
+    out = tmp_path / "p.csv"
+    r = CliRunner().invoke(cli, ["track", str(video[0]), "--csv", str(out), "--camera", str(cam_file),
+                                 "--frames", "3"])
+    assert r.exit_code == 0, r.output
+    header, rows = _rows(out)
+    assert float(rows[0][header.index("z_m")]) == pytest.approx(800 * 0.2 / 24.0, rel=0.03)
+    assert "default: 0.2" in CliRunner().invoke(cli, ["track", "--help"]).output
