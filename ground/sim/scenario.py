@@ -533,6 +533,9 @@ def _check(sc: Scenario, src: _Src) -> None:
         raise src.error(("uav", "omega_min"), f"must be below uav.omega_max = {sc.uav.omega_max} rad/s")
     if sc.uav.omega_max ** 2 * 4 * sc.uav.thrust_coeff <= sc.uav.mass * G:
         raise src.error(("uav", "omega_max"), "gives less total thrust than the weight: the UAV cannot hover")
+    if not sc.route.waypoints:
+        raise src.error(("route", "waypoints"), "is empty: give at least one waypoint [x, y] "
+                        "(ENU, m), or route.waypoints_file")
 
 
 _DERIVED_FROM = {"k_e4": "gains.K", "l_mm": "gains.L", "vmax_mm_s": "ugv.max_wheel_speed",

@@ -100,6 +100,7 @@ def _err(tmp_path, text: str) -> str:
     ('extends = "paper"\n[firmware]\ntelem_hz = 10\nfoo = 1\n', "firmware.foo", 4),
     ('extends = "paper"\n[firmware]\ntrack_mm = 250\n', "firmware.track_mm", 3),
     ('extends = "paper"\n[ugv]\nmax_wheel_speed = 9.0\n', "ugv.max_wheel_speed", 3),
+    ('extends = "short"\n[route]\nwaypoints = []\n', "route.waypoints", 3),
 ])
 def test_malformed_file_names_key_and_line(tmp_path, text, key, line):
     msg = _err(tmp_path, text)
@@ -138,3 +139,15 @@ def test_unknown_name_and_missing_file_and_bad_extends(tmp_path):
     p.write_text(f'extends = "{p}"\n')
     with pytest.raises(ConfigError, match="cycle"):
         load_scenario(p)
+
+
+def test_agc_sim_refuses_an_empty_route_before_flying(tmp_path):
+    """The refusal comes from loading the file: no simulation, no record, no folder."""
+    from click.testing import CliRunner
+    from ground.cli import cli
+    p = tmp_path / "empty.toml"
+    p.write_text('extends = "short"\n[route]\nwaypoints = []\n')
+    out = tmp_path / "run"
+    r = CliRunner().invoke(cli, ["sim", str(p), "--out", str(out), "--quiet", "--mode", "dynamics"])
+    assert isinstance(r.exception, ConfigError) and "'route.waypoints' is empty" in str(r.exception)
+    assert "line 3" in str(r.exception) and not out.exists()
