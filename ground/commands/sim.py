@@ -60,8 +60,22 @@ def print_summary(metrics: dict, run=None, figures=(), record_path=None) -> None
         click.echo(line)
 
 
+def _list_scenarios(ctx: click.Context, _param, value: bool) -> None:
+    """``--list``: each built-in scenario with its description, waypoints and limit."""
+    if not value or ctx.resilient_parsing:
+        return
+    from ground.sim.scenario import builtin_scenarios, load_scenario
+    for name in builtin_scenarios():
+        sc = load_scenario(name)
+        click.echo(f"{name:<12} {sc.description} ({len(sc.route.waypoints)} waypoints, "
+                   f"at most {sc.limits.duration_s:g} s)")
+    ctx.exit(0)
+
+
 @click.command()
 @click.argument("scenario", default="paper", required=False)
+@click.option("--list", "list_", is_flag=True, expose_value=False, is_eager=True,
+              callback=_list_scenarios, help="List the built-in scenarios and exit.")
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Folder for record.mcap and the PNG figures (default: a new folder "
                    "agc-runs/<timestamp>/ under the current directory).")

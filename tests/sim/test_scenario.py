@@ -151,3 +151,18 @@ def test_agc_sim_refuses_an_empty_route_before_flying(tmp_path):
     r = CliRunner().invoke(cli, ["sim", str(p), "--out", str(out), "--quiet", "--mode", "dynamics"])
     assert isinstance(r.exception, ConfigError) and "'route.waypoints' is empty" in str(r.exception)
     assert "line 3" in str(r.exception) and not out.exists()
+
+
+def test_agc_sim_list_names_every_builtin_scenario_and_flies_nothing(tmp_path, monkeypatch):
+    from click.testing import CliRunner
+    from ground.cli import cli
+    from ground.sim.scenario import builtin_scenarios
+    monkeypatch.chdir(tmp_path)
+    r = CliRunner().invoke(cli, ["sim", "--list"])
+    assert r.exit_code == 0, r.output
+    names = [ln.split()[0] for ln in r.output.splitlines()]
+    assert names == builtin_scenarios() and {"paper", "short"} <= set(names)
+    paper = next(ln for ln in r.output.splitlines() if ln.startswith("paper "))
+    assert load_scenario("paper").description in paper and "4 waypoints" in paper
+    assert list(tmp_path.iterdir()) == []  # no agc-runs/ folder: nothing was flown
+    assert "--list" in CliRunner().invoke(cli, ["sim", "--help"]).output
