@@ -20,6 +20,7 @@ from ground.errors import AgcError
 # name -> "module:attribute"; the attribute is a click command or group.
 LAZY_COMMANDS: dict[str, str] = {
     "sim": "ground.commands.sim:sim",
+    "run": "ground.commands.run:run",
     "plot": "ground.commands.plot:plot",
     "track": "ground.commands.track:track",
     "calibrate": "ground.commands.calibrate:calibrate",
@@ -75,6 +76,7 @@ class LazyGroup(click.Group):
 
 COMMAND_SUMMARIES = {
     "sim": "Run a simulated mission end to end (the default: the paper's scenario).",
+    "run": "Run a real session: video, the UGV's radio and a UAV (or none), after a pre-flight check.",
     "plot": "Redraw a session's figures from its record.",
     "track": "Track the UGV's markers in a video and write poses to CSV.",
     "calibrate": "Calibrate the UAV camera from chessboard images or a video.",

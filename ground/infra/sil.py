@@ -12,13 +12,14 @@ the board's UART and the firmware's config overrides (wire units, keys of
   deterministic: the same bytes and times give the same outputs;
 * ``.close()``; a context manager.
 
-Without lockstep the firmware runs in real time and ``.output`` holds the last reported
-``WheelOutput``.  ``python -m ground.infra.sil`` starts one in real time and prints its port.
+Without lockstep the firmware runs in real time, ``.output`` holds the last reported
+``WheelOutput`` and ``.history`` all of them in order.  ``python -m ground.infra.sil`` starts one in real time and prints its port.
 """
 
 from __future__ import annotations
 
 import array
+from collections import deque
 import fcntl
 import json
 import os
@@ -95,6 +96,8 @@ class FirmwareProcess:
         self._out = self._proc.stdout
         self._buf = b""
         self.output = WheelOutput(0, 0, 0.0, 0.0, 0)
+        # Real time: every output the firmware reported, in order (bounded).
+        self.history: deque[WheelOutput] = deque(maxlen=100_000)
         self._closed = False
         ready = self._readline(startup_timeout_s)
         if not ready.startswith("R "):
@@ -172,7 +175,7 @@ class FirmwareProcess:
             except AgcError:
                 return
             if line.startswith("O "):
-                self._parse(line)
+                self.history.append(self._parse(line))
 
     # -- public API ---------------------------------------------------------------------
     def input_waiting(self) -> int:

@@ -126,6 +126,10 @@ class UavLink(ABC):
     ``position_at`` (longer than the video latency).
     """
 
+    #: False for a camera with no vehicle under it (``FixedCameraLink``): the session
+    #: then skips the take-off and sends no attitude commands.
+    flies = True
+
     def __init__(self, history_s: float = 2.0):
         self._att = _History(history_s, "attitude")
         self._pos = _History(history_s, "position")
@@ -241,3 +245,36 @@ class SimUavLink(UavLink):
 
     def _send_target(self, target: AttitudeTarget) -> None:
         self.quad.command(target.roll, target.pitch, target.yaw, target.z)
+
+
+class FixedCameraLink(UavLink):
+    """No UAV (``agc run --uav none``): a hand-held or mast-mounted camera looking
+    straight down, the session driving the UGV only.
+
+    It reports, at every ``poll``, a level attitude with yaw 0 at the ENU origin: the
+    world frame of such a run is the camera's level frame (x towards the image's top
+    edge, y towards its left edge, origin below the camera; ``ground.core.frames``), and
+    waypoints are given in it.  ``height`` (m): the camera's height above the markers'
+    plane when known (a mast); 0 leaves the pose to take it from the markers' known
+    spacing in every frame (``ground.core.pose``).  Commands have no vehicle to go to:
+    ``flies`` is False and the session sends none.
+    """
+
+    flies = False
+
+    def __init__(self, height: float = 0.0, history_s: float = 2.0):
+        super().__init__(history_s)
+        if not height >= 0.0:
+            raise ValueError(f"camera height must be >= 0 m, got {height!r}")
+        self.height = float(height)
+
+    def describe(self) -> str:
+        return "none (fixed camera)"
+
+    def poll(self, now: float) -> int:
+        self._push_attitude(AttitudeSample(now, 0.0, 0.0, 0.0))
+        self._push_position(PositionSample(now, 0.0, 0.0, self.height))
+        return 1
+
+    def _send_target(self, target: AttitudeTarget) -> None:
+        raise LinkError("a fixed camera has no vehicle to command")

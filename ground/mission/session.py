@@ -358,7 +358,10 @@ class Session:
         if c.start_at is not None and self.clock.now() < c.start_at:
             self.clock.wait_until(c.start_at)
         self.t = self._last_rx = self.clock.now()
-        self._set_phase(TAKEOFF, f"climbing to {c.hover_altitude:g} m")
+        if self.uav.flies:
+            self._set_phase(TAKEOFF, f"climbing to {c.hover_altitude:g} m")
+        else:
+            self._set_phase(ACQUIRE, "fixed camera: no take-off")
 
     def meta_record(self) -> dict[str, Any]:
         c = self.cfg
@@ -406,6 +409,10 @@ class Session:
         self._fresh = False
         if frame is not None:
             self._process_frame(frame)
+        elif getattr(self.video, "ended", False):
+            # A file played to its end, or a stream that closed: nothing more to see.
+            self._finish("the video ended", "warning")
+            return False
 
         if t - self.t_start > c.duration_s:
             self._finish("duration limit reached", "warning")
@@ -450,6 +457,8 @@ class Session:
 
     def _command(self, t: float, roll: float, pitch: float, e: tuple[float, float] | None,
                  mode: str) -> None:
+        if not self.uav.flies:
+            return  # a fixed camera: no vehicle to command
         c = self.cfg
         yaw = self._yaw if self._yaw is not None else 0.0
         self.uav.send_attitude_target(t, roll, pitch, yaw, c.hover_altitude)

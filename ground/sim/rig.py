@@ -265,24 +265,20 @@ class SimRig:
 
     def session_config(self, compensate: bool = True, **over: Any) -> SessionConfig:
         """The session configuration of the scenario (gains, route, camera, limits)."""
-        from ground.core.des import DESParams
-        from ground.core.servo import ServoGains
-
         from ground.infra.firmware_files import load_firmware_module
+        from ground.mission.settings import des_params, servo_gains
 
         sc = self.sc
         g = sc.gains
         fw = dict(load_firmware_module("config").DEFAULTS)
         fw.update(self.firmware_config)
-        des = DESParams(d=(g.des.d.gamma, g.des.d.lam), alpha=(g.des.alpha.gamma, g.des.alpha.lam),
-                        x_rc=(g.des.x_rc.gamma, g.des.x_rc.lam),
-                        y_rc=(g.des.y_rc.gamma, g.des.y_rc.lam), lost_after=g.des.lost_after_s)
+        des = des_params(g.des)
         kw: dict[str, Any] = dict(
             waypoints=[tuple(w) for w in sc.route.waypoints], camera=self.camera,
             marker_spacing=sc.ugv.marker_spacing, L=g.L, K=g.K, vmax=fw["vmax_mm_s"] * 1e-3,
             accel=fw["accel_mm_s2"] * 1e-3, link_timeout=fw["timeout_ms"] * 1e-3,
             telem_hz=fw["telem_hz"],
-            gains=ServoGains(k1=g.K1, k2=g.K2, max_tilt=math.radians(g.max_tilt_deg)),
+            gains=servo_gains(g),
             des=des, hover_altitude=sc.uav.hover_altitude, yaw=sc.uav.yaw,
             reach_distance=sc.route.reach_distance, compensate=compensate,
             takeoff_timeout_s=max(sc.limits.takeoff_s * 3.0, 10.0),

@@ -22,7 +22,7 @@ import re
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from ground.core.camera import CameraModel
 from ground.core.pose import MARKER_SPACING_M
@@ -318,8 +318,9 @@ def _resolve(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
 class _Src:
     """One TOML file's text, to locate keys by line for error messages."""
 
-    def __init__(self, path: Path, text: str):
+    def __init__(self, path: Path, text: str, kind: str = "scenario"):
         self.path = path
+        self.kind = kind
         self.lines = text.splitlines()
 
     def line_of(self, keypath: tuple) -> int | None:
@@ -368,7 +369,7 @@ class _Src:
         dotted = ".".join(f"[{k}]" if isinstance(k, int) else k for k in keypath).replace(".[", "[")
         line = self.line_of(keypath)
         where = f"{self.path}" + (f", line {line}" if line else "")
-        return ConfigError(f"scenario {where}: key '{dotted}' {what}")
+        return ConfigError(f"{self.kind} {where}: key '{dotted}' {what}")
 
 
 def _type_name(tp: Any) -> str:
@@ -572,6 +573,22 @@ def _looks_like_marker(bgr: tuple[int, int, int]) -> bool:
     red = hue_deg < 25.0 or hue_deg > 320.0
     blue = 190.0 < hue_deg < 260.0
     return s > 0.45 and v > 0.25 and (red or blue)
+
+
+def load_tables(path: str | Path, cls: type, kind: str,
+                missing_hint: str) -> tuple[Any, Callable[[tuple, str], ConfigError]]:
+    """A TOML file read into the dataclass ``cls`` with the scenario's checks (types,
+    ranges, unknown keys), errors naming ``kind``, the file, the key and its line.
+    Returns the object and ``error(keypath, what)``, which makes such an error for a
+    cross-field check of the caller (``("route", "reach_distance")``, "must ...").
+
+    Other files made of scenario tables use it (``ground.mission.settings``: a real
+    session's settings are a scenario's session part), so there is one parser.
+    """
+    p = Path(path)
+    raw, text = read_toml(p, kind, missing_hint)
+    src = _Src(p, text, kind)
+    return _build(cls, raw, (), src), src.error
 
 
 def load_scenario(name_or_path: str | Path = "paper") -> Scenario:

@@ -2,16 +2,48 @@
 
 All go through ``cv2.VideoCapture`` (the FFmpeg backend for files and URLs); a source
 that cannot be opened is one ``SourceError`` that says what was tried and what to do.
+
+Stream URLs (RTSP, UDP, HTTP: what drones' video links deliver) are opened for low
+latency: FFmpeg's demuxer is told not to buffer input (``fflags nobuffer``) and its
+decoder to output each frame as soon as it is decoded (``flags low_delay``), through
+OpenCV's ``OPENCV_FFMPEG_CAPTURE_OPTIONS`` variable (``key;value`` pairs separated by
+``|``; see OpenCV's videoio FFmpeg backend).  These are ``LOW_LATENCY_OPTIONS``; a
+user who sets ``OPENCV_FFMPEG_CAPTURE_OPTIONS`` gets exactly that instead (e.g. to add
+``rtsp_transport;tcp``).  A stream is then read as fast as it arrives; the newest frame
+is what a control loop wants (``ground.mission.session.CaptureVideo``).  The delay
+this path adds is measured by ``agc bench session`` (``stream_delay_ms_*``, a real
+H.264 stream from ``ffmpeg`` over UDP loopback).
 """
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
 import cv2
 
 from ground.errors import SourceError
+
+LOW_LATENCY_OPTIONS = "fflags;nobuffer|flags;low_delay"
+_OPTIONS_VAR = "OPENCV_FFMPEG_CAPTURE_OPTIONS"
+
+
+def open_stream(url: str, options: str | None = None):
+    """``cv2.VideoCapture`` of a stream URL with FFmpeg ``options`` (``key;value|...``;
+    default: the user's ``OPENCV_FFMPEG_CAPTURE_OPTIONS`` if set, else
+    ``LOW_LATENCY_OPTIONS``).  OpenCV reads the variable when it opens a capture, so it
+    is set around the open only and restored afterwards."""
+    user = os.environ.get(_OPTIONS_VAR)
+    opts = options if options is not None else (user if user is not None else LOW_LATENCY_OPTIONS)
+    os.environ[_OPTIONS_VAR] = opts
+    try:
+        return cv2.VideoCapture(url, cv2.CAP_FFMPEG)
+    finally:
+        if user is None:
+            os.environ.pop(_OPTIONS_VAR, None)
+        else:
+            os.environ[_OPTIONS_VAR] = user
 
 
 class VideoSource:
@@ -45,7 +77,7 @@ class VideoSource:
             cap = cv2.VideoCapture(int(s))
         elif "://" in s:
             self.kind = "stream"
-            cap = cv2.VideoCapture(s, cv2.CAP_FFMPEG)
+            cap = open_stream(s)
         else:
             p = Path(s)
             if not p.exists():

@@ -1,0 +1,90 @@
+"""``agc run``: a real session -- a real video, the UGV's radio and (optionally) a UAV.
+
+A thin command over ``ground.mission.run.RealRun``: it prints the pre-flight checklist,
+refuses to start when an item fails (exit 2, the reasons on stderr), runs the session,
+then prints the summary and draws the figures from the record (``record.mcap`` and
+PNGs in ``--out``).  ``--check`` runs the checklist only.  Ctrl-C stops both robots
+in order and keeps the record.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from ground.commands.sim import _default_out, print_summary
+
+
+@click.command()
+@click.option("--video", "video", required=True, metavar="SRC",
+              help="The UAV's (or the fixed camera's) video: a camera index (0, 1, ...), a file, "
+                   "or a stream URL (udp://..., rtsp://..., http://...; opened for low latency).")
+@click.option("--ugv", "ugv", required=True, metavar="PORT",
+              help="The UGV radio: any pyserial URL (/dev/ttyUSB0, socket://HOST:PORT, "
+                   "spy:///dev/ttyUSB0, a pty path).")
+@click.option("--uav", "uav", required=True, metavar="CONN",
+              help="The UAV: a pymavlink connection string (udpin:0.0.0.0:14550, "
+                   "tcp:127.0.0.1:5760, /dev/ttyACM0,57600), or `none` for a hand-held or "
+                   "mast-mounted camera (the session drives the UGV only).")
+@click.option("--waypoints", "waypoints_path", type=click.Path(dir_okay=False), default=None,
+              help="Waypoint file (default: [route] waypoints of --config).")
+@click.option("--camera", "camera_path", type=click.Path(dir_okay=False), default=None,
+              help="Camera intrinsics TOML from `agc calibrate` (required by the pre-flight check).")
+@click.option("--colors", "colors_path", type=click.Path(dir_okay=False), default=None,
+              help="Marker colours TOML from `agc colors` (default: the built-in ranges).")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
+              help="Session settings TOML: a scenario's session keys ([gains], [route], [uav], "
+                   "[ugv], [video], [firmware], [limits]; see ground/mission/settings.py).")
+@click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Folder for record.mcap and the figures (default: agc-runs/<timestamp>/).")
+@click.option("--check", "check_only", is_flag=True,
+              help="Run the pre-flight checklist only, then exit (0 when every item passed).")
+def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, out, check_only):
+    """Run a real session: track the UGV in SRC and drive it over PORT along the route.
+
+    Prints a pre-flight checklist first (video, calibration, colours, UGV HELLO, UAV)
+    and refuses to start on any failure.
+    """
+    from ground.infra.record import read_record, record_metrics
+    from ground.mission.plots import make_figures
+    from ground.mission.preflight import PreflightFailed
+    from ground.mission.run import RealRun
+
+    waypoints = None
+    if waypoints_path is not None:
+        from ground.errors import ConfigError
+
+        raise ConfigError("--waypoints: waypoint files are not readable by this version yet; "
+                          "give the route as [route] waypoints in --config")
+
+    with RealRun(video, ugv, uav, waypoints=waypoints, camera_path=camera_path,
+                 colors_path=colors_path, config_path=config_path, echo=click.echo) as rr:
+        if check_only:
+            cl = rr.check()
+            if not cl.ok:
+                raise PreflightFailed("pre-flight check failed: "
+                                      + "; ".join(c.name for c in cl.failures()))
+            click.echo("pre-flight check passed")
+            return
+        out_dir = out if out is not None else _default_out()
+        interrupted = False
+        failure = None
+        try:
+            done = rr.run(out_dir)
+        except KeyboardInterrupt:
+            interrupted = True
+        except PreflightFailed:
+            raise
+        except Exception as exc:  # noqa: BLE001 - the record is closed; summarise, then re-raise
+            failure = exc
+    record_path = out_dir / "record.mcap"
+    if record_path.is_file():
+        data = read_record(record_path)
+        figures = make_figures(data, out_dir)
+        print_summary(record_metrics(data), None, figures, record_path)
+    if interrupted:
+        raise KeyboardInterrupt
+    if failure is not None:
+        raise failure
+    click.echo(f"stopped: {done.result.reason}")

@@ -1,0 +1,188 @@
+"""The pre-flight check of a real session: a checklist run before anything moves.
+
+Each item is a ``Check`` (name, ok, detail).  ``run_checklist(...)`` goes through
+
+* **video**: the source opens and gives frames (resolution, measured frame rate over
+  ``check_s`` seconds);
+* **calibration**: a camera file is given and matches the video's resolution (the
+  same aspect ratio is accepted, scaled: ``CameraModel.for_frame``);
+* **colours**: the marker colours are loaded (a file, or the built-in ranges) and
+  both markers are found in the first frames;
+* **UGV**: the board answers HELLO (protocol version, board, firmware version);
+* **UAV**: the link's own check (heartbeat, mode, GPS/EKF, battery) when the link
+  has one (``preflight()`` returning ``(ok, detail)`` items), or the fixed camera.
+
+Every item is tried even after one failed, so the operator sees everything to fix
+in one go; ``Checklist.ok`` is False when any failed.  Nothing here commands a robot:
+HELLO only asks the board who it is.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from ground.errors import AgcError
+
+
+@dataclass
+class Check:
+    """One checklist item: ``name``, ``ok`` and a one-line ``detail`` (why, when not ok)."""
+
+    name: str
+    ok: bool
+    detail: str
+
+
+@dataclass
+class Checklist:
+    """The items in order, and what the session needs from them (``frame_size``)."""
+
+    items: list[Check] = field(default_factory=list)
+    frame_size: tuple[int, int] | None = None
+    camera: Any = None
+    fps: float | None = None
+
+    @property
+    def ok(self) -> bool:
+        return all(c.ok for c in self.items)
+
+    def add(self, name: str, ok: bool, detail: str) -> Check:
+        c = Check(name, ok, detail)
+        self.items.append(c)
+        return c
+
+    def lines(self) -> list[str]:
+        return [f"  [{'ok' if c.ok else 'FAIL'}]{' ' * (5 - len('ok' if c.ok else 'FAIL'))}"
+                f"{c.name:<12} {c.detail}" for c in self.items]
+
+    def failures(self) -> list[Check]:
+        return [c for c in self.items if not c.ok]
+
+    def as_dict(self) -> list[dict[str, Any]]:
+        return [{"name": c.name, "ok": c.ok, "detail": c.detail} for c in self.items]
+
+
+class PreflightFailed(AgcError):
+    """The pre-flight check found something wrong; nothing was moved."""
+
+
+def watch_video(video: Any, clock: Any, seconds: float, max_frames: int = 90,
+                sleep: Callable[[float], None] = time.sleep) -> list[Any]:
+    """The distinct frames ``video`` (a ``CaptureVideo``) hands over in ``seconds``
+    (wall time on ``clock``), at most ``max_frames`` of them kept."""
+    frames: list[Any] = []
+    t_end = clock.now() + seconds
+    while clock.now() < t_end:
+        f = video.read(clock.now())
+        if f is not None:
+            frames.append(f)
+            if len(frames) > max_frames:
+                frames.pop(0)
+        elif getattr(video, "ended", False):
+            break
+        sleep(0.002)
+    return frames
+
+
+def check_video(cl: Checklist, source: str, frames: list[Any]) -> None:
+    if not frames:
+        cl.add("video", False, f"{source}: opened but gave no frame in the check's time: "
+               "is the stream up, the camera free, the file not empty?")
+        return
+    h, w = frames[0].image.shape[:2]
+    cl.frame_size = (w, h)
+    span = frames[-1].t - frames[0].t
+    fps = (len(frames) - 1) / span if len(frames) > 1 and span > 0 else None
+    cl.fps = fps
+    rate = f"{fps:.1f} fps measured over {len(frames)} frames" if fps else \
+        f"{len(frames)} frame(s), too few for a rate"
+    if fps is not None and fps < 5.0:
+        cl.add("video", False, f"{source}: {w}x{h} but only {rate}: the loop needs >= 5 fps")
+        return
+    cl.add("video", True, f"{source}: {w}x{h}, {rate}")
+
+
+def check_calibration(cl: Checklist, camera_path: str | None) -> None:
+    from ground.core.camera import load_camera
+
+    if camera_path is None:
+        cl.add("calibration", False, "no camera calibration: give --camera camera.toml "
+               "(make one with `agc calibrate`); distances from a guessed lens are wrong")
+        return
+    try:
+        cam = load_camera(camera_path)
+    except AgcError as exc:
+        cl.add("calibration", False, str(exc))
+        return
+    if cl.frame_size is None:
+        cl.add("calibration", False, f"{camera_path}: loaded, but no video frame to compare "
+               "its resolution with")
+        return
+    w, h = cl.frame_size
+    if (cam.width, cam.height) == (w, h):
+        cl.camera = cam
+        cl.add("calibration", True, f"{camera_path}: {cam.width}x{cam.height}, fx {cam.fx:.1f} px")
+        return
+    if abs(cam.width / cam.height - w / h) > 0.01 * w / h:
+        cl.add("calibration", False, f"{camera_path} is for {cam.width}x{cam.height} frames, the "
+               f"video is {w}x{h} (another aspect ratio): calibrate at the video's resolution")
+        return
+    cl.camera = cam.for_frame(w, h)
+    cl.add("calibration", True, f"{camera_path}: {cam.width}x{cam.height}, scaled to the "
+           f"video's {w}x{h}")
+
+
+def check_colors(cl: Checklist, colors_path: str | None, tracker_factory: Callable[[Any], Any],
+                 frames: list[Any]) -> Any:
+    """Load the colours, build the tracker, look for both markers; returns the colours."""
+    from ground.vision import load_colors
+
+    try:
+        colors = load_colors(colors_path) if colors_path else None
+    except AgcError as exc:
+        cl.add("colours", False, str(exc))
+        return None
+    what = colors_path or "built-in ranges"
+    if not frames:
+        cl.add("colours", False, f"{what}: loaded, but no video frame to look for the markers in")
+        return colors
+    tracker = tracker_factory(colors)
+    found = sum(bool(tracker.update(f.image).found) for f in frames)
+    if found == 0:
+        cl.add("colours", False, f"{what}: no frame of {len(frames)} shows both markers: put "
+               "the UGV in view, or fit the colours with `agc colors`")
+    else:
+        cl.add("colours", True, f"{what}: both markers found in {found}/{len(frames)} frames")
+    return colors
+
+
+def check_ugv(cl: Checklist, ugv: Any) -> None:
+    try:
+        peer = ugv.handshake(timeout=2.0)
+    except AgcError as exc:
+        cl.add("UGV", False, str(exc))
+        return
+    cl.add("UGV", True, f"{ugv.describe()}: board {peer.role_name}, protocol "
+           f"{peer.major}.{peer.minor}, firmware {'.'.join(map(str, peer.software))}")
+
+
+def check_uav(cl: Checklist, uav: Any) -> None:
+    if not uav.flies:
+        h = getattr(uav, "height", 0.0)
+        cl.add("UAV", True, "none: a fixed camera, the session drives the UGV only (camera "
+               + (f"{h:g} m above the markers)" if h > 0 else "height from the marker spacing)"))
+        return
+    check = getattr(uav, "preflight", None)
+    if check is None:
+        cl.add("UAV", False, f"{type(uav).__name__} has no pre-flight check (heartbeat, mode, "
+               "GPS/EKF, battery)")
+        return
+    try:
+        items = check()
+    except AgcError as exc:
+        cl.add("UAV", False, str(exc))
+        return
+    for name, ok, detail in items:
+        cl.add(name, ok, detail)

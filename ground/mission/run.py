@@ -1,0 +1,156 @@
+"""A real session (``agc run``): the session loop on a real video, UGV radio and UAV.
+
+``RealRun(...)`` opens the edges in order -- settings, the video (``CaptureVideo``:
+its own thread, the newest frame kept, each stamped with its capture time = arrival
+on the session clock minus ``[video] latency_s``), the UGV link (any pyserial URL),
+the UAV link (``"none"``: ``FixedCameraLink``, a hand-held or mast-mounted camera and
+no UAV; otherwise a pymavlink connection string) -- and closes them in reverse,
+whatever happened.  ``check()`` runs the pre-flight checklist
+(``ground.mission.preflight``) and moves nothing; ``run(out_dir)`` runs it, refuses to
+start on any failure (``PreflightFailed``, with the reasons), then runs
+``ground.mission.session.Session`` with the wall clock until the route is done, the
+duration limit, the video's end, Ctrl-C, a lost link or any error -- each ending in
+the session's orderly stop (STOP to the UGV, hold to the UAV, the record closed with
+its summary) before the error, if any, goes on.
+
+The route: ``waypoints`` (a list of (x, y) m in the session's world frame) or else the
+settings file's ``[route] waypoints``.  With ``--uav none`` that frame is the camera's
+level frame (``FixedCameraLink``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from ground.errors import AgcError, ConfigError
+from ground.mission.preflight import (Checklist, PreflightFailed, check_calibration, check_colors,
+                                      check_uav, check_ugv, check_video, watch_video)
+from ground.mission.settings import SessionSettings, load_session_settings, session_config
+
+NO_UAV = "none"
+
+
+def open_uav_link(conn: str, settings: SessionSettings):
+    """The UAV link of ``conn``: ``"none"`` (a fixed camera) or a pymavlink string."""
+    from ground.links.uav import FixedCameraLink
+
+    if conn.strip().lower() == NO_UAV:
+        return FixedCameraLink(settings.video.fixed_height)
+    try:
+        from ground.links.mavlink import MavlinkUavLink  # type: ignore[import-not-found]
+    except ImportError:
+        raise ConfigError(f"--uav {conn!r}: this version of agc has no MAVLink link yet; run with "
+                          "--uav none (a hand-held or mast-mounted camera, UGV only)") from None
+    return MavlinkUavLink(conn)
+
+
+@dataclass
+class RunResult:
+    """What ``RealRun.run`` did: the checklist, the session's result, the record."""
+
+    checklist: Checklist
+    result: Any
+    record_path: Path
+
+
+class RealRun:
+    """See the module docstring.  A context manager; ``close()`` releases every edge."""
+
+    def __init__(self, video: str, ugv: str, uav: str = NO_UAV, *,
+                 waypoints: list[tuple[float, float]] | None = None,
+                 camera_path: str | None = None, colors_path: str | None = None,
+                 config_path: str | None = None, echo: Callable[[str], None] = print):
+        from ground.links.ugv import open_ugv_link
+        from ground.mission.session import CaptureVideo, WallClock
+
+        self.echo = echo
+        self.settings = load_session_settings(config_path)
+        self.camera_path, self.colors_path = camera_path, colors_path
+        route = list(waypoints) if waypoints else list(self.settings.route.waypoints)
+        if not route:
+            raise ConfigError("no route: give --waypoints FILE or [route] waypoints in --config")
+        self.waypoints = [tuple(map(float, w)) for w in route]
+        self.video_source, self.ugv_url, self.uav_conn = video, ugv, uav
+        self.clock = WallClock()
+        self.video = self.ugv = self.uav = None
+        try:
+            self.video = CaptureVideo(video, self.clock, self.settings.video.latency_s)
+            self.ugv = open_ugv_link(ugv, self.settings.ugv.baud)
+            self.uav = open_uav_link(uav, self.settings)
+        except BaseException:
+            self.close()
+            raise
+        self.checklist: Checklist | None = None
+        self.colors = None
+
+    @staticmethod
+    def _tracker(colors: Any):
+        from ground.vision import make_tracker
+
+        return make_tracker("color", colors)
+
+    def check(self) -> Checklist:
+        """The pre-flight checklist (printed through ``echo``); moves nothing."""
+        cl = Checklist()
+        self.echo("pre-flight check")
+        frames = watch_video(self.video, self.clock, self.settings.video.check_s)
+        check_video(cl, self.video_source, frames)
+        check_calibration(cl, self.camera_path)
+        self.colors = check_colors(cl, self.colors_path, self._tracker, frames)
+        check_ugv(cl, self.ugv)
+        check_uav(cl, self.uav)
+        for line in cl.lines():
+            self.echo(line)
+        self.checklist = cl
+        return cl
+
+    def run(self, out_dir: str | Path, on_tick: Callable[[Any, float], None] | None = None,
+            record: Any = None) -> RunResult:
+        """Check, then run the session; the record goes to ``out_dir/record.mcap``."""
+        from ground.infra.record import Recorder
+        from ground.mission.session import Session
+
+        cl = self.check()
+        if not cl.ok:
+            reasons = "; ".join(f"{c.name}: {c.detail}" for c in cl.failures())
+            raise PreflightFailed(f"pre-flight check failed, nothing was moved: {reasons}")
+        cfg = session_config(self.settings, cl.camera, self.waypoints, image_hz=2.0)
+        out = Path(out_dir)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigError(f"cannot create the output folder {out}: {exc.strerror}") from None
+        path = out / "record.mcap"
+        rec = record if record is not None else Recorder(path)
+        meta = {"mode": "real", "video": self.video_source, "ugv": self.ugv_url,
+                "uav": self.uav_conn, "settings": self.settings.source or None,
+                "checklist": cl.as_dict(), "fps": cl.fps}
+        try:
+            session = Session(cfg, self.video, self._tracker(self.colors), self.ugv, self.uav,
+                              self.clock, record=rec, on_tick=on_tick, meta=meta)
+        except BaseException:
+            rec.close({"reason": "could not start the session"})
+            raise
+        result = session.run()  # the orderly stop and the record's close, whatever happens
+        return RunResult(cl, result, path)
+
+    def close(self) -> None:
+        errors: list[BaseException] = []
+        for edge in (self.video, self.ugv, self.uav):
+            if edge is None:
+                continue
+            try:
+                edge.close()
+            except Exception as exc:  # noqa: BLE001 - close the others first
+                errors.append(exc)
+        self.video = self.ugv = self.uav = None
+        if errors and not isinstance(errors[0], AgcError):
+            raise errors[0]
+
+    def __enter__(self) -> "RealRun":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,165 @@
+"""A real session's settings file (``agc run --config session.toml``).
+
+The keys are a scenario's session part (``ground.sim.scenario``), read by the same
+parser (``load_tables``: types, ranges and unknown keys are errors naming the file,
+the key and its line), so a scenario's tables can be copied into a session file::
+
+    [gains]             # L (m), K (1/s), K1 (1/s^2), K2 (1/s), max_tilt_deg, [gains.des.*]
+    L = 0.15
+    K = 0.1
+    [route]             # reach_distance (m, > L); waypoints (m, the session's route when
+    reach_distance = 0.25   # no --waypoints file is given)
+    waypoints = [[1.0, 0.0]]
+    [uav]               # hover_altitude (m)
+    hover_altitude = 3.0
+    [ugv]               # marker_spacing (m, R_c to R_h), max_wheel_speed (m/s), baud
+    marker_spacing = 0.2
+    [video]             # latency_s: camera-to-ground-station delay; fixed_height: see below
+    latency_s = 0.1
+    [firmware]          # what CONFIG carries besides K, L, vmax: accel_mm_s2, timeout_ms, telem_hz
+    timeout_ms = 100
+    [limits]            # duration_s, settle_s, takeoff_s, acquire_s, lost_abort_s, link_silence_s
+
+``video.fixed_height`` (m) is for a run without a UAV (``--uav none``: a hand-held or
+mast-mounted camera looking down): the camera's height above the markers' plane;
+0 (the default) takes it from the markers' known spacing in every frame
+(``ground.core.pose``).  Every other firmware setting (geometry, pins, PWM) lives on
+the board: set it with ``agc flash --config``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ground.core.camera import CameraModel
+from ground.core.des import DESParams
+from ground.core.servo import ServoGains
+from ground.sim.scenario import DesConfig, GainsConfig, RouteConfig, _f, load_tables
+
+# The firmware settings a session sends in CONFIG (besides K, L and vmax, set under
+# [gains] and [ugv]); the board keeps the rest.
+CONFIG_KEYS = ("accel_mm_s2", "timeout_ms", "telem_hz")
+_SET_ELSEWHERE = {"k_e4": "gains.K", "l_mm": "gains.L", "vmax_mm_s": "ugv.max_wheel_speed"}
+
+
+@dataclass
+class SessionUav:
+    """The UAV: ``hover_altitude`` (m above the ground) held during the session."""
+
+    hover_altitude: float = _f(3.0, lo=0.1)
+
+
+@dataclass
+class SessionUgv:
+    """The UGV: ``marker_spacing`` (m, R_c to R_h), ``max_wheel_speed`` (m/s, the
+    firmware's vmax) and the radio's ``baud`` rate (the paper's ZigBee modules: 9600)."""
+
+    marker_spacing: float = _f(0.2, lo=0.0, lo_open=True)
+    max_wheel_speed: float = _f(0.5, lo=0.0, lo_open=True)
+    baud: int = _f(9600, lo=50)
+
+
+@dataclass
+class SessionVideo:
+    """The video: ``latency_s`` (s) from the camera's shutter to the ground station
+    (each frame's capture time is its arrival minus this); ``fixed_height`` (m) of a
+    camera without a UAV above the markers (0 = from the marker spacing);
+    ``check_s``: how long the pre-flight check watches the video (s)."""
+
+    latency_s: float = _f(0.0, lo=0.0, hi=5.0)
+    fixed_height: float = _f(0.0, lo=0.0)
+    check_s: float = _f(1.0, lo=0.1, hi=30.0)
+
+
+@dataclass
+class SessionLimits:
+    """Time limits (s): ``duration_s`` ends the run; ``settle_s`` after each new
+    waypoint is left out of "after settling" figures; ``takeoff_s`` allowed for the
+    climb; ``acquire_s`` to see the UGV after it; ``lost_abort_s`` out of view before
+    the run is aborted; ``link_silence_s`` without a frame from the UGV board."""
+
+    duration_s: float = _f(600.0, lo=0.0, lo_open=True)
+    settle_s: float = _f(3.0, lo=0.0)
+    takeoff_s: float = _f(20.0, lo=0.0, lo_open=True)
+    acquire_s: float = _f(10.0, lo=0.0, lo_open=True)
+    lost_abort_s: float = _f(10.0, lo=0.0, lo_open=True)
+    link_silence_s: float = _f(2.0, lo=0.0, lo_open=True)
+
+
+@dataclass
+class SessionSettings:
+    """Everything ``agc run --config`` can set; the defaults are the paper's."""
+
+    gains: GainsConfig = field(default_factory=GainsConfig)
+    route: RouteConfig = field(default_factory=RouteConfig)
+    uav: SessionUav = field(default_factory=SessionUav)
+    ugv: SessionUgv = field(default_factory=SessionUgv)
+    video: SessionVideo = field(default_factory=SessionVideo)
+    firmware: dict[str, Any] = field(default_factory=dict)
+    limits: SessionLimits = field(default_factory=SessionLimits)
+    source: str = ""
+
+
+def load_session_settings(path: str | Path | None) -> SessionSettings:
+    """The settings of ``path`` (None: the defaults); ``ConfigError`` naming key and line."""
+    if path is None:
+        return SessionSettings()
+    st, error = load_tables(path, SessionSettings, "session settings",
+                            "give an existing .toml file (see ground/mission/settings.py "
+                            "for its keys)")
+    st.source = str(path)
+    from ground.infra.firmware_files import load_firmware_module
+
+    cfg = load_firmware_module("config")
+    for key, value in st.firmware.items():
+        if key in _SET_ELSEWHERE:
+            raise error(("firmware", key), f"is set by {_SET_ELSEWHERE[key]} in this file")
+        if key not in CONFIG_KEYS:
+            why = cfg.check_value(key, value)
+            raise error(("firmware", key), why if why and "unknown key" in why else
+                        "is kept by the board, not sent by a session: set it with "
+                        f"`agc flash --config` (a session sets {', '.join(CONFIG_KEYS)})")
+        why = cfg.check_value(key, value)
+        if why:
+            raise error(("firmware", key), f"is not a valid firmware setting: {why}")
+    if st.route.reach_distance <= st.gains.L:
+        raise error(("route", "reach_distance"),
+                    f"must exceed gains.L = {st.gains.L} m (the law drives d to L, never below)")
+    return st
+
+
+def servo_gains(g: GainsConfig) -> ServoGains:
+    """The UAV servo's gains of a ``[gains]`` table (max_tilt_deg in degrees)."""
+    return ServoGains(k1=g.K1, k2=g.K2, max_tilt=math.radians(g.max_tilt_deg))
+
+
+def des_params(d: DesConfig) -> DESParams:
+    """The DES parameters of a ``[gains.des]`` table."""
+    return DESParams(d=(d.d.gamma, d.d.lam), alpha=(d.alpha.gamma, d.alpha.lam),
+                     x_rc=(d.x_rc.gamma, d.x_rc.lam), y_rc=(d.y_rc.gamma, d.y_rc.lam),
+                     lost_after=d.lost_after_s)
+
+
+def session_config(st: SessionSettings, camera: CameraModel,
+                   waypoints: list[tuple[float, float]], **over: Any):
+    """The ``ground.mission.session.SessionConfig`` of these settings for a real run."""
+    from ground.infra.firmware_files import load_firmware_module
+    from ground.mission.session import SessionConfig
+
+    fw = dict(load_firmware_module("config").DEFAULTS)
+    fw.update(st.firmware)
+    g, lim = st.gains, st.limits
+    kw: dict[str, Any] = dict(
+        waypoints=[tuple(w) for w in waypoints], camera=camera,
+        marker_spacing=st.ugv.marker_spacing, L=g.L, K=g.K, vmax=st.ugv.max_wheel_speed,
+        accel=fw["accel_mm_s2"] * 1e-3, link_timeout=fw["timeout_ms"] * 1e-3,
+        telem_hz=fw["telem_hz"], gains=servo_gains(g), des=des_params(g.des),
+        hover_altitude=st.uav.hover_altitude, reach_distance=st.route.reach_distance,
+        takeoff_timeout_s=lim.takeoff_s, acquire_timeout_s=lim.acquire_s,
+        lost_abort_s=lim.lost_abort_s, link_silence_s=lim.link_silence_s,
+        duration_s=lim.duration_s, settle_s=lim.settle_s)
+    kw.update(over)
+    return SessionConfig(**kw)

@@ -1,0 +1,153 @@
+"""``agc run`` end to end: the real firmware on the unix board (real time, over a pty), a
+video file rendered by the simulator, ``--uav none`` (a fixed camera looking down).
+
+What is asserted is what a user sees: the checklist, the wheel speeds the firmware put
+out while the session ran (they must be the law's for the d and alpha of the rendered
+scene), the STOP at the end (the board idles, it does not time out into FAILSAFE), the
+bytes that went over the port, and a complete record.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from ground.cli import cli
+from ground.core.camera import save_camera
+from ground.infra.record import read_record
+from protocol import host
+from protocol import messages as pm
+
+pytestmark = pytest.mark.skipif(shutil.which("micropython") is None,
+                                reason="the micropython command is not installed")
+
+import law  # noqa: E402  (firmware/ugv on the path, see tests/conftest.py)
+
+CAM_AT = (-6.0, -7.0)            # ENU (m) of the fixed camera, 3 m up, yaw 0
+UGV = (-6.3, -7.2, 0.4)          # ENU pose of the (still) UGV: x, y, yaw (rad)
+SPACING = 0.2                     # the short scenario's marker spacing (m)
+WP_LEVEL = (0.4, 1.0)             # the waypoint in the camera's level frame (m)
+FPS = 30.0
+
+
+def expected_d_alpha() -> tuple[float, float]:
+    """d (m) and alpha (rad) from the scene's true geometry, in the camera's level frame."""
+    rc = (UGV[0] - CAM_AT[0], UGV[1] - CAM_AT[1])
+    dx, dy = WP_LEVEL[0] - rc[0], WP_LEVEL[1] - rc[1]
+    alpha = math.atan2(dy, dx) - UGV[2]
+    return math.hypot(dx, dy), math.atan2(math.sin(alpha), math.cos(alpha))
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    """A 4 s mp4 of the still UGV seen from 3 m, its camera file, and the settings file."""
+    from ground.sim.render import Renderer
+    from ground.sim.scenario import load_scenario
+
+    d = tmp_path_factory.mktemp("run")
+    sc = load_scenario("short")
+    cam = sc.camera_model()
+    renderer = Renderer(sc, cam, seed=0)
+    video = d / "uav.mp4"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter.fourcc(*"mp4v"), FPS, (cam.width, cam.height))
+    rng = np.random.default_rng(0)
+    for _ in range(int(4 * FPS)):
+        w.write(renderer.render((CAM_AT[0], CAM_AT[1], 3.0), (0.0, 0.0, 0.0), UGV, rng=rng))
+    w.release()
+    save_camera(cam, d / "camera.toml")
+    (d / "session.toml").write_text(
+        "[route]\n"
+        f"waypoints = [[{WP_LEVEL[0]}, {WP_LEVEL[1]}]]\n"
+        "[ugv]\n"
+        f"marker_spacing = {SPACING}\n"
+        "[video]\n"
+        "check_s = 0.5\n", encoding="utf-8")
+    return d
+
+
+def run_agc(*args):
+    return CliRunner().invoke(cli, list(args), catch_exceptions=False)
+
+
+def test_agc_run_drives_the_real_firmware_towards_the_waypoint_then_stops(scene, tmp_path):
+    from ground.infra.sil import FirmwareProcess
+
+    with FirmwareProcess(lockstep=False) as fw:
+        res = run_agc("run", "--video", str(scene / "uav.mp4"), "--ugv", fw.port, "--uav", "none",
+                      "--camera", str(scene / "camera.toml"), "--config",
+                      str(scene / "session.toml"), "--out", str(tmp_path / "out"))
+        outputs = list(fw.history)
+    assert res.exit_code == 0, res.output
+    out = res.output
+    for item in ("video", "calibration", "colours", "UGV", "UAV"):
+        assert any(line.strip().startswith("[ok]") and item in line for line in out.splitlines()), out
+    assert "640x480" in out and "board unix" in out and "stopped: the video ended" in out
+
+    # The wheels: while driving, the law's speeds for the scene's true d and alpha.
+    d, alpha = expected_d_alpha()
+    want = law.wheel_speeds(round(d * 1000), round(alpha * 1e4))
+    driving = [o for o in outputs if o.state == pm.ST_DRIVING]
+    assert len(driving) >= 1
+    settled = driving[-1]
+    assert abs(settled.left_mm_s - want[0]) <= 0.05 * abs(want[0]) + 3, (settled, want)
+    assert abs(settled.right_mm_s - want[1]) <= 0.05 * abs(want[1]) + 3, (settled, want)
+    # The end: STOP made the board idle with the wheels at rest (not the link timeout's FAILSAFE).
+    assert outputs[-1].state == pm.ST_IDLE
+    assert outputs[-1].left_mm_s == outputs[-1].right_mm_s == 0
+
+    # The bytes written to the port, as recorded: SETPOINTs towards the pose, STOP last.
+    data = read_record(tmp_path / "out" / "record.mcap")
+    tx = b"".join(bytes.fromhex(m["hex"]) for _, m in data.messages("/ugv/wire") if m["dir"] == "tx")
+    frames = [m for m in host.decode(tx) if hasattr(m, "name")]
+    names = [m.name for m in frames]
+    assert names[0] == "HELLO" and "CONFIG" in names and names[-1] == "STOP"
+    sps = [m for m in frames if m.name == "SETPOINT"]
+    assert len(sps) >= 50  # 50 Hz over more than a second of tracking
+    last = sps[-1].fields
+    assert abs(last["d"] - d) < 0.03 * d
+    assert abs(last["alpha"] - alpha) < 0.03
+    assert data.summary["reason"] == "the video ended"
+    phases = [m["phase"] for _, m in data.messages("/session/phase")]
+    assert phases == ["acquire", "track", "stop"]
+    assert data.meta["mode"] == "real" and [c["ok"] for c in data.meta["checklist"]] == [True] * 5
+    assert (tmp_path / "out" / "d_alpha.png").is_file() or any((tmp_path / "out").glob("*.png"))
+
+
+def test_a_failed_pre_flight_item_refuses_to_start_and_moves_nothing(scene, tmp_path):
+    # loop:// echoes our HELLO: no board there.  No camera file either.  Both are named.
+    res = CliRunner().invoke(cli, ["run", "--video", str(scene / "uav.mp4"), "--ugv", "loop://",
+                                   "--uav", "none", "--config", str(scene / "session.toml"),
+                                   "--out", str(tmp_path / "out")])
+    assert res.exit_code != 0
+    assert "[FAIL] calibration" in res.output and "[FAIL] UGV" in res.output
+    assert "[ok]   colours" in res.output
+    assert isinstance(res.exception, Exception) and "nothing was moved" in str(res.exception)
+    assert not (tmp_path / "out" / "record.mcap").exists()
+
+
+def test_session_settings_errors_name_the_key_and_line(scene, tmp_path):
+    from ground.errors import ConfigError
+    from ground.mission.settings import load_session_settings
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[gains]\nL = 0.15\n\n[firmware]\ntrack_mm = 180\n", encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"line 5: key 'firmware.track_mm' .*agc flash --config"):
+        load_session_settings(bad)
+    bad.write_text("[route]\nreach_distance = 0.1\n", encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"line 2: key 'route.reach_distance' must exceed gains.L"):
+        load_session_settings(bad)
+    bad.write_text("[uav]\nmass = 1.4\n", encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"line 2: key 'uav.mass' is not a known setting"):
+        load_session_settings(bad)
+    # Through the command: one line, exit 2, before any port is opened.
+    from ground.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--video", str(scene / "uav.mp4"), "--ugv", "loop://", "--uav", "none",
+              "--config", str(bad)])
+    assert exc.value.code == 2
