@@ -28,7 +28,8 @@ from ground.commands.sim import _default_out, print_summary
                    "tcp:127.0.0.1:5760, /dev/ttyACM0,57600), or `none` for a hand-held or "
                    "mast-mounted camera (the session drives the UGV only).")
 @click.option("--waypoints", "waypoints_path", type=click.Path(dir_okay=False), default=None,
-              help="Waypoint file (default: [route] waypoints of --config).")
+              help="The route (required unless --check): a CSV in metres east,north from the "
+                   "UGV's start, a QGC WPL 110 file or a QGroundControl .plan.")
 @click.option("--camera", "camera_path", type=click.Path(dir_okay=False), default=None,
               help="Camera intrinsics TOML from `agc calibrate` (required by the pre-flight check).")
 @click.option("--colors", "colors_path", type=click.Path(dir_okay=False), default=None,
@@ -51,17 +52,21 @@ def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, 
     from ground.mission.preflight import PreflightFailed
     from ground.mission.run import RealRun
 
-    waypoints = None
+    route = None
     if waypoints_path is not None:
-        from ground.errors import ConfigError
+        from ground.mission.waypoints import load_route
 
-        raise ConfigError("--waypoints: waypoint files are not readable by this version yet; "
-                          "give the route as [route] waypoints in --config")
+        route = load_route(waypoints_path)
+        for warning in route.warnings:
+            click.echo(f"agc: warning: {warning}", err=True)
+    elif not check_only:
+        raise click.UsageError("give the route with --waypoints FILE (CSV in metres from the "
+                               "UGV's start, QGC WPL 110 or a QGroundControl .plan)")
 
-    with RealRun(video, ugv, uav, waypoints=waypoints, camera_path=camera_path,
+    with RealRun(video, ugv, uav, route=route, camera_path=camera_path,
                  colors_path=colors_path, config_path=config_path, echo=click.echo) as rr:
         if check_only:
-            cl = rr.check()
+            cl = rr.check(need_route=False)
             if not cl.ok:
                 raise PreflightFailed("pre-flight check failed: "
                                       + "; ".join(c.name for c in cl.failures()))

@@ -69,12 +69,15 @@ class PreflightFailed(AgcError):
 
 
 def watch_video(video: Any, clock: Any, seconds: float, max_frames: int = 90,
-                sleep: Callable[[float], None] = time.sleep) -> list[Any]:
+                poll: Callable[[float], Any] | None = None) -> list[Any]:
     """The distinct frames ``video`` (a ``CaptureVideo``) hands over in ``seconds``
-    (wall time on ``clock``), at most ``max_frames`` of them kept."""
+    (wall time on ``clock``), at most ``max_frames`` of them kept; ``poll(now)`` is
+    called meanwhile (the UAV link, so its attitude at those frames is known)."""
     frames: list[Any] = []
     t_end = clock.now() + seconds
     while clock.now() < t_end:
+        if poll is not None:
+            poll(clock.now())
         f = video.read(clock.now())
         if f is not None:
             frames.append(f)
@@ -82,7 +85,7 @@ def watch_video(video: Any, clock: Any, seconds: float, max_frames: int = 90,
                 frames.pop(0)
         elif getattr(video, "ended", False):
             break
-        sleep(0.002)
+        time.sleep(0.002)
     return frames
 
 
@@ -135,27 +138,72 @@ def check_calibration(cl: Checklist, camera_path: str | None) -> None:
 
 
 def check_colors(cl: Checklist, colors_path: str | None, tracker_factory: Callable[[Any], Any],
-                 frames: list[Any]) -> Any:
-    """Load the colours, build the tracker, look for both markers; returns the colours."""
+                 frames: list[Any]) -> tuple[Any, list[tuple[Any, Any]]]:
+    """Load the colours, build the tracker, look for both markers; returns the colours
+    and the (frame, detection) pairs that found both."""
     from ground.vision import load_colors
 
     try:
         colors = load_colors(colors_path) if colors_path else None
     except AgcError as exc:
         cl.add("colours", False, str(exc))
-        return None
+        return None, []
     what = colors_path or "built-in ranges"
     if not frames:
         cl.add("colours", False, f"{what}: loaded, but no video frame to look for the markers in")
-        return colors
+        return colors, []
     tracker = tracker_factory(colors)
-    found = sum(bool(tracker.update(f.image).found) for f in frames)
+    seen = [(f, det) for f in frames for det in (tracker.update(f.image),) if det.found]
+    found = len(seen)
     if found == 0:
         cl.add("colours", False, f"{what}: no frame of {len(frames)} shows both markers: put "
                "the UGV in view, or fit the colours with `agc colors`")
     else:
         cl.add("colours", True, f"{what}: both markers found in {found}/{len(frames)} frames")
-    return colors
+    return colors, seen
+
+
+def ugv_start(seen: list[tuple[Any, Any]], camera: Any, spacing_m: float,
+              uav: Any) -> tuple[float, float] | None:
+    """Where the UGV stands (m, the session's world frame: ENU, or a fixed camera's
+    level frame), the median over the check's detections: each marker pose de-rotated
+    by the UAV's attitude at the frame's capture time and placed through its
+    position and yaw (``ground.core.frames``).  None when no pose could be made."""
+    from statistics import median
+
+    from ground.core.frames import level_to_world_xy
+    from ground.core.pose import PoseEstimator
+
+    est = PoseEstimator(camera, spacing_m)
+    xs, ys = [], []
+    for frame, det in seen:
+        att, pos = uav.attitude_at(frame.t), uav.position_at(frame.t)
+        pose = est.estimate(det, att.roll, att.pitch, pos.z if pos.z > 0.05 else None)
+        if pose is None:
+            continue
+        ex, ey = level_to_world_xy(pose.rc[0], pose.rc[1], att.yaw)
+        xs.append(pos.x + ex)
+        ys.append(pos.y + ey)
+    return (median(xs), median(ys)) if xs else None
+
+
+def check_route(cl: Checklist, route: Any, start: tuple[float, float] | None) -> list | None:
+    """The route (``ground.mission.waypoints.Route``: metres from the UGV's start) placed
+    at the UGV's start; returns the waypoints in the session's frame, or None."""
+    if route is None:
+        cl.add("route", False, "no route: give --waypoints FILE (CSV in metres, QGC WPL 110 "
+               "or a QGroundControl .plan)")
+        return None
+    if start is None:
+        cl.add("route", False, f"{route.path}: {len(route.points)} waypoints, but the UGV's start "
+               "is unknown (no pose from the check's frames): put the UGV in view")
+        return None
+    pts = [(start[0] + e, start[1] + n) for e, n in route.points]
+    skipped = f", {len(route.skipped)} mission items skipped" if route.skipped else ""
+    cl.add("route", True, f"{route.path} ({route.fmt}): {len(pts)} waypoints, "
+           f"{sum(route.legs()):.1f} m, from the UGV's start at ({start[0]:.2f}, {start[1]:.2f}) m"
+           + skipped)
+    return pts
 
 
 def check_ugv(cl: Checklist, ugv: Any) -> None:

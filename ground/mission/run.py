@@ -13,9 +13,11 @@ duration limit, the video's end, Ctrl-C, a lost link or any error -- each ending
 the session's orderly stop (STOP to the UGV, hold to the UAV, the record closed with
 its summary) before the error, if any, goes on.
 
-The route: ``waypoints`` (a list of (x, y) m in the session's world frame) or else the
-settings file's ``[route] waypoints``.  With ``--uav none`` that frame is the camera's
-level frame (``FixedCameraLink``).
+The route: a ``ground.mission.waypoints.Route`` (``--waypoints FILE``), whose points
+are metres east/north from the UGV's start.  The pre-flight check measures where the
+UGV stands in the session's world frame (ENU from the UAV's position and yaw, or with
+``--uav none`` the camera's level frame, x towards the image's top edge) and the route
+is placed there.
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ from typing import Any, Callable
 
 from ground.errors import AgcError, ConfigError
 from ground.mission.preflight import (Checklist, PreflightFailed, check_calibration, check_colors,
-                                      check_uav, check_ugv, check_video, watch_video)
+                                      check_route, check_uav, check_ugv, check_video, ugv_start,
+                                      watch_video)
 from ground.mission.settings import SessionSettings, load_session_settings, session_config
 
 NO_UAV = "none"
@@ -58,8 +61,7 @@ class RunResult:
 class RealRun:
     """See the module docstring.  A context manager; ``close()`` releases every edge."""
 
-    def __init__(self, video: str, ugv: str, uav: str = NO_UAV, *,
-                 waypoints: list[tuple[float, float]] | None = None,
+    def __init__(self, video: str, ugv: str, uav: str = NO_UAV, *, route: Any = None,
                  camera_path: str | None = None, colors_path: str | None = None,
                  config_path: str | None = None, echo: Callable[[str], None] = print):
         from ground.links.ugv import open_ugv_link
@@ -68,10 +70,8 @@ class RealRun:
         self.echo = echo
         self.settings = load_session_settings(config_path)
         self.camera_path, self.colors_path = camera_path, colors_path
-        route = list(waypoints) if waypoints else list(self.settings.route.waypoints)
-        if not route:
-            raise ConfigError("no route: give --waypoints FILE or [route] waypoints in --config")
-        self.waypoints = [tuple(map(float, w)) for w in route]
+        self.route = route
+        self.waypoints: list[tuple[float, float]] | None = None
         self.video_source, self.ugv_url, self.uav_conn = video, ugv, uav
         self.clock = WallClock()
         self.video = self.ugv = self.uav = None
@@ -91,16 +91,22 @@ class RealRun:
 
         return make_tracker("color", colors)
 
-    def check(self) -> Checklist:
-        """The pre-flight checklist (printed through ``echo``); moves nothing."""
+    def check(self, need_route: bool = True) -> Checklist:
+        """The pre-flight checklist (printed through ``echo``); moves nothing.
+        ``need_route``: a missing route is a failure (else the item is left out)."""
         cl = Checklist()
         self.echo("pre-flight check")
-        frames = watch_video(self.video, self.clock, self.settings.video.check_s)
+        frames = watch_video(self.video, self.clock, self.settings.video.check_s,
+                             poll=self.uav.poll)
         check_video(cl, self.video_source, frames)
         check_calibration(cl, self.camera_path)
-        self.colors = check_colors(cl, self.colors_path, self._tracker, frames)
+        self.colors, seen = check_colors(cl, self.colors_path, self._tracker, frames)
         check_ugv(cl, self.ugv)
         check_uav(cl, self.uav)
+        if self.route is not None or need_route:
+            start = ugv_start(seen, cl.camera, self.settings.ugv.marker_spacing, self.uav) \
+                if cl.camera is not None else None
+            self.waypoints = check_route(cl, self.route, start)
         for line in cl.lines():
             self.echo(line)
         self.checklist = cl

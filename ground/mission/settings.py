@@ -7,9 +7,8 @@ the key and its line), so a scenario's tables can be copied into a session file:
     [gains]             # L (m), K (1/s), K1 (1/s^2), K2 (1/s), max_tilt_deg, [gains.des.*]
     L = 0.15
     K = 0.1
-    [route]             # reach_distance (m, > L); waypoints (m, the session's route when
-    reach_distance = 0.25   # no --waypoints file is given)
-    waypoints = [[1.0, 0.0]]
+    [route]             # the reach rule: reach_distance (m, > L), reach_alpha (rad), reach_hold_s
+    reach_distance = 0.25
     [uav]               # hover_altitude (m)
     hover_altitude = 3.0
     [ugv]               # marker_spacing (m, R_c to R_h), max_wheel_speed (m/s), baud
@@ -37,12 +36,23 @@ from typing import Any
 from ground.core.camera import CameraModel
 from ground.core.des import DESParams
 from ground.core.servo import ServoGains
-from ground.sim.scenario import DesConfig, GainsConfig, RouteConfig, _f, load_tables
+from ground.sim.scenario import DesConfig, GainsConfig, _f, load_tables
 
 # The firmware settings a session sends in CONFIG (besides K, L and vmax, set under
 # [gains] and [ugv]); the board keeps the rest.
 CONFIG_KEYS = ("accel_mm_s2", "timeout_ms", "telem_hz")
 _SET_ELSEWHERE = {"k_e4": "gains.K", "l_mm": "gains.L", "vmax_mm_s": "ugv.max_wheel_speed"}
+
+
+@dataclass
+class SessionRoute:
+    """When a waypoint counts as reached (``ground.mission.session``): d at most
+    ``reach_distance`` (m, > L) with |alpha| at most ``reach_alpha`` (rad) for
+    ``reach_hold_s`` (s).  The waypoints themselves come from ``--waypoints FILE``."""
+
+    reach_distance: float = _f(0.25, lo=0.0, lo_open=True)
+    reach_alpha: float = _f(0.25, lo=0.0, lo_open=True, hi=math.pi)
+    reach_hold_s: float = _f(0.5, lo=0.0)
 
 
 @dataclass
@@ -94,7 +104,7 @@ class SessionSettings:
     """Everything ``agc run --config`` can set; the defaults are the paper's."""
 
     gains: GainsConfig = field(default_factory=GainsConfig)
-    route: RouteConfig = field(default_factory=RouteConfig)
+    route: SessionRoute = field(default_factory=SessionRoute)
     uav: SessionUav = field(default_factory=SessionUav)
     ugv: SessionUgv = field(default_factory=SessionUgv)
     video: SessionVideo = field(default_factory=SessionVideo)
@@ -158,6 +168,7 @@ def session_config(st: SessionSettings, camera: CameraModel,
         accel=fw["accel_mm_s2"] * 1e-3, link_timeout=fw["timeout_ms"] * 1e-3,
         telem_hz=fw["telem_hz"], gains=servo_gains(g), des=des_params(g.des),
         hover_altitude=st.uav.hover_altitude, reach_distance=st.route.reach_distance,
+        reach_alpha=st.route.reach_alpha, reach_hold_s=st.route.reach_hold_s,
         takeoff_timeout_s=lim.takeoff_s, acquire_timeout_s=lim.acquire_s,
         lost_abort_s=lim.lost_abort_s, link_silence_s=lim.link_silence_s,
         duration_s=lim.duration_s, settle_s=lim.settle_s)

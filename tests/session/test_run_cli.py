@@ -31,7 +31,8 @@ import law  # noqa: E402  (firmware/ugv on the path, see tests/conftest.py)
 CAM_AT = (-6.0, -7.0)            # ENU (m) of the fixed camera, 3 m up, yaw 0
 UGV = (-6.3, -7.2, 0.4)          # ENU pose of the (still) UGV: x, y, yaw (rad)
 SPACING = 0.2                     # the short scenario's marker spacing (m)
-WP_LEVEL = (0.4, 1.0)             # the waypoint in the camera's level frame (m)
+ROUTE = (0.7, 1.2)                # the waypoint file's point: metres from the UGV's start
+WP_LEVEL = (UGV[0] - CAM_AT[0] + ROUTE[0], UGV[1] - CAM_AT[1] + ROUTE[1])  # camera's level frame
 FPS = 30.0
 
 
@@ -60,9 +61,8 @@ def scene(tmp_path_factory):
         w.write(renderer.render((CAM_AT[0], CAM_AT[1], 3.0), (0.0, 0.0, 0.0), UGV, rng=rng))
     w.release()
     save_camera(cam, d / "camera.toml")
+    (d / "route.csv").write_text(f"x,y\n{ROUTE[0]},{ROUTE[1]}\n", encoding="utf-8")
     (d / "session.toml").write_text(
-        "[route]\n"
-        f"waypoints = [[{WP_LEVEL[0]}, {WP_LEVEL[1]}]]\n"
         "[ugv]\n"
         f"marker_spacing = {SPACING}\n"
         "[video]\n"
@@ -80,11 +80,12 @@ def test_agc_run_drives_the_real_firmware_towards_the_waypoint_then_stops(scene,
     with FirmwareProcess(lockstep=False) as fw:
         res = run_agc("run", "--video", str(scene / "uav.mp4"), "--ugv", fw.port, "--uav", "none",
                       "--camera", str(scene / "camera.toml"), "--config",
-                      str(scene / "session.toml"), "--out", str(tmp_path / "out"))
+                      str(scene / "session.toml"), "--waypoints", str(scene / "route.csv"),
+                      "--out", str(tmp_path / "out"))
         outputs = list(fw.history)
     assert res.exit_code == 0, res.output
     out = res.output
-    for item in ("video", "calibration", "colours", "UGV", "UAV"):
+    for item in ("video", "calibration", "colours", "UGV", "UAV", "route"):
         assert any(line.strip().startswith("[ok]") and item in line for line in out.splitlines()), out
     assert "640x480" in out and "board unix" in out and "stopped: the video ended" in out
 
@@ -114,7 +115,7 @@ def test_agc_run_drives_the_real_firmware_towards_the_waypoint_then_stops(scene,
     assert data.summary["reason"] == "the video ended"
     phases = [m["phase"] for _, m in data.messages("/session/phase")]
     assert phases == ["acquire", "track", "stop"]
-    assert data.meta["mode"] == "real" and [c["ok"] for c in data.meta["checklist"]] == [True] * 5
+    assert data.meta["mode"] == "real" and [c["ok"] for c in data.meta["checklist"]] == [True] * 6
     assert (tmp_path / "out" / "d_alpha.png").is_file() or any((tmp_path / "out").glob("*.png"))
 
 
@@ -122,6 +123,7 @@ def test_a_failed_pre_flight_item_refuses_to_start_and_moves_nothing(scene, tmp_
     # loop:// echoes our HELLO: no board there.  No camera file either.  Both are named.
     res = CliRunner().invoke(cli, ["run", "--video", str(scene / "uav.mp4"), "--ugv", "loop://",
                                    "--uav", "none", "--config", str(scene / "session.toml"),
+                                   "--waypoints", str(scene / "route.csv"),
                                    "--out", str(tmp_path / "out")])
     assert res.exit_code != 0
     assert "[FAIL] calibration" in res.output and "[FAIL] UGV" in res.output
@@ -138,7 +140,7 @@ def test_session_settings_errors_name_the_key_and_line(scene, tmp_path):
     bad.write_text("[gains]\nL = 0.15\n\n[firmware]\ntrack_mm = 180\n", encoding="utf-8")
     with pytest.raises(ConfigError, match=r"line 5: key 'firmware.track_mm' .*agc flash --config"):
         load_session_settings(bad)
-    bad.write_text("[route]\nreach_distance = 0.1\n", encoding="utf-8")
+    bad.write_text("[route]\nreach_distance = 0.1\n", encoding="utf-8")  # below L = 0.15
     with pytest.raises(ConfigError, match=r"line 2: key 'route.reach_distance' must exceed gains.L"):
         load_session_settings(bad)
     bad.write_text("[uav]\nmass = 1.4\n", encoding="utf-8")
@@ -149,5 +151,5 @@ def test_session_settings_errors_name_the_key_and_line(scene, tmp_path):
 
     with pytest.raises(SystemExit) as exc:
         main(["run", "--video", str(scene / "uav.mp4"), "--ugv", "loop://", "--uav", "none",
-              "--config", str(bad)])
+              "--config", str(bad), "--waypoints", str(scene / "route.csv")])
     assert exc.value.code == 2
