@@ -21,6 +21,7 @@ from ground.errors import AgcError
 LAZY_COMMANDS: dict[str, str] = {
     "sim": "ground.commands.sim:sim",
     "run": "ground.commands.run:run",
+    "link": "ground.commands.link:link",
     "plot": "ground.commands.plot:plot",
     "track": "ground.commands.track:track",
     "calibrate": "ground.commands.calibrate:calibrate",
@@ -77,6 +78,7 @@ class LazyGroup(click.Group):
 COMMAND_SUMMARIES = {
     "sim": "Run a simulated mission end to end (the default: the paper's scenario).",
     "run": "Run a real session: video, the UGV's radio and a UAV (or none), after a pre-flight check.",
+    "link": "Debug the UGV radio: HELLO round trips (ping), live decoding of both directions (monitor).",
     "plot": "Redraw a session's figures from its record.",
     "track": "Track the UGV's markers in a video and write poses to CSV.",
     "calibrate": "Calibrate the UAV camera from chessboard images or a video.",

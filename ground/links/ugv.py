@@ -112,6 +112,37 @@ class PeerInfo:
 SOFTWARE_VERSION = (0, 1, 0)
 
 
+class MessageDecoder:
+    """Bytes in, ``UgvMessage`` out: the protocol's ``Decoder`` fed in slices (its buffer
+    is bounded) and drained between them.  ``counters``: the decoder's own, by name
+    (``ok``, ``crc``, ``version``, ... see ``protocol.messages.COUNTER_NAMES``)."""
+
+    def __init__(self) -> None:
+        self.dec = Decoder()
+
+    def decode(self, data: bytes) -> list[UgvMessage]:
+        out: list[UgvMessage] = []
+        dec = self.dec
+        pos = 0
+        while pos < len(data):
+            k = dec.feed(memoryview(data)[pos:pos + 128])
+            pos += k
+            while True:
+                mid = dec.poll()
+                if mid < 0:
+                    break
+                n = dec.nfields or len(_FIELDS[mid])
+                vals = tuple(dec.values[:n])
+                out.append(UgvMessage(pm.NAMES[mid], mid, dec.seq, vals, to_si(mid, vals, n)))
+            if k == 0:
+                break
+        return out
+
+    @property
+    def counters(self) -> dict[str, int]:
+        return {name: self.dec.counters[i] for i, name in enumerate(pm.COUNTER_NAMES)}
+
+
 class UgvLink(ABC):
     """A link to a UGV board speaking the agc protocol; see the module docstring."""
 
@@ -119,7 +150,8 @@ class UgvLink(ABC):
 
     def __init__(self) -> None:
         self._enc = Encoder()
-        self._dec = Decoder()
+        self._rx = MessageDecoder()
+        self._dec = self._rx.dec
         self.tap: Callable[[str, bytes], None] | None = None
         self.tx_counts: dict[str, int] = {}
         self.rx_counts: dict[str, int] = {}
@@ -195,29 +227,15 @@ class UgvLink(ABC):
         self.bytes_rx += len(data)
         if self.tap is not None:
             self.tap("rx", data)
-        dec = self._dec
-        pos = 0
-        while pos < len(data):
-            # The decoder's buffer is bounded: feed in slices and drain between them.
-            k = dec.feed(memoryview(data)[pos:pos + 128])
-            pos += k
-            while True:
-                mid = dec.poll()
-                if mid < 0:
-                    break
-                n = dec.nfields or len(_FIELDS[mid])
-                vals = tuple(dec.values[:n])
-                msg = UgvMessage(pm.NAMES[mid], mid, dec.seq, vals, to_si(mid, vals, n))
-                self.rx_counts[msg.name] = self.rx_counts.get(msg.name, 0) + 1
-                if mid == pm.TELEMETRY:
-                    self.last_telemetry = msg
-                elif mid == pm.ACK:
-                    self.last_ack = msg
-                elif mid == pm.HELLO:
-                    self._check_hello(msg)
-                out.append(msg)
-            if k == 0:
-                break
+        for msg in self._rx.decode(data):
+            self.rx_counts[msg.name] = self.rx_counts.get(msg.name, 0) + 1
+            if msg.msg_id == pm.TELEMETRY:
+                self.last_telemetry = msg
+            elif msg.msg_id == pm.ACK:
+                self.last_ack = msg
+            elif msg.msg_id == pm.HELLO:
+                self._check_hello(msg)
+            out.append(msg)
         return out
 
     @property
@@ -227,8 +245,7 @@ class UgvLink(ABC):
         c.update({f"rx_{k}": v for k, v in self.rx_counts.items()})
         c["bytes_tx"] = self.bytes_tx
         c["bytes_rx"] = self.bytes_rx
-        for i, name in enumerate(pm.COUNTER_NAMES):
-            c[f"dec_{name}"] = self._dec.counters[i]
+        c.update({f"dec_{k}": v for k, v in self._rx.counters.items()})
         return c
 
     # -- handshake and configuration -----------------------------------------------------
