@@ -130,7 +130,8 @@ class SimRig:
     def __init__(self, scenario: Any, seed: int = 0, mode: str = "sil",
                  latency_s: float = 0.05, pixel_noise_px: float = 0.3,
                  record: Any = None, render_noise: bool = True,
-                 board_period_s: float = 0.02, render_thread: bool = True):
+                 board_period_s: float = 0.02, render_thread: bool = True,
+                 fault: Any = None):
         from ground.sim.world import World
 
         if mode not in MODES:
@@ -177,6 +178,16 @@ class SimRig:
             self.board = InProcessBoard(self.firmware_config)
             self.ugv_link = InProcessUgvLink(self.board)
         self.clock = SimClock(self)
+        # A fault campaign's run (ground.sim.faults): the radio between the link and the
+        # board, the judge of the board's wheel outputs, the video faults at capture.
+        self.fault = fault
+        self.judge = self.radio = None
+        if fault is not None:
+            from ground.sim.faults import Judge, RadioFaults
+
+            self.judge = Judge(self.firmware_config)
+            self.radio = RadioFaults(fault, seed, lambda: self.world.t, self.judge)
+            self.radio.wrap(self.ugv_link)
 
     @property
     def t(self) -> float:
@@ -187,11 +198,15 @@ class SimRig:
         w = self.world
         if step_board or w.t - self._board_t >= self.board_period - 1e-9:
             t0 = time.perf_counter()
+            if self.radio is not None:
+                self.radio.release(w.t)
             if isinstance(self.ugv_link, _SilUgvLink):
                 self.ugv_link.wait_delivered()
             out = self.board.step(w.t)
             self.firmware_s += time.perf_counter() - t0
             self._board_t = w.t
+            if self.judge is not None:
+                self.judge.output(w.t, out.left_mm_s, out.right_mm_s, out.state)
             w.ugv.command(out.left_mm_s * 1e-3, out.right_mm_s * 1e-3)
         w.step(self.dt)
         # Rounding keeps the step grid exact over long runs (10 ms steps, 30 fps frames).
@@ -225,24 +240,33 @@ class SimRig:
                 px.append((u, v) if (0.0 <= u <= cam.width - 1 and 0.0 <= v <= cam.height - 1)
                           else None)
             in_view = px[0] is not None and px[1] is not None
-        if self.mode == "sil":
+        hidden = self.fault is not None and self.fault.kind == "occlusion" and self.fault.active(t)
+        if hidden:
+            in_view = False
+        if self.fault is not None and self.fault.kind == "freeze" and self.fault.active(t):
+            frame = None  # the video link delivers nothing
+        elif self.mode == "sil":
             if self._pool is None:
-                img: Any = self._render(pos, att, w.ugv.pose)
+                img: Any = self._render(pos, att, w.ugv.pose, hide=px if hidden else None)
             else:
                 # Rendered on the worker thread (OpenCV releases the GIL) while the
                 # world, the firmware and the session go on; one worker, in order, so
                 # the noise draws and the frames are the same as rendering inline.
-                img = self._pool.submit(self._render, pos, att, w.ugv.pose)
+                img = self._pool.submit(self._render, pos, att, w.ugv.pose,
+                                        px if hidden else None)
             frame = Frame(t, image=img, index=self.frame_index)
         else:
-            if in_view:
+            if hidden:
+                det = _GeometricDetection(None, None, "occluded")
+            elif in_view:
                 n = self.rng.normal(0.0, self.pixel_noise, 4) if self.pixel_noise > 0 else (0,) * 4
                 det = _GeometricDetection((px[0][0] + n[0], px[0][1] + n[1]),
                                           (px[1][0] + n[2], px[1][1] + n[3]))
             else:
                 det = _GeometricDetection(None, None, "out of view")
             frame = Frame(t, detection=det, index=self.frame_index)
-        self.video.push(t + self.latency, frame)
+        if frame is not None:
+            self.video.push(t + self.latency, frame)
         if self.rec is not None:
             offset = None
             if z > 0.05:
@@ -256,10 +280,20 @@ class SimRig:
                 "in_view": in_view, "offset_m": offset,
                 "offset_nadir_m": math.hypot(rc_l[0], rc_l[1])})
 
-    def _render(self, pos, att, ugv_pose):
+    def _render(self, pos, att, ugv_pose, hide=None):
         t0 = time.perf_counter()
         w = self.world
         img = w.renderer.render(pos, att, ugv_pose, rng=w.rng, noise=self.render_noise)
+        if hide:
+            # An occlusion: something between the camera and the UGV covers both markers
+            # (a grey disc of three marker radii over each, wherever it is in the image).
+            import cv2
+
+            z = max(pos[2], 0.1)
+            r = int(math.ceil(1.5 * self.camera.fx * self.sc.ugv.marker_diameter / z)) + 2
+            for p in hide:
+                if p is not None:
+                    cv2.circle(img, (int(round(p[0])), int(round(p[1]))), r, (128, 128, 128), -1)
         self.render_s += time.perf_counter() - t0
         return img
 
