@@ -29,6 +29,8 @@ LAZY_COMMANDS: dict[str, str] = {
     "proto": "ground.commands.proto:proto",
     "flash": "ground.commands.flash:flash",
     "bench": "ground.bench.cli:bench",
+    "campaign": "ground.commands.campaign:campaign",
+    "sweep": "ground.commands.campaign:sweep",
     "waypoints": "ground.commands.waypoints:waypoints",
 }
 
@@ -86,6 +88,8 @@ COMMAND_SUMMARIES = {
     "proto": "Encode and decode frames of the agc radio protocol.",
     "flash": "Copy the UGV firmware to a MicroPython board over mpremote.",
     "bench": "Benchmarks that print figures (and a JSON line).",
+    "campaign": "Inject faults into many simulated sessions; print the table of outcomes.",
+    "sweep": "Run a scenario over a grid of settings and seeds.",
     "waypoints": "Show a waypoint file's route in metres and convert between CSV, QGC WPL and .plan.",
 }
 
