@@ -12,6 +12,7 @@ BENCHES = {
     "vision": "ground.bench.vision:bench_vision",
     "des": "ground.bench.des:bench_des",
     "sim": "ground.bench.sim:bench_sim",
+    "campaign": "ground.bench.campaign:bench_campaign",
 }
 
 SUMMARIES = {
@@ -20,6 +21,7 @@ SUMMARIES = {
     "vision": "Marker tracking speed and accuracy against the naive baseline.",
     "des": "DES smoothing against a Kalman filter: speed and prediction error.",
     "sim": "The paper scenario: real-time factors, tracking and waypoint figures.",
+    "campaign": "Fault-campaign throughput on 1 and 2 Dask workers and the process pool.",
 }
 
 
