@@ -414,7 +414,13 @@ def sweep_tasks(scenario: str, grid: list[tuple[str, list[Any]]], seeds: Iterabl
     tasks = []
     for values in itertools.product(*[v for _, v in grid]):
         over = dict(zip(keys, values))
-        _load_scenario(scenario, over)  # a bad key or value fails here, before any run
+        try:
+            _load_scenario(scenario, over)  # a bad key or value fails here, before any run
+        except ConfigError as exc:
+            import re
+
+            msg = re.sub(r"^scenario \S*sweep\.toml(, line \d+)?: ", "", str(exc))
+            raise ConfigError(f"--set on scenario {scenario}: {msg}") from None
         for seed in seeds:
             name = ", ".join(f"{k}={v}" for k, v in over.items()) or "as is"
             t = {"name": name, "overrides": over, "seed": int(seed), "mode": mode,

@@ -216,3 +216,20 @@ def test_a_killed_ground_station_leaves_the_wheels_stopped_and_its_record_readab
     assert r["moving_at_fault"] and r["wrong_motion_events"] == 0
     assert r["extra"]["last_intact_frame_to_stop_ms"] <= 110.0
     assert r["extra"]["recovered_fraction_1s_before_kill"] >= 0.99
+
+
+def test_agc_sweep_runs_each_grid_point_and_names_a_bad_key(tmp_path):
+    from click.testing import CliRunner
+
+    from ground.cli import cli
+
+    res = CliRunner().invoke(cli, ["sweep", "short", "--set", "gains.K=0.1,0.2", "--duration", "6",
+                                   "--workers", "1", "--out", str(tmp_path), "--json"])
+    assert res.exit_code == 0, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.startswith("gains.K=")]
+    assert [ln.split()[0] for ln in lines] == ["gains.K=0.1", "gains.K=0.2"]
+    assert (tmp_path / "results.json").is_file()
+    res = CliRunner().invoke(cli, ["sweep", "short", "--set", "gains.Kx=0.1", "--out", str(tmp_path)])
+    assert isinstance(res.exception, ConfigError)
+    assert "--set on scenario short" in str(res.exception) and "gains.Kx" in str(res.exception)
+    assert "sweep.toml" not in str(res.exception)
