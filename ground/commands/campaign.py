@@ -96,7 +96,8 @@ def campaign(spec: Path | None, out: Path | None, workers: int, dask_address: st
     worst = summary["fault_to_stop_ms_max"]
     click.echo(f"fault -> wheels at 0   {'n/a' if worst is None else f'{worst:.0f} ms'} (worst, runs moving at the fault)")
     click.echo(f"outcomes               {summary['recovered']} recovered, {summary['stopped_cleanly']} "
-               f"stopped cleanly, {summary['not_stopped']} not stopped")
+               f"stopped cleanly, {summary['stopped_by_failsafe']} stopped by the board's failsafe, "
+               f"{summary['not_stopped']} not stopped")
     click.echo(f"records complete       {summary['records_complete']}/{summary['runs']}")
     click.echo(f"throughput             {summary['runs_per_hour']} runs/hour ({summary['engine']}, "
                f"{summary['wall_s']} s)")

@@ -279,10 +279,12 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
                 1000.0 * (t_stop - min(rig.radio.last_intact_t, t_fault)), 1)
     if moving_at_end:
         outcome = "not stopped"
+    elif killed_at is not None:
+        outcome = "stopped by failsafe"  # no orderly stop: the board's link timeout did it
     elif reached == total:
         outcome = "recovered"
-    elif reason.startswith("error") or reason:
-        outcome = "stopped cleanly"
+    elif reason:
+        outcome = "stopped cleanly"  # the session stopped in order and said why
     else:
         outcome = "failed"
     row = Outcome(task["name"], fault.describe(), seed, len(judge.wrong_motion),
@@ -475,6 +477,7 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "stale_motion_ms_max": max((r["stale_motion_ms_max"] for r in rows), default=0.0),
         "recovered": sum(r["outcome"] == "recovered" for r in rows),
         "stopped_cleanly": sum(r["outcome"] == "stopped cleanly" for r in rows),
+        "stopped_by_failsafe": sum(r["outcome"] == "stopped by failsafe" for r in rows),
         "not_stopped": sum(r["outcome"] == "not stopped" for r in rows),
         "records_complete": sum(bool(r["record_complete"]) for r in rows),
     }

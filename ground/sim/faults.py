@@ -304,7 +304,7 @@ class Outcome:
     stale_motion_ms_max: float
     fault_to_stop_ms: float | None
     moving_at_fault: bool
-    outcome: str  # recovered | stopped cleanly | not stopped | failed
+    outcome: str  # recovered | stopped cleanly | stopped by failsafe | not stopped | failed
     reason: str
     waypoints_reached: int
     waypoints_total: int

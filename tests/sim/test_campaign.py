@@ -212,7 +212,7 @@ def test_a_killed_ground_station_leaves_the_wheels_stopped_and_its_record_readab
             "fault": [{"kind": "kill", "at_s": 8.5}]}
     rows = run_tasks(campaign_from_dict(spec).tasks(tmp_path), workers=1)
     (r,) = rows
-    assert r["reason"].startswith("ground process killed")
+    assert r["reason"].startswith("ground process killed") and r["outcome"] == "stopped by failsafe"
     assert r["moving_at_fault"] and r["wrong_motion_events"] == 0
     assert r["extra"]["last_intact_frame_to_stop_ms"] <= 110.0
     assert r["extra"]["recovered_fraction_1s_before_kill"] >= 0.99
