@@ -13,6 +13,7 @@ BENCHES = {
     "des": "ground.bench.des:bench_des",
     "sim": "ground.bench.sim:bench_sim",
     "campaign": "ground.bench.campaign:bench_campaign",
+    "session": "ground.bench.session:bench_session",
 }
 
 SUMMARIES = {
@@ -22,6 +23,7 @@ SUMMARIES = {
     "des": "DES smoothing against a Kalman filter: speed and prediction error.",
     "sim": "The paper scenario: real-time factors, tracking and waypoint figures.",
     "campaign": "Fault-campaign throughput on 1 and 2 Dask workers and the process pool.",
+    "session": "agc run's loop: frame to wire, 50 Hz jitter, stream delay (1280x720).",
 }
 
 

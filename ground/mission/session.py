@@ -285,6 +285,7 @@ class Session:
         self._fresh = False
         self._lost_since: float | None = None
         self._last_image_t = -math.inf
+        self._pending_image: Frame | None = None
         self.frames = 0
         self.frames_detected = 0
         self.ticks = 0
@@ -436,9 +437,20 @@ class Session:
         elif self.phase == TRACK:
             if not self._track(t):
                 return False
+        self._record_image()
         if self.on_tick is not None:
             self.on_tick(self, t)
         return True
+
+    def _record_image(self) -> None:
+        frame, self._pending_image = self._pending_image, None
+        if frame is None or self.rec is None:
+            return
+        import cv2
+
+        ok, jpg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, 80])
+        if ok:
+            self.rec.image("/uav/camera", frame.t, jpg.tobytes())
 
     def _hover(self, t: float, mode: str) -> None:
         self._command(t, 0.0, 0.0, None, mode)
@@ -480,11 +492,9 @@ class Session:
             if frame.image is not None and c.image_hz > 0 and \
                     frame.t - self._last_image_t >= 1.0 / c.image_hz - 1e-9:
                 self._last_image_t = frame.t
-                import cv2
-
-                ok, jpg = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, 80])
-                if ok:
-                    self.rec.image("/uav/camera", frame.t, jpg.tobytes())
+                # Encoded at the end of the tick (_record_image): a JPEG of a 1280x720
+                # frame takes milliseconds, which must not delay this tick's SETPOINT.
+                self._pending_image = frame
         if not det.found:
             return
         self.frames_detected += 1
@@ -651,6 +661,10 @@ class Session:
             self._command(t, 0.0, 0.0, None, "stop")
         except Exception as exc:  # noqa: BLE001
             self._log(f"could not level the UAV: {exc}", "error")
+        try:
+            self._record_image()  # one a tick that ended the session left pending
+        except Exception:  # noqa: BLE001 - the record may be the thing that failed
+            pass
         try:
             self._set_phase(STOPPED, self.stop_reason)
         except Exception:  # noqa: BLE001 - the record may be the thing that failed

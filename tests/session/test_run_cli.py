@@ -153,3 +153,27 @@ def test_session_settings_errors_name_the_key_and_line(scene, tmp_path):
         main(["run", "--video", str(scene / "uav.mp4"), "--ugv", "loop://", "--uav", "none",
               "--config", str(bad), "--waypoints", str(scene / "route.csv")])
     assert exc.value.code == 2
+
+
+def test_check_against_a_real_h264_stream_over_udp_loopback(scene, tmp_path):
+    """``--check`` on what a drone's video link sends: ffmpeg's H.264 in MPEG-TS over UDP."""
+    import socket
+
+    from ground.infra.sil import FirmwareProcess
+    from ground.vision.teststream import StampedUdpStream
+
+    background = cv2.VideoCapture(str(scene / "uav.mp4")).read()[1]
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    with FirmwareProcess(lockstep=False) as fw, \
+            StampedUdpStream(port, 640, 480, fps=FPS, background=background) as stream:
+        res = run_agc("run", "--check", "--video", stream.url, "--ugv", fw.port, "--uav", "none",
+                      "--camera", str(scene / "camera.toml"), "--config", str(scene / "session.toml"))
+    assert res.exit_code == 0, res.output
+    video = next(line for line in res.output.splitlines() if "[ok]   video" in line)
+    assert f"udp://127.0.0.1:{port}: 640x480" in video
+    fps = float(video.split(", ")[1].split(" fps")[0])
+    assert 20.0 <= fps <= 40.0  # the sender's 30 fps, measured on arrival
+    assert "both markers found" in res.output and "pre-flight check passed" in res.output
