@@ -177,3 +177,76 @@ def test_check_against_a_real_h264_stream_over_udp_loopback(scene, tmp_path):
     fps = float(video.split(", ")[1].split(" fps")[0])
     assert 20.0 <= fps <= 40.0  # the sender's 30 fps, measured on arrival
     assert "both markers found" in res.output and "pre-flight check passed" in res.output
+
+
+def _agc_run_process(scene, port, out):
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen(
+        [sys.executable, "-c", "from ground.cli import main; main()", "run", "--video",
+         str(scene / "uav.mp4"), "--ugv", port, "--uav", "none", "--camera",
+         str(scene / "camera.toml"), "--config", str(scene / "session.toml"), "--waypoints",
+         str(scene / "route.csv"), "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+
+
+def _wait_driving(fw, proc, timeout_s=20.0):
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        if any(o.state == pm.ST_DRIVING for o in list(fw.history)):
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_ctrl_c_stops_the_ugv_in_order_and_keeps_the_record(scene, tmp_path):
+    import signal
+
+    from ground.infra.sil import FirmwareProcess
+
+    with FirmwareProcess(lockstep=False) as fw:
+        proc = _agc_run_process(scene, fw.port, tmp_path / "out")
+        try:
+            assert _wait_driving(fw, proc), proc.communicate(timeout=10)
+            proc.send_signal(signal.SIGINT)
+            out, err = proc.communicate(timeout=20)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        last = fw.output
+    assert proc.returncode == 130, err.decode()
+    assert "Traceback" not in err.decode()  # click reports the interrupt as "aborted"
+    # STOP reached the board: it idles (a dead link would have left it in FAILSAFE).
+    assert last.state == pm.ST_IDLE and last.left_mm_s == last.right_mm_s == 0
+    data = read_record(tmp_path / "out" / "record.mcap")
+    assert data.summary["reason"] == "interrupted (Ctrl-C)"
+    assert [m["phase"] for _, m in data.messages("/session/phase")][-1] == "stop"
+    assert "record" in out.decode()  # the summary was still printed
+
+
+def test_a_board_that_goes_silent_ends_the_run_in_order_with_one_error(scene, tmp_path):
+    from ground.infra.sil import FirmwareProcess
+
+    fw = FirmwareProcess(lockstep=False)
+    proc = _agc_run_process(scene, fw.port, tmp_path / "out")
+    try:
+        assert _wait_driving(fw, proc), proc.communicate(timeout=10)
+        fw.close()  # the board is gone (power, cable): nothing comes back
+        out, err = proc.communicate(timeout=30)
+    finally:
+        fw.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    msg = err.decode().strip().splitlines()
+    assert proc.returncode == 2 and msg[-1].startswith("agc: error: "), err.decode()
+    assert "UGV" in msg[-1] and "Traceback" not in err.decode(), msg[-1]
+    data = read_record(tmp_path / "out" / "record.mcap")
+    assert data.summary["reason"].startswith("error: ")
+    assert [m["phase"] for _, m in data.messages("/session/phase")][-1] == "stop"
