@@ -9,6 +9,12 @@ this interface                MAVLink
 ``send_attitude_target``      SET_ATTITUDE_TARGET (quaternion of roll,
                               pitch, yaw; thrust or climb from the altitude
                               loop; body rates ignored)
+``send_velocity_target``      SET_POSITION_TARGET_LOCAL_NED (velocity and
+                              yaw; position and acceleration ignored)
+``start_flight``              mode change, arming, take-off
+``action("hold"|"land"|       the autopilot's own hold (LOITER / AUTO.LOITER),
+"rtl")``                      LAND, RTL modes
+``health``                    HEARTBEAT age and mode, SYS_STATUS battery
 ``AttitudeSample``            ATTITUDE (time_boot_ms, roll, pitch, yaw)
 ``PositionSample``            LOCAL_POSITION_NED (time_boot_ms, x, y, z,
                               vx, vy, vz), converted to ENU
@@ -25,8 +31,10 @@ z * delta-tilt on the ground.
 
 ``SimUavLink(world)`` is the in-process backend for the simulator: the sim runner
 calls ``sample(t)`` after each dynamics step (an autopilot streaming ATTITUDE and
-LOCAL_POSITION_NED at that rate), and commands go straight to the simulated
-quadcopter's inner attitude/altitude controller.
+LOCAL_POSITION_NED at that rate), and commands go to the simulated autopilot
+(``ground.sim.autopilot.SimFlightController``) over the quadcopter's inner
+attitude/altitude controller.  ``ground.links.mavlink.MavlinkUavLink`` is the
+pymavlink backend (ArduPilot, PX4, and the simulator's MAVLink vehicle).
 """
 
 from __future__ import annotations
@@ -73,6 +81,38 @@ class AttitudeTarget:
     pitch: float
     yaw: float
     z: float
+
+
+@dataclass(frozen=True)
+class VelocityTarget:
+    """A command: desired ENU velocity (m/s), yaw (rad) and altitude ``z`` (m) to hold."""
+
+    t: float
+    vx: float
+    vy: float
+    yaw: float
+    z: float
+
+
+@dataclass(frozen=True)
+class UavHealth:
+    """What the session checks every tick (see ``Session`` failsafes).
+
+    ``heartbeat_age_s``: session seconds since the vehicle last said it is alive (0 for
+    an in-process vehicle); ``in_commanded_mode``: False once the vehicle left the mode
+    the link put it in (a pilot took over, or the autopilot's own failsafe);
+    ``mode``: its mode's name; ``battery_pct``: remaining charge (%), None if unknown.
+    """
+
+    heartbeat_age_s: float = 0.0
+    in_commanded_mode: bool = True
+    mode: str = "sim"
+    armed: bool = True
+    battery_pct: float | None = None
+    text: str = ""
+
+
+ACTIONS = ("hold", "land", "rtl")
 
 
 class _History:
@@ -134,7 +174,7 @@ class UavLink(ABC):
         self._att = _History(history_s, "attitude")
         self._pos = _History(history_s, "position")
         self.counters: dict[str, int] = {"attitude": 0, "position": 0, "commands": 0}
-        self.last_command: AttitudeTarget | None = None
+        self.last_command: AttitudeTarget | VelocityTarget | None = None
 
     # -- what a backend implements ---------------------------------------------------
     @abstractmethod
@@ -144,6 +184,26 @@ class UavLink(ABC):
     @abstractmethod
     def _send_target(self, target: AttitudeTarget) -> None:
         """Send one attitude/altitude command to the UAV."""
+
+    def _send_velocity(self, target: VelocityTarget) -> None:
+        """Send one velocity/altitude command (backends with a velocity loop)."""
+        raise LinkError(f"{type(self).__name__} does not take velocity targets")
+
+    def start_flight(self, t: float, altitude: float, pump: Any = None) -> None:
+        """Bring the UAV to the state where targets fly it (modes, arming, take-off).
+
+        ``altitude`` (m) is the hover altitude; ``pump()`` lets the peers run while
+        waiting and returns the session time.  The in-process backend needs nothing.
+        """
+
+    def action(self, name: str, t: float, pump: Any = None) -> None:
+        """Hand the UAV to the autopilot's own ``hold``, ``land`` or ``rtl``; the link
+        stops sending targets afterwards."""
+        raise LinkError(f"{type(self).__name__} has no autopilot action {name!r}")
+
+    def health(self, now: float) -> UavHealth:
+        """The vehicle's liveness, mode and battery at session time ``now``."""
+        return UavHealth()
 
     def close(self) -> None:
         """Release the connection (the session levels the UAV before)."""
@@ -157,6 +217,17 @@ class UavLink(ABC):
                 raise ValueError(f"UAV command {name} is not finite: {v!r}")
         target = AttitudeTarget(t, roll, pitch, yaw, z)
         self._send_target(target)
+        self.last_command = target
+        self.counters["commands"] += 1
+
+    def send_velocity_target(self, t: float, vx: float, vy: float, yaw: float,
+                             z: float) -> None:
+        """Command an ENU velocity (m/s), yaw (rad) and the altitude z (m) to hold."""
+        for name, v in (("vx", vx), ("vy", vy), ("yaw", yaw), ("z", z)):
+            if not math.isfinite(v):
+                raise ValueError(f"UAV command {name} is not finite: {v!r}")
+        target = VelocityTarget(t, vx, vy, yaw, z)
+        self._send_velocity(target)
         self.last_command = target
         self.counters["commands"] += 1
 
@@ -223,14 +294,23 @@ class SimUavLink(UavLink):
 
     def __init__(self, world: Any, history_s: float = 2.0):
         super().__init__(history_s)
+        from ground.sim.autopilot import SimFlightController
+
         quad = getattr(world, "uav", world)  # a World holds its quadcopter as .uav
         if not hasattr(quad, "command") or not hasattr(quad, "attitude"):
             raise TypeError("SimUavLink needs a World (or Quadcopter) with .command and .attitude")
         self.quad = quad
+        self.fc = SimFlightController(quad)
         self._new = 0
+        self._t_last: float | None = None
+        self._action: str | None = None
 
     def sample(self, t: float) -> None:
-        """Record the quadcopter's state at simulated time ``t`` (s)."""
+        """Record the quadcopter's state at simulated time ``t`` (s); the simulated
+        autopilot's outer loop then runs for the next step."""
+        if self._t_last is not None and t > self._t_last:
+            self.fc.update(t - self._t_last)
+        self._t_last = t
         roll, pitch, yaw = self.quad.attitude
         px, py, pz = self.quad.position
         vx, vy, vz = self.quad.velocity
@@ -244,7 +324,23 @@ class SimUavLink(UavLink):
         return n
 
     def _send_target(self, target: AttitudeTarget) -> None:
-        self.quad.command(target.roll, target.pitch, target.yaw, target.z)
+        if self._action is not None:
+            return  # handed to the autopilot's own mode
+        self.fc.attitude(target.roll, target.pitch, target.yaw, z=target.z)
+        self.fc.update(0.0)  # the inner loop takes the target at once
+
+    def _send_velocity(self, target: VelocityTarget) -> None:
+        if self._action is not None:
+            return
+        self.fc.velocity(target.vx, target.vy, target.yaw, z=target.z)
+        self.fc.update(0.0)
+
+    def action(self, name: str, t: float, pump: Any = None) -> None:
+        if name not in ACTIONS:
+            raise LinkError(f"unknown UAV action {name!r}: use one of {', '.join(ACTIONS)}")
+        self._action = name
+        self.fc.set_mode(name)
+        self.fc.update(0.0)
 
 
 class FixedCameraLink(UavLink):

@@ -96,6 +96,7 @@ class Quadcopter:
         self.roll_d = self.pitch_d = 0.0
         self.yaw_d = float(yaw)
         self.z_d = float(z)
+        self.u1_cmd: float | None = None  # a direct collective thrust (N) replaces the altitude loop
 
     @classmethod
     def from_scenario(cls, sc) -> "Quadcopter":
@@ -121,6 +122,20 @@ class Quadcopter:
         self.pitch_d = mt if pitch_d > mt else (-mt if pitch_d < -mt else float(pitch_d))
         self.yaw_d = float(yaw_d)
         self.z_d = float(z_d) if z_d > 0.0 else 0.0
+        self.u1_cmd = None
+
+    def command_thrust(self, roll_d: float, pitch_d: float, yaw_d: float, thrust: float) -> None:
+        """Attitude targets (rad) with a normalised collective thrust in [0, 1] instead of
+        an altitude: U1 = thrust * 4 b omega_max^2 (N), no tilt compensation -- what
+        PX4 does with SET_ATTITUDE_TARGET.thrust.  ``command`` returns to the altitude loop."""
+        z_keep = self.z_d
+        self.command(roll_d, pitch_d, yaw_d, z_keep)
+        self.u1_cmd = min(1.0, max(0.0, float(thrust))) * self.max_thrust
+
+    @property
+    def max_thrust(self) -> float:
+        """Collective thrust (N) with every rotor at omega_max."""
+        return 4.0 * self.b * self.omega_max * self.omega_max
 
     def set_hover(self) -> None:
         """Rotor speeds for a level hover (used when a run starts in the air)."""
@@ -166,7 +181,7 @@ class Quadcopter:
         tilt = cph * cth
         if tilt < 0.5:
             tilt = 0.5
-        u1 = m * (G + az) / tilt
+        u1 = m * (G + az) / tilt if self.u1_cmd is None else self.u1_cmd
         # ---- mixer (inverse of the U1..U4 map), yaw last
         s = u1 / b
         a = ix * acc_phi / (l * b)           # O4^2 - O2^2

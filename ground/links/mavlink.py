@@ -1,0 +1,800 @@
+"""``MavlinkUavLink``: the UAV link over MAVLink (pymavlink), for ArduPilot and PX4.
+
+Opened from any pymavlink connection string: ``udpin:0.0.0.0:14550`` (listen, as a
+GCS does for SITL or a telemetry radio bridge), ``udpout:127.0.0.1:14560``,
+``tcp:127.0.0.1:5760`` (SITL's first serial port), ``/dev/ttyACM0,57600`` or
+``/dev/serial/by-id/...,57600`` (a serial port, ``,BAUD`` optional).
+
+What it does, and the autopilot documentation each rule comes from:
+
+* **Heartbeats.**  A GCS HEARTBEAT (MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID) at 1 Hz on
+  its own thread, from system id 255 (configurable) -- both autopilots watch it for
+  their GCS failsafe.  The vehicle is the first system whose HEARTBEAT is not a GCS's
+  (or the one with ``target_system`` when several talk); none within
+  ``heartbeat_timeout_s`` is one ``LinkError`` naming the connection string.
+  ``HEARTBEAT.autopilot`` tells MAV_AUTOPILOT_ARDUPILOTMEGA (3) from MAV_AUTOPILOT_PX4
+  (12); ``custom_mode`` is the flight mode.
+* **Modes.**  ArduCopter numbers its modes in ``custom_mode`` (ArduCopter/mode.h,
+  also pymavlink's ``mode_mapping_acm``): STABILIZE 0, ALT_HOLD 2, GUIDED 4, LOITER 5,
+  RTL 6, LAND 9, BRAKE 17, GUIDED_NOGPS 20.  PX4 packs a main and a sub mode into it
+  (px4_custom_mode.h: ``custom_mode = main << 16 | sub << 24``): MANUAL 1, ALTCTL 2,
+  POSCTL 3, AUTO 4 (sub TAKEOFF 2, LOITER 3, MISSION 4, RTL 5, LAND 6), OFFBOARD 6.
+  Both are set with MAV_CMD_DO_SET_MODE (param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+  param2 = the custom mode or PX4's main mode, param3 = PX4's sub mode), and the
+  change is confirmed by the next HEARTBEAT.
+* **Streams.**  MAV_CMD_SET_MESSAGE_INTERVAL (param1 = message id, param2 = interval in
+  us) for ATTITUDE at 50 Hz, LOCAL_POSITION_NED at 25 Hz, GLOBAL_POSITION_INT,
+  SYS_STATUS, GPS_RAW_INT, HOME_POSITION and EKF_STATUS_REPORT (ArduPilot) or
+  ESTIMATOR_STATUS (PX4); ATTITUDE and LOCAL_POSITION_NED must then arrive within
+  ``stream_check_s`` or the link does not open.
+* **Time.**  Each sample's ``time_boot_ms`` is mapped onto the session clock by
+  ``ground.core.clockmap.BootClockMap`` (lower envelope of arrival - boot time, offset
+  and drift), so ``attitude_at(t)`` is the attitude of the instant ``t``.
+* **Commands.**  Every COMMAND_LONG waits ``command_timeout_s`` for its COMMAND_ACK and
+  is sent again (``confirmation`` counting up, as the MAVLink command protocol says)
+  up to ``command_retries`` times; MAV_RESULT_IN_PROGRESS keeps waiting.  A refusal
+  is one ``CommandRefused`` with the result's name and the vehicle's latest
+  STATUSTEXT (ArduPilot sends its "PreArm: ..." reasons that way).  While it waits
+  the link keeps streaming the last target, so no wait ever opens a gap.
+* **ArduCopter** (``output="attitude"``, ``gps_denied=True``, the paper's setting):
+  GUIDED_NOGPS, arm, then SET_ATTITUDE_TARGET streamed at the control rate:
+  body rates ignored (type_mask bits 0-2), attitude and thrust used (bits 6, 7 clear:
+  GCS_Mavlink.cpp drops the message otherwise), the quaternion of (roll, pitch, yaw)
+  from MAV_FRAME_LOCAL_NED to MAV_FRAME_BODY_FRD.  ``thrust`` is a climb rate unless
+  GUID_OPTIONS bit 3 (SetAttitudeTarget_ThrustAsThrust) is set: 0.5 holds the
+  altitude, (thrust - 0.5) * 2 * WPNAV_SPEED_UP climbs, (0.5 - thrust) * 2 *
+  WPNAV_SPEED_DN descends (GCS_MAVLINK_Copter::handle_message_set_attitude_target);
+  the link reads GUID_OPTIONS, WPNAV_SPEED_UP and WPNAV_SPEED_DN with
+  PARAM_REQUEST_READ and turns its altitude error into that climb rate.  Without a
+  new target for GUID_TIMEOUT (default 3 s, "Guided mode timeout after which vehicle
+  will stop or return to level", ArduCopter/Parameters.cpp) the vehicle levels out;
+  the stream never pauses that long (the bench measures the largest gap).
+  With a position (``gps_denied=False`` or ``output="velocity"``): wait until
+  EKF_STATUS_REPORT has EKF_POS_HORIZ_ABS, GUIDED, arm, MAV_CMD_NAV_TAKEOFF (param7 =
+  altitude) and no target until it is up -- a target would end the take-off
+  (mode_guided.cpp switches its sub-mode on every new target).
+* **PX4**: OFFBOARD is entered only after the setpoint stream has run for more than a
+  second ("PX4 enables offboard control only after receiving the signal for more
+  than a second", PX4 user guide, Offboard mode), then arm.  SET_ATTITUDE_TARGET's
+  thrust is PX4's normalised collective thrust, so the altitude loop runs here: a PID
+  on the altitude error around MPC_THR_HOVER (read from the vehicle), divided by
+  cos(roll) cos(pitch).  The stream must not stop for COM_OF_LOSS_T, or PX4 leaves
+  OFFBOARD for COM_OBL_RC_ACT's action -- which this link reports as "left the
+  commanded mode".
+* **Velocity output** (``output="velocity"``): SET_POSITION_TARGET_LOCAL_NED in
+  MAV_FRAME_LOCAL_NED with position, acceleration and yaw rate ignored (type_mask
+  bits 0-2, 6-8, 11 = 0x9C7), velocity north/east from the session and the vertical
+  velocity from the altitude error (altitude held), yaw used.
+* **Frames.**  MAVLink is NED world, FRD body, yaw 0 = north clockwise; the session
+  (``ground.core.frames``) is ENU, FLU, yaw 0 = east counter-clockwise.  The
+  functions below are the only place that converts: roll is the same, pitch changes
+  sign, yaw_enu = pi/2 - yaw_ned, (x, y, z)_enu = (y, x, -z)_ned.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from ground.core.clockmap import BootClockMap
+from ground.core.frames import wrap_angle
+from ground.errors import LinkError
+from ground.links.uav import (ACTIONS, AttitudeSample, AttitudeTarget, PositionSample,
+                              UavHealth, UavLink, VelocityTarget)
+
+try:  # pymavlink picks its dialect from the environment; agc speaks ardupilotmega (a superset of common)
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+except ImportError as _exc:  # pragma: no cover - pymavlink is a dependency
+    raise LinkError(f"pymavlink is not installed ({_exc}): pip install pymavlink") from _exc
+
+ARDUPILOT, PX4 = "ardupilot", "px4"
+AUTOPILOTS = {mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: ARDUPILOT, mavlink.MAV_AUTOPILOT_PX4: PX4}
+OUTPUTS = ("attitude", "velocity")
+
+# ArduCopter's custom_mode numbers (ArduCopter/mode.h; pymavlink's mode_mapping_acm).
+ARDUCOPTER_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5,
+                    "RTL": 6, "LAND": 9, "BRAKE": 17, "GUIDED_NOGPS": 20}
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """PX4's custom_mode of a main and a sub mode (px4_custom_mode.h union layout)."""
+    return (main << 16) | (sub << 24)
+
+
+PX4_MODES = {"MANUAL": px4_custom_mode(1), "ALTCTL": px4_custom_mode(2),
+             "POSCTL": px4_custom_mode(3), "AUTO.TAKEOFF": px4_custom_mode(4, 2),
+             "AUTO.LOITER": px4_custom_mode(4, 3), "AUTO.MISSION": px4_custom_mode(4, 4),
+             "AUTO.RTL": px4_custom_mode(4, 5), "AUTO.LAND": px4_custom_mode(4, 6),
+             "OFFBOARD": px4_custom_mode(6), "STABILIZED": px4_custom_mode(7)}
+MODES = {ARDUPILOT: ARDUCOPTER_MODES, PX4: PX4_MODES}
+# The autopilot's own hold / land / return modes (``UavLink.action``).
+ACTION_MODES = {ARDUPILOT: {"hold": "LOITER", "hold_nogps": "ALT_HOLD", "land": "LAND",
+                            "rtl": "RTL"},
+                PX4: {"hold": "AUTO.LOITER", "hold_nogps": "AUTO.LOITER", "land": "AUTO.LAND",
+                      "rtl": "AUTO.RTL"}}
+
+# SET_ATTITUDE_TARGET: body roll, pitch, yaw rates ignored; attitude and thrust used.
+ATTITUDE_TYPE_MASK = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                      | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                      | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
+# SET_POSITION_TARGET_LOCAL_NED: velocity and yaw used; position, acceleration, yaw rate ignored.
+VELOCITY_TYPE_MASK = (mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE
+                      | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+                      | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE
+                      | mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                      | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                      | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                      | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+
+# The streams asked for (message id -> Hz); the first two must arrive.
+STREAMS_COMMON = {mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
+                  mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 25.0,
+                  mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+                  mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+                  mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
+                  mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5}
+STREAMS = {ARDUPILOT: {**STREAMS_COMMON, mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0},
+           PX4: {**STREAMS_COMMON, mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 2.0}}
+REQUIRED_STREAMS = ("ATTITUDE", "LOCAL_POSITION_NED")
+
+
+def mav_name(enum: str, value: int) -> str:
+    """The MAVLink name of an enum value (``MAV_RESULT``, ``MAV_CMD``...), or the number."""
+    entry = mavlink.enums.get(enum, {}).get(int(value))
+    return entry.name if entry is not None else f"{enum} {value}"
+
+
+def mode_name(autopilot: str, custom_mode: int) -> str:
+    """The name of an autopilot's ``custom_mode`` ("GUIDED_NOGPS", "OFFBOARD"...)."""
+    if autopilot == PX4:
+        for name, v in PX4_MODES.items():
+            if v == custom_mode:
+                return name
+        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+        return f"PX4 mode {main}.{sub}"
+    return mavutil.mode_mapping_acm.get(custom_mode, f"mode {custom_mode}")
+
+
+# ------------------------------------------------------------------ frames (the only copy)
+
+def ned_to_enu_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float]:
+    """MAVLink (NED/FRD, yaw 0 = north, clockwise) Euler angles to ``ground.core.frames``
+    (ENU/FLU, yaw 0 = east, counter-clockwise); rad.  Its own inverse."""
+    return roll, -pitch, wrap_angle(0.5 * math.pi - yaw)
+
+
+enu_to_ned_euler = ned_to_enu_euler
+
+
+def ned_to_enu(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """A NED vector (north, east, down) as ENU (east, north, up); its own inverse."""
+    return y, x, -z
+
+
+enu_to_ned = ned_to_enu
+
+
+def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """(w, x, y, z) of the ZYX Euler angles (rad): q = q_z(yaw) q_y(pitch) q_x(roll)."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+def quaternion_to_euler(q) -> tuple[float, float, float]:
+    """ZYX Euler angles (roll, pitch, yaw; rad) of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = (float(c) for c in q)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not n > 0.0:
+        raise ValueError("a zero quaternion has no attitude")
+    w, x, y, z = w / n, x / n, y / n, z / n
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+# ------------------------------------------------------------------ errors, clock
+
+class CommandRefused(LinkError):
+    """The autopilot answered a command with something else than MAV_RESULT_ACCEPTED."""
+
+    def __init__(self, message: str, result: int, command: int):
+        super().__init__(message)
+        self.result = result
+        self.command = command
+
+
+class _WallClock:
+    """Session time for a link used alone (``agc uav status``): monotonic seconds."""
+
+    def __init__(self) -> None:
+        self._t0 = time.monotonic()
+
+    def now(self) -> float:
+        return time.monotonic() - self._t0
+
+    def pump(self) -> float:
+        time.sleep(0.002)
+        return self.now()
+
+
+@dataclass
+class _RateMeter:
+    """Arrival rate of one message type on the session clock (EMA of the interval)."""
+
+    last: float = math.nan
+    interval: float = math.nan
+    count: int = 0
+
+    def hit(self, t: float) -> None:
+        if math.isfinite(self.last) and t > self.last:
+            dt = t - self.last
+            self.interval = dt if not math.isfinite(self.interval) else \
+                0.9 * self.interval + 0.1 * dt
+        self.last = t
+        self.count += 1
+
+    @property
+    def hz(self) -> float:
+        return 1.0 / self.interval if math.isfinite(self.interval) and self.interval > 0 else 0.0
+
+
+# ------------------------------------------------------------------ the link
+
+class MavlinkUavLink(UavLink):
+    """A MAVLink vehicle behind the ``UavLink`` interface; see the module docstring.
+
+    ``connection``: a pymavlink connection string.  ``clock``: the session clock
+    (``now()``, ``pump()`` -- the simulator's lockstep clock, or wall time when None).
+    ``output``: "attitude" (SET_ATTITUDE_TARGET) or "velocity"
+    (SET_POSITION_TARGET_LOCAL_NED).  ``gps_denied``: ArduCopter in GUIDED_NOGPS (the
+    paper: the UAV is servoed by vision alone) instead of GUIDED with a position.
+    ``altitude_gain`` (1/s): climb rate per metre of altitude error.
+    """
+
+    def __init__(self, connection: str, *, clock: Any = None, system_id: int = 255,
+                 component_id: int = mavlink.MAV_COMP_ID_MISSIONPLANNER,
+                 target_system: int | None = None, heartbeat_timeout_s: float = 5.0,
+                 output: str = "attitude", gps_denied: bool = True,
+                 command_timeout_s: float = 0.5, command_retries: int = 3,
+                 stream_check_s: float = 3.0, stream_hz: float = 50.0,
+                 altitude_gain: float = 1.0, history_s: float = 2.0,
+                 heartbeat_period_s: float = 1.0, request_streams: bool = True):
+        super().__init__(history_s)
+        if output not in OUTPUTS:
+            raise LinkError(f"unknown UAV output {output!r}: use one of {', '.join(OUTPUTS)}")
+        if not 1 <= int(system_id) <= 255:
+            raise LinkError(f"the GCS system id must be 1..255, got {system_id}")
+        self.connection = connection
+        self.clock = clock if clock is not None else _WallClock()
+        self.output = output
+        self.gps_denied = bool(gps_denied)
+        self.command_timeout_s = float(command_timeout_s)
+        self.command_retries = max(1, int(command_retries))
+        self.stream_period = 1.0 / float(stream_hz)
+        self.altitude_gain = float(altitude_gain)
+        self.target_system = target_system
+        self.target_component = mavlink.MAV_COMP_ID_AUTOPILOT1
+        self.autopilot: str | None = None
+        self.vehicle_type = 0
+        self.base_mode = 0
+        self.custom_mode = -1
+        self.system_status = 0
+        self.armed = False
+        self.others: set[int] = set()
+        self.clockmap = BootClockMap()
+        self.rates: dict[str, _RateMeter] = {}
+        self.statustexts: list[tuple[float, int, str]] = []
+        self.acks: dict[int, Any] = {}
+        self.params: dict[str, float] = {}
+        self.ekf_flags: int | None = None
+        self.gps_fix: int | None = None
+        self.battery_pct: float | None = None
+        self.battery_v: float | None = None
+        self.home: Any = None
+        self.global_pos: Any = None
+        self.version: Any = None
+        self._hb_t = -math.inf
+        self._lock = threading.Lock()
+        self._commanded_mode: int | None = None
+        self._released = False
+        self._takeoff_z: float | None = None
+        self._last_sent: tuple[str, Any] | None = None
+        self._last_sent_t = -math.inf
+        self._z_int = 0.0
+        self._z_int_t: float | None = None
+        self.climb_up = 2.5       # WPNAV_SPEED_UP default, m/s (read from the vehicle)
+        self.climb_down = 1.5     # WPNAV_SPEED_DN default, m/s
+        self.thrust_is_thrust = False
+        self.hover_thrust = 0.5   # MPC_THR_HOVER default (read from the vehicle)
+        self.tx: list[Any] | None = None  # a list here collects every message sent
+        try:
+            self.conn = mavutil.mavlink_connection(connection, source_system=int(system_id),
+                                                   source_component=int(component_id),
+                                                   dialect="ardupilotmega", autoreconnect=False)
+        except Exception as exc:  # noqa: BLE001 - serial, socket and parse errors alike
+            raise LinkError(f"cannot open the MAVLink connection {connection!r}: {exc}; "
+                            "give a pymavlink connection string such as udpin:0.0.0.0:14550, "
+                            "tcp:127.0.0.1:5760 or /dev/ttyACM0,57600") from exc
+        self._stop = threading.Event()
+        self._send_heartbeat()
+        self._hb_thread = threading.Thread(target=self._heartbeat_loop, args=(heartbeat_period_s,),
+                                           name="agc-mavlink-heartbeat", daemon=True)
+        self._hb_thread.start()
+        try:
+            self._wait_vehicle(heartbeat_timeout_s)
+            if request_streams:
+                self._setup_streams(stream_check_s)
+        except BaseException:
+            self.close()
+            raise
+
+    # -- sending ----------------------------------------------------------------------
+    def _send(self, msg: Any) -> None:
+        with self._lock:
+            self.conn.mav.send(msg)
+            if self.tx is not None:
+                self.tx.append(msg)
+
+    @property
+    def tx_packets(self) -> int:
+        """MAVLink packets sent so far (the simulator waits until its vehicle has them)."""
+        with self._lock:
+            return self.conn.mav.total_packets_sent
+
+    @property
+    def rx_packets(self) -> int:
+        return self.conn.mav.total_packets_received
+
+    def _send_heartbeat(self) -> None:
+        self._send(self.conn.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS,
+                                                  mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                  mavlink.MAV_STATE_ACTIVE))
+
+    def _heartbeat_loop(self, period: float) -> None:
+        while not self._stop.wait(period):
+            try:
+                self._send_heartbeat()
+            except Exception:  # noqa: BLE001 - a closed socket ends the thread
+                return
+
+    def _now(self) -> float:
+        return self.clock.now()
+
+    def _pump(self, pump: Callable[[], float] | None) -> float:
+        now = (pump or self.clock.pump)()
+        self._read(now)
+        self._keepalive(now)
+        return now
+
+    # -- receiving --------------------------------------------------------------------
+    def poll(self, now: float) -> int:
+        return self._read(now)
+
+    def receive_until(self, packets: int, now: float, timeout_s: float = 1.0) -> None:
+        """Read until ``packets`` packets have arrived in total (wall ``timeout_s``):
+        the lockstep simulator's way of making delivery deterministic."""
+        deadline = time.monotonic() + timeout_s
+        self._read(now)
+        while self.conn.mav.total_packets_received < packets and time.monotonic() < deadline:
+            fd = getattr(self.conn, "fd", None)
+            if fd is not None:
+                try:
+                    select.select([fd], [], [], 0.002)
+                except (OSError, ValueError):
+                    time.sleep(0.0005)
+            self._read(now)
+
+    def _read(self, now: float) -> int:
+        n = 0
+        while True:
+            try:
+                msg = self.conn.recv_msg()
+            except Exception as exc:  # noqa: BLE001
+                raise LinkError(f"the MAVLink connection {self.connection!r} failed: {exc}") from exc
+            if msg is None:
+                return n
+            n += self._handle(msg, now)
+
+    def _handle(self, msg: Any, now: float) -> int:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            return 0
+        src = msg.get_srcSystem()
+        if kind == "HEARTBEAT":
+            if msg.type == mavlink.MAV_TYPE_GCS or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+                return 0
+            if self.target_system is None:
+                self.target_system = src
+                self.target_component = msg.get_srcComponent()
+            if src != self.target_system:
+                self.others.add(src)
+                return 0
+            self.autopilot = AUTOPILOTS.get(msg.autopilot, f"autopilot {msg.autopilot}")
+            self.vehicle_type = msg.type
+            self.base_mode = msg.base_mode
+            self.custom_mode = msg.custom_mode
+            self.system_status = msg.system_status
+            self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self._hb_t = now
+            self._rate(kind, now)
+            return 0
+        if self.target_system is None or src != self.target_system:
+            return 0
+        self._rate(kind, now)
+        if kind == "ATTITUDE":
+            t = self._stamp(msg.time_boot_ms, now)
+            r, p, y = ned_to_enu_euler(msg.roll, msg.pitch, msg.yaw)
+            self._push_attitude(AttitudeSample(t, r, p, y))
+            return 1
+        if kind == "ATTITUDE_QUATERNION":
+            t = self._stamp(msg.time_boot_ms, now)
+            r, p, y = ned_to_enu_euler(*quaternion_to_euler((msg.q1, msg.q2, msg.q3, msg.q4)))
+            self._push_attitude(AttitudeSample(t, r, p, y))
+            return 1
+        if kind == "LOCAL_POSITION_NED":
+            t = self._stamp(msg.time_boot_ms, now)
+            x, y, z = ned_to_enu(msg.x, msg.y, msg.z)
+            vx, vy, vz = ned_to_enu(msg.vx, msg.vy, msg.vz)
+            self._push_position(PositionSample(t, x, y, z, vx, vy, vz))
+            return 1
+        if kind == "COMMAND_ACK":
+            self.acks[msg.command] = msg
+        elif kind == "STATUSTEXT":
+            self.statustexts.append((now, msg.severity, msg.text))
+            del self.statustexts[:-20]
+        elif kind == "SYS_STATUS":
+            if msg.battery_remaining >= 0:
+                self.battery_pct = float(msg.battery_remaining)
+            if msg.voltage_battery != 0xFFFF:
+                self.battery_v = msg.voltage_battery * 1e-3
+        elif kind == "BATTERY_STATUS":
+            if msg.battery_remaining >= 0:
+                self.battery_pct = float(msg.battery_remaining)
+        elif kind == "EKF_STATUS_REPORT":
+            self.ekf_flags = msg.flags
+        elif kind == "ESTIMATOR_STATUS":
+            self.ekf_flags = msg.flags
+        elif kind == "GPS_RAW_INT":
+            self.gps_fix = msg.fix_type
+        elif kind == "GLOBAL_POSITION_INT":
+            self.global_pos = msg
+        elif kind == "HOME_POSITION":
+            self.home = msg
+        elif kind == "PARAM_VALUE":
+            self.params[msg.param_id] = float(msg.param_value)
+        elif kind == "AUTOPILOT_VERSION":
+            self.version = msg
+        return 0
+
+    def _rate(self, kind: str, now: float) -> None:
+        meter = self.rates.get(kind)
+        if meter is None:
+            meter = self.rates[kind] = _RateMeter()
+        meter.hit(now)
+
+    def _stamp(self, time_boot_ms: int, now: float) -> float:
+        b = time_boot_ms * 1e-3
+        self.clockmap.update(b, now)
+        return self.clockmap.to_session(b)
+
+    # -- opening ----------------------------------------------------------------------
+    def _wait_vehicle(self, timeout_s: float) -> None:
+        t0 = now = self._now()
+        self._read(now)
+        while self.autopilot is None:
+            now = self._pump(None)
+            if now - t0 > timeout_s:
+                who = f" with system id {self.target_system}" if self.target_system else ""
+                raise LinkError(f"no HEARTBEAT from a vehicle{who} on {self.connection} within "
+                                f"{timeout_s:g} s: check the connection string, the port and "
+                                "baud rate, and that the autopilot is powered and speaks MAVLink "
+                                "on that port")
+
+    def _setup_streams(self, check_s: float) -> None:
+        for msg_id, hz in STREAMS.get(self.autopilot, STREAMS_COMMON).items():
+            try:
+                self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
+            except CommandRefused:
+                if mavlink.mavlink_map[msg_id].msgname in REQUIRED_STREAMS:
+                    raise
+        t0 = now = self._now()
+        while True:
+            missing = [k for k in REQUIRED_STREAMS if self.rates.get(k, _RateMeter()).count < 3]
+            if not missing:
+                return
+            if now - t0 > check_s:
+                raise LinkError(f"the vehicle on {self.connection} does not send "
+                                f"{', '.join(missing)} although asked with "
+                                "MAV_CMD_SET_MESSAGE_INTERVAL: check its stream settings "
+                                "(ArduPilot SRn_* parameters, PX4 MAV_n_MODE)")
+            now = self._pump(None)
+
+    # -- commands -----------------------------------------------------------------------
+    def latest_statustext(self, since: float = -math.inf) -> str:
+        for t, _sev, text in reversed(self.statustexts):
+            if t >= since:
+                return text
+        return ""
+
+    def command(self, cmd: int, *params: float, pump: Callable[[], float] | None = None,
+                timeout_s: float | None = None, retries: int | None = None) -> int:
+        """COMMAND_LONG ``cmd`` with up to 7 params; returns MAV_RESULT_ACCEPTED or raises.
+
+        Raises ``CommandRefused`` (the result's name and the latest STATUSTEXT) or
+        ``LinkError`` when no COMMAND_ACK came after every retry.
+        """
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        timeout = self.command_timeout_s if timeout_s is None else timeout_s
+        tries = self.command_retries if retries is None else retries
+        t_sent = self._now()
+        for attempt in range(tries):
+            self.acks.pop(cmd, None)
+            self._send(self.conn.mav.command_long_encode(self.target_system, self.target_component,
+                                                         cmd, attempt, *p))
+            t0 = now = self._now()
+            while now - t0 <= timeout:
+                now = self._pump(pump)
+                ack = self.acks.pop(cmd, None)
+                if ack is None:
+                    continue
+                if ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                    t0 = now
+                    continue
+                if ack.result == mavlink.MAV_RESULT_ACCEPTED:
+                    return ack.result
+                text = self.latest_statustext(since=t_sent)
+                raise CommandRefused(
+                    f"the vehicle refused {mav_name('MAV_CMD', cmd)}: "
+                    f"{mav_name('MAV_RESULT', ack.result)}"
+                    + (f" ({text})" if text else " (it sent no STATUSTEXT saying why)"),
+                    ack.result, cmd)
+        raise LinkError(f"no COMMAND_ACK for {mav_name('MAV_CMD', cmd)} from the vehicle on "
+                        f"{self.connection} after {tries} tries of {timeout:g} s")
+
+    def read_param(self, name: str, pump: Callable[[], float] | None = None,
+                   timeout_s: float = 0.5, retries: int = 3) -> float | None:
+        """A parameter's value (PARAM_REQUEST_READ -> PARAM_VALUE), None if unanswered."""
+        self.params.pop(name, None)
+        for _ in range(retries):
+            self._send(self.conn.mav.param_request_read_encode(
+                self.target_system, self.target_component, name.encode(), -1))
+            t0 = now = self._now()
+            while now - t0 <= timeout_s:
+                now = self._pump(pump)
+                if name in self.params:
+                    return self.params[name]
+        return None
+
+    def mode_number(self, name: str) -> int:
+        modes = MODES.get(self.autopilot or "", {})
+        if name not in modes:
+            raise LinkError(f"{self.autopilot} has no mode {name!r} here: use one of "
+                            f"{', '.join(modes)}")
+        return modes[name]
+
+    @property
+    def mode(self) -> str:
+        return mode_name(self.autopilot or "", self.custom_mode) if self.custom_mode >= 0 else "?"
+
+    def set_mode(self, name: str, pump: Callable[[], float] | None = None,
+                 confirm_s: float = 2.0) -> None:
+        """Change the flight mode by name; confirmed by the vehicle's HEARTBEAT."""
+        custom = self.mode_number(name)
+        if self.autopilot == PX4:
+            main, sub = (custom >> 16) & 0xFF, (custom >> 24) & 0xFF
+            params = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
+        else:
+            params = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom)
+        try:
+            self.command(mavlink.MAV_CMD_DO_SET_MODE, *params, pump=pump)
+        except CommandRefused as exc:
+            raise CommandRefused(f"the vehicle refused the mode {name}: "
+                                 f"{mav_name('MAV_RESULT', exc.result)}"
+                                 + (f" ({t})" if (t := self.latest_statustext(self._now() - 2.0))
+                                    else ""), exc.result, exc.command) from None
+        t0 = now = self._now()
+        while self.custom_mode != custom:
+            now = self._pump(pump)
+            if now - t0 > confirm_s:
+                raise LinkError(f"the vehicle accepted the mode {name} but its HEARTBEAT still "
+                                f"says {self.mode} after {confirm_s:g} s")
+        self._commanded_mode = custom
+
+    def arm(self, pump: Callable[[], float] | None = None) -> None:
+        """Arm (MAV_CMD_COMPONENT_ARM_DISARM, param1 = 1); refusals carry the PreArm text."""
+        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, pump=pump)
+        t0 = now = self._now()
+        while not self.armed:
+            now = self._pump(pump)
+            if now - t0 > 2.0:
+                raise LinkError("the vehicle accepted the arm command but does not report "
+                                "itself armed")
+
+    # -- flight -------------------------------------------------------------------------
+    def _read_tuning(self, pump) -> None:
+        if self.autopilot == ARDUPILOT:
+            opts = self.read_param("GUID_OPTIONS", pump)
+            self.thrust_is_thrust = bool(int(opts or 0) & 8)  # bit 3: SetAttitudeTarget_ThrustAsThrust
+            up = self.read_param("WPNAV_SPEED_UP", pump)
+            dn = self.read_param("WPNAV_SPEED_DN", pump)
+            if up:
+                self.climb_up = up * 0.01   # cm/s
+            if dn:
+                self.climb_down = dn * 0.01
+        else:
+            self.thrust_is_thrust = True    # PX4 takes a normalised collective thrust
+        if self.thrust_is_thrust:
+            hover = self.read_param("MPC_THR_HOVER", pump) if self.autopilot == PX4 else None
+            if hover and 0.05 < hover < 0.95:
+                self.hover_thrust = hover
+
+    def start_flight(self, t: float, altitude: float, pump: Any = None) -> None:
+        """Modes, arming and take-off for this autopilot (module docstring)."""
+        if self.autopilot not in (ARDUPILOT, PX4):
+            raise LinkError(f"the vehicle on {self.connection} runs {self.autopilot}: agc flies "
+                            "ArduPilot (Copter) and PX4 only")
+        self._released = False
+        self._read_tuning(pump)
+        z0 = self.latest_position.z if self.latest_position else 0.0
+        yaw = self.latest_attitude.yaw if self.latest_attitude else 0.0
+        if self.autopilot == PX4:
+            # The setpoint stream first: PX4 enters OFFBOARD only after > 1 s of it.
+            self._last_sent = ("hold", (yaw, z0))
+            t0 = now = self._now()
+            while now - t0 < 1.3:
+                now = self._pump(pump)
+            self.set_mode("OFFBOARD", pump)
+            self.arm(pump)
+            return
+        if self.output == "attitude" and self.gps_denied:
+            self._last_sent = ("hold", (yaw, z0))
+            self.set_mode("GUIDED_NOGPS", pump)
+            self.arm(pump)
+            return
+        t0 = now = self._now()
+        while self.ekf_flags is None or not self.ekf_flags & mavlink.EKF_POS_HORIZ_ABS:
+            now = self._pump(pump)
+            if now - t0 > 30.0:
+                raise LinkError("the vehicle's EKF reports no horizontal position after 30 s: "
+                                "GUIDED needs one (GPS, optical flow); fly GPS-denied with the "
+                                "attitude output instead")
+        self.set_mode("GUIDED", pump)
+        self.arm(pump)
+        self._last_sent = None
+        self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
+                     float(altitude), pump=pump)
+        self._takeoff_z = 0.9 * float(altitude)
+
+    def action(self, name: str, t: float, pump: Any = None) -> None:
+        if name not in ACTIONS:
+            raise LinkError(f"unknown UAV action {name!r}: use one of {', '.join(ACTIONS)}")
+        key = "hold_nogps" if name == "hold" and self.gps_denied and self.output == "attitude" \
+            else name
+        self._released = True
+        self._last_sent = None
+        self.set_mode(ACTION_MODES[self.autopilot or ARDUPILOT][key], pump)
+
+    def release(self) -> None:
+        """Stop sending targets (a pilot took over): the vehicle is theirs."""
+        self._released = True
+        self._last_sent = None
+
+    def health(self, now: float) -> UavHealth:
+        in_mode = self._commanded_mode is None or self.custom_mode == self._commanded_mode
+        return UavHealth(heartbeat_age_s=now - self._hb_t, in_commanded_mode=in_mode,
+                         mode=self.mode, armed=self.armed, battery_pct=self.battery_pct,
+                         text=self.latest_statustext())
+
+    # -- targets ------------------------------------------------------------------------
+    def _boot_ms(self) -> int:
+        return int(self._now() * 1000.0) & 0xFFFFFFFF
+
+    def _altitude_climb(self, z_d: float) -> float:
+        """Climb rate (m/s, up) toward z_d from the reported altitude, within the limits."""
+        pos = self.latest_position
+        if pos is None:
+            return 0.0
+        return max(-self.climb_down, min(self.climb_up, self.altitude_gain * (z_d - pos.z)))
+
+    def _thrust(self, roll: float, pitch: float, z_d: float) -> float:
+        """SET_ATTITUDE_TARGET.thrust for altitude z_d (m): climb-rate semantics for
+        ArduCopter by default, or a normalised thrust from the ground-side PID."""
+        if not self.thrust_is_thrust:
+            climb = self._altitude_climb(z_d)
+            if climb >= 0.0:
+                return 0.5 + 0.5 * climb / self.climb_up
+            return 0.5 + 0.5 * climb / self.climb_down
+        pos = self.latest_position
+        now = self._now()
+        if pos is None:
+            return 0.0
+        err = z_d - pos.z
+        if self._z_int_t is not None and self.armed and pos.z > 0.05:
+            dt = min(0.1, max(0.0, now - self._z_int_t))
+            self._z_int = max(-3.0, min(3.0, self._z_int + 0.6 * err * dt))
+        self._z_int_t = now
+        az = max(-4.0, min(4.0, 4.0 * err - 4.0 * pos.vz + self._z_int))
+        tilt = max(0.5, math.cos(roll) * math.cos(pitch))
+        return max(0.0, min(1.0, self.hover_thrust * (1.0 + az / 9.81) / tilt))
+
+    def _suppressed(self) -> bool:
+        if self._released:
+            return True
+        if self._takeoff_z is not None:
+            pos = self.latest_position
+            if pos is None or pos.z < self._takeoff_z:
+                return True  # a target now would end ArduCopter's NAV_TAKEOFF
+            self._takeoff_z = None
+        return False
+
+    def _emit_attitude(self, roll: float, pitch: float, yaw: float, z: float) -> None:
+        r, p, y = enu_to_ned_euler(roll, pitch, yaw)
+        self._send(self.conn.mav.set_attitude_target_encode(
+            self._boot_ms(), self.target_system, self.target_component, ATTITUDE_TYPE_MASK,
+            euler_to_quaternion(r, p, y), 0.0, 0.0, 0.0, self._thrust(roll, pitch, z)))
+
+    def _emit_velocity(self, vx: float, vy: float, yaw: float, z: float) -> None:
+        vn, ve, _ = enu_to_ned(vx, vy, 0.0)
+        vd = -self._altitude_climb(z)
+        _, _, yaw_ned = enu_to_ned_euler(0.0, 0.0, yaw)
+        self._send(self.conn.mav.set_position_target_local_ned_encode(
+            self._boot_ms(), self.target_system, self.target_component,
+            mavlink.MAV_FRAME_LOCAL_NED, VELOCITY_TYPE_MASK, 0.0, 0.0, 0.0, vn, ve, vd,
+            0.0, 0.0, 0.0, yaw_ned, 0.0))
+
+    def _emit(self, kind: str, args: Any) -> None:
+        if kind == "hold":  # level at the given altitude, zero velocity
+            yaw, z = args
+            if self.output == "velocity":
+                self._emit_velocity(0.0, 0.0, yaw, z)
+            else:
+                self._emit_attitude(0.0, 0.0, yaw, z)
+        elif kind == "attitude":
+            self._emit_attitude(*args)
+        else:
+            self._emit_velocity(*args)
+        self._last_sent = (kind, args)
+        self._last_sent_t = self._now()
+
+    def _keepalive(self, now: float) -> None:
+        """Repeat the last target while a command waits: no gap reaches GUID_TIMEOUT or
+        COM_OF_LOSS_T."""
+        if self._last_sent is not None and not self._suppressed() and \
+                now - self._last_sent_t >= self.stream_period - 1e-9:
+            self._emit(*self._last_sent)
+
+    def _send_target(self, target: AttitudeTarget) -> None:
+        if self._suppressed():
+            return
+        if self.output == "velocity":
+            # The session's attitude law on a velocity vehicle: hold level, zero velocity.
+            self._emit("velocity", (0.0, 0.0, target.yaw, target.z))
+            return
+        self._emit("attitude", (target.roll, target.pitch, target.yaw, target.z))
+
+    def _send_velocity(self, target: VelocityTarget) -> None:
+        if self._suppressed():
+            return
+        self._emit("velocity", (target.vx, target.vy, target.yaw, target.z))
+
+    def close(self) -> None:
+        self._stop.set()
+        t = getattr(self, "_hb_thread", None)
+        if t is not None and t.is_alive() and t is not threading.current_thread():
+            t.join(timeout=2.0)
+        conn = getattr(self, "conn", None)
+        if conn is not None:
+            with self._lock:
+                try:
+                    conn.close()
+                except Exception:  # noqa: BLE001
+                    pass

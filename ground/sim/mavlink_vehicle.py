@@ -1,0 +1,533 @@
+"""The simulator's quadcopter behind a real MAVLink endpoint: ArduCopter or PX4, simulated.
+
+``MavlinkVehicle(quad, listen, autopilot)`` opens a pymavlink endpoint (``udpin:`` or
+``tcpin:`` on 127.0.0.1; port 0 picks a free one, ``gcs_address`` is what a GCS
+connects to) and speaks the part of each autopilot's behaviour that
+``ground.links.mavlink.MavlinkUavLink`` relies on, so the same link code flies this
+vehicle and a real one:
+
+* HEARTBEAT at 1 Hz: MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA or _PX4,
+  base_mode with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and SAFETY_ARMED, custom_mode in
+  the autopilot's encoding (``ground.links.mavlink.ARDUCOPTER_MODES`` / ``PX4_MODES``).
+  It answers only after it has heard the GCS (a ``udpin`` endpoint knows no peer
+  before).
+* Streams only as asked with MAV_CMD_SET_MESSAGE_INTERVAL (param2 = interval in us;
+  -1 stops it), plus MAV_CMD_REQUEST_MESSAGE for one message.
+* COMMAND_LONG -> COMMAND_ACK for every command addressed to it (target system and
+  component checked); PARAM_REQUEST_READ -> PARAM_VALUE.
+* Arming (MAV_CMD_COMPONENT_ARM_DISARM): refused with MAV_RESULT_FAILED and a
+  "PreArm: ..." STATUSTEXT (ArduPilot's way) when ``prearm_failure`` is set, or in
+  GUIDED without a position ("PreArm: Need Position Estimate"); on PX4 with
+  MAV_RESULT_DENIED and a "Preflight Fail: ..." STATUSTEXT.  The texts follow the
+  autopilots' style; they are not copied from their sources.
+* Mode changes (MAV_CMD_DO_SET_MODE): ArduCopter's GUIDED, LOITER, RTL, BRAKE need a
+  position estimate (GPS), GUIDED_NOGPS, ALT_HOLD, STABILIZE, LAND do not; PX4's
+  OFFBOARD is refused unless setpoints have streamed for more than 1 s at more than
+  2 Hz (PX4 user guide, Offboard mode); refusals are MAV_RESULT_FAILED (ArduPilot) /
+  MAV_RESULT_TEMPORARILY_REJECTED (PX4) with a STATUSTEXT.
+* ArduCopter GUIDED / GUIDED_NOGPS: SET_ATTITUDE_TARGET with attitude and thrust used
+  (type_mask bits 6, 7 clear, else ignored as GCS_Mavlink.cpp does), thrust as a
+  climb rate (0.5 holds; WPNAV_SPEED_UP / _DN scale) unless GUID_OPTIONS bit 3; in
+  GUIDED also SET_POSITION_TARGET_LOCAL_NED velocities and MAV_CMD_NAV_TAKEOFF
+  (armed, param7 = altitude).  GUID_TIMEOUT (3 s) without a target: level (attitude
+  control) or stop (velocity control), as its parameter description says.
+* PX4 OFFBOARD: SET_ATTITUDE_TARGET thrust is the normalised collective thrust;
+  velocity targets run the vehicle's velocity loop; no setpoint for COM_OF_LOSS_T
+  (1 s) -> the offboard-loss action (``offboard_loss_mode``, AUTO.LOITER: the
+  "Hold" choice of COM_OBL_RC_ACT) with a STATUSTEXT.
+* ``time_boot_ms`` is the simulated time since the vehicle "booted" ``boot_s`` before
+  the simulation started, on a clock ``clock_drift`` fast (a crystal's tens of ppm),
+  so the ground must really map it onto its own clock.
+
+The flight itself is ``ground.sim.autopilot.SimFlightController`` on the quadcopter,
+the same outer loops as the in-process ``SimUavLink``.  Every measurement the vehicle
+reports comes from ONE method, ``_measure(t)``, where a sensor-error model plugs in.
+
+Lockstep use (``ground.sim.rig``): ``service(t)`` (take in what the GCS sent),
+``update(dt)`` (timeouts and the flight controller), the world's step, ``emit(t)``
+(the streams due).  ``run_realtime`` does the same against the wall clock for
+``agc fake-vehicle``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from ground.errors import LinkError
+from ground.links.mavlink import (ARDUCOPTER_MODES, ARDUPILOT, PX4, PX4_MODES, enu_to_ned,
+                                  enu_to_ned_euler, euler_to_quaternion, mavlink,
+                                  mode_name, ned_to_enu, ned_to_enu_euler, quaternion_to_euler)
+from ground.sim.autopilot import SimFlightController
+
+try:
+    from pymavlink import mavutil
+except ImportError as _exc:  # pragma: no cover
+    raise LinkError(f"pymavlink is not installed ({_exc})") from _exc
+
+EARTH_R = 6_378_137.0
+NEEDS_POSITION = {ARDUPILOT: {"GUIDED", "LOITER", "RTL", "BRAKE", "AUTO"},
+                  PX4: {"AUTO.LOITER", "AUTO.RTL", "AUTO.MISSION", "POSCTL"}}
+
+
+@dataclass
+class Measurement:
+    """What the vehicle's estimator reports at one instant (ENU/FLU, SI; lat/lon in deg)."""
+
+    roll: float
+    pitch: float
+    yaw: float
+    x: float
+    y: float
+    z: float
+    vx: float
+    vy: float
+    vz: float
+    lat: float
+    lon: float
+    alt_msl: float
+
+
+class MavlinkVehicle:
+    """A simulated ArduCopter / PX4 vehicle on a pymavlink endpoint (module docstring)."""
+
+    def __init__(self, quad: Any, listen: str = "udpin:127.0.0.1:0", autopilot: str = ARDUPILOT,
+                 *, system_id: int = 1, component_id: int = 1, boot_s: float = 37.25,
+                 clock_drift: float = 20e-6, gps: bool = True, prearm_failure: str | None = None,
+                 battery_pct: float = 100.0, battery_drain_pct_s: float = 0.02,
+                 home_lla: tuple[float, float, float] = (43.5600, 1.4700, 150.0),
+                 params: dict[str, float] | None = None,
+                 offboard_loss_mode: str = "AUTO.LOITER", record: bool = False):
+        if autopilot not in (ARDUPILOT, PX4):
+            raise LinkError(f"unknown autopilot {autopilot!r}: use ardupilot or px4")
+        if not listen.startswith(("udpin:", "tcpin:")):
+            raise LinkError(f"the simulated vehicle listens: give udpin:HOST:PORT or "
+                            f"tcpin:HOST:PORT, not {listen!r}")
+        self.quad = quad
+        self.autopilot = autopilot
+        self.sysid, self.compid = int(system_id), int(component_id)
+        self.boot_s = float(boot_s)
+        self.drift = float(clock_drift)
+        self.gps = bool(gps)
+        self.prearm_failure = prearm_failure
+        self.battery_pct = float(battery_pct)
+        self.battery_drain = float(battery_drain_pct_s)
+        self.home_lla = home_lla
+        self.offboard_loss_mode = offboard_loss_mode
+        self.modes = ARDUCOPTER_MODES if autopilot == ARDUPILOT else PX4_MODES
+        hover = quad.m * 9.81 / quad.max_thrust
+        self.params = {"GUID_TIMEOUT": 3.0, "GUID_OPTIONS": 0.0, "WPNAV_SPEED_UP": 250.0,
+                       "WPNAV_SPEED_DN": 150.0} if autopilot == ARDUPILOT else \
+            {"COM_OF_LOSS_T": 1.0, "MPC_THR_HOVER": round(hover, 3)}
+        self.params.update(params or {})
+        self.fc = SimFlightController(quad)
+        self.fc.armed = False
+        self.mode = "STABILIZE" if autopilot == ARDUPILOT else "POSCTL"
+        self.fc.set_mode("level")
+        self.muted = False
+        self.intervals: dict[int, float] = {}
+        self._due: dict[int, float] = {}
+        self._hb_due = 0.0
+        self.heard_gcs = False
+        self.t = 0.0
+        self._target_t = -math.inf          # last accepted setpoint (vehicle time, s)
+        self._target_kind = ""
+        self._sp_first = math.inf            # start of the current unbroken setpoint stream
+        self._sp_last = -math.inf
+        self.received: list[tuple[float, float, Any]] = []   # (wall, sim, msg) when record
+        self.record = record
+        self.target_wall: list[float] = []   # wall arrival time of every setpoint
+        self.gcs_heartbeats = 0
+        try:
+            self.conn = mavutil.mavlink_connection(listen, source_system=self.sysid,
+                                                   source_component=self.compid,
+                                                   dialect="ardupilotmega")
+        except Exception as exc:  # noqa: BLE001
+            raise LinkError(f"the simulated vehicle cannot listen on {listen!r}: {exc}") from exc
+        self.kind = "udp" if listen.startswith("udpin:") else "tcp"
+        sock = self.conn.port if self.kind == "udp" else self.conn.listen
+        host, port = sock.getsockname()[:2]
+        self.port = int(port)
+        self.gcs_address = f"{'udpout' if self.kind == 'udp' else 'tcp'}:{host}:{self.port}"
+
+    # -- time and measurement -----------------------------------------------------------
+    def boot_ms(self, t: float) -> int:
+        """The vehicle's time_boot_ms at simulated time ``t`` (s)."""
+        return int(round((t + self.boot_s) * (1.0 + self.drift) * 1000.0)) & 0xFFFFFFFF
+
+    def _measure(self, t: float) -> Measurement:
+        """Everything the vehicle reports about its state at ``t``: the ONE place where
+        measurement errors (noise, bias, barometer drift, GPS walk) belong."""
+        q = self.quad
+        lat0, lon0, alt0 = self.home_lla
+        lat = lat0 + math.degrees(q.y / EARTH_R)
+        lon = lon0 + math.degrees(q.x / (EARTH_R * math.cos(math.radians(lat0))))
+        return Measurement(q.phi, q.theta, q.psi, q.x, q.y, q.z, q.vx, q.vy, q.vz,
+                           lat, lon, alt0 + q.z)
+
+    @property
+    def tx_packets(self) -> int:
+        return self.conn.mav.total_packets_sent
+
+    @property
+    def rx_packets(self) -> int:
+        return self.conn.mav.total_packets_received
+
+    # -- receiving ----------------------------------------------------------------------
+    def receive_until(self, packets: int, t: float, timeout_s: float = 1.0) -> None:
+        """Take in messages until ``packets`` have arrived in total (wall ``timeout_s``)."""
+        import select
+
+        deadline = time.monotonic() + timeout_s
+        self.service(t)
+        while self.conn.mav.total_packets_received < packets and time.monotonic() < deadline:
+            fd = getattr(self.conn, "fd", None)
+            try:
+                select.select([fd], [], [], 0.002)
+            except (OSError, ValueError, TypeError):
+                time.sleep(0.0005)
+            self.service(t)
+
+    def service(self, t: float) -> None:
+        """Handle everything the GCS sent (simulated time ``t``)."""
+        self.t = t
+        while True:
+            try:
+                msg = self.conn.recv_msg()
+            except Exception:  # noqa: BLE001 - a GCS that went away
+                return
+            if msg is None:
+                return
+            if msg.get_type() == "BAD_DATA":
+                continue
+            self.heard_gcs = True
+            if self.record:
+                self.received.append((time.monotonic(), t, msg))
+            self._handle(msg, t)
+
+    def _for_me(self, msg: Any) -> bool:
+        return msg.target_system in (0, self.sysid) and msg.target_component in (0, self.compid)
+
+    def _handle(self, msg: Any, t: float) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            self.gcs_heartbeats += 1
+        elif kind == "COMMAND_LONG":
+            if self._for_me(msg):
+                self._command(msg, t)
+        elif kind == "PARAM_REQUEST_READ":
+            if self._for_me(msg):
+                name = msg.param_id
+                if name in self.params:
+                    names = sorted(self.params)
+                    self._send(self.conn.mav.param_value_encode(
+                        name.encode(), float(self.params[name]), mavlink.MAV_PARAM_TYPE_REAL32,
+                        len(names), names.index(name)))
+        elif kind == "SET_ATTITUDE_TARGET":
+            if self._for_me(msg):
+                self._attitude_target(msg, t)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            if self._for_me(msg):
+                self._velocity_target(msg, t)
+
+    def _setpoint_seen(self, t: float) -> None:
+        """PX4's offboard "proof of life": any setpoint; the stream must beat 2 Hz."""
+        self.target_wall.append(time.monotonic())
+        if t - self._sp_last > 0.5:
+            self._sp_first = t
+        self._sp_last = t
+
+    def _attitude_target(self, msg: Any, t: float) -> None:
+        self._setpoint_seen(t)
+        if msg.type_mask & (mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+                            | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE):
+            return  # ArduCopter ignores it without both attitude and thrust
+        roll, pitch, yaw = ned_to_enu_euler(*quaternion_to_euler(msg.q))
+        if self.autopilot == ARDUPILOT:
+            if self.mode not in ("GUIDED", "GUIDED_NOGPS"):
+                return
+            if int(self.params["GUID_OPTIONS"]) & 8:
+                self.fc.attitude(roll, pitch, yaw, thrust=msg.thrust)
+            else:
+                th = min(1.0, max(0.0, msg.thrust))
+                if th >= 0.5:
+                    climb = (th - 0.5) * 2.0 * self.params["WPNAV_SPEED_UP"] * 0.01
+                else:
+                    climb = (th - 0.5) * 2.0 * self.params["WPNAV_SPEED_DN"] * 0.01
+                self.fc.attitude(roll, pitch, yaw, climb=climb)
+        else:
+            if self.mode != "OFFBOARD":
+                return
+            self.fc.attitude(roll, pitch, yaw, thrust=msg.thrust)
+        self._target_t, self._target_kind = t, "attitude"
+
+    def _velocity_target(self, msg: Any, t: float) -> None:
+        self._setpoint_seen(t)
+        if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+            return
+        if msg.type_mask & (mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE
+                            | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+                            | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE):
+            return  # only velocity control is simulated
+        if (self.autopilot == ARDUPILOT and self.mode != "GUIDED") or \
+                (self.autopilot == PX4 and self.mode != "OFFBOARD"):
+            return
+        vx, vy, vz = ned_to_enu(msg.vx, msg.vy, msg.vz)
+        yaw = self.quad.psi
+        if not msg.type_mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE:
+            _, _, yaw = ned_to_enu_euler(0.0, 0.0, msg.yaw)
+        self.fc.velocity(vx, vy, yaw, vz=vz)
+        self._target_t, self._target_kind = t, "velocity"
+
+    # -- commands -------------------------------------------------------------------------
+    def _ack(self, msg: Any, result: int) -> None:
+        self._send(self.conn.mav.command_ack_encode(msg.command, result))
+
+    def _text(self, text: str, severity: int = mavlink.MAV_SEVERITY_CRITICAL) -> None:
+        self._send(self.conn.mav.statustext_encode(severity, text.encode()[:50]))
+
+    def _refuse_ap(self) -> int:
+        return mavlink.MAV_RESULT_FAILED if self.autopilot == ARDUPILOT else \
+            mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+
+    def _command(self, msg: Any, t: float) -> None:
+        c = msg.command
+        if c == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            mid, us = int(msg.param1), msg.param2
+            if mid not in mavlink.mavlink_map:
+                self._ack(msg, mavlink.MAV_RESULT_DENIED)
+                return
+            if us < 0:
+                self.intervals.pop(mid, None)
+            elif us > 0:
+                self.intervals[mid] = us * 1e-6
+                self._due[mid] = t
+            self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+        elif c == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            mid = int(msg.param1)
+            out = self._message(mid, t)
+            self._ack(msg, mavlink.MAV_RESULT_ACCEPTED if out is not None
+                      else mavlink.MAV_RESULT_DENIED)
+            if out is not None:
+                self._send(out)
+        elif c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            self._arm(msg, msg.param1 >= 0.5)
+        elif c == mavlink.MAV_CMD_DO_SET_MODE:
+            self._set_mode_cmd(msg, t)
+        elif c == mavlink.MAV_CMD_NAV_TAKEOFF and self.autopilot == ARDUPILOT:
+            if self.mode != "GUIDED" or not self.fc.armed:
+                self._text("Takeoff: must be armed and in GUIDED")
+                self._ack(msg, mavlink.MAV_RESULT_FAILED)
+                return
+            self.fc.set_mode("hold")
+            self.fc.z_target = float(msg.param7)
+            self._target_t, self._target_kind = t, "takeoff"
+            self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+        elif c in (mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH):
+            name = "LAND" if c == mavlink.MAV_CMD_NAV_LAND else "RTL"
+            self._enter(name if self.autopilot == ARDUPILOT else f"AUTO.{name}")
+            self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+        else:
+            self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)
+
+    def _arm(self, msg: Any, arm: bool) -> None:
+        if not arm:
+            self.fc.armed = False
+            self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+            return
+        reason = self.prearm_failure
+        if reason is None and self.mode in NEEDS_POSITION[self.autopilot] and not self.gps:
+            reason = "Need Position Estimate"
+        if reason is not None:
+            if self.autopilot == ARDUPILOT:
+                self._text(f"PreArm: {reason}")
+                self._ack(msg, mavlink.MAV_RESULT_FAILED)
+            else:
+                self._text(f"Preflight Fail: {reason}")
+                self._ack(msg, mavlink.MAV_RESULT_DENIED)
+            return
+        self.fc.armed = True
+        self.fc.z_target = max(0.0, self.quad.z)
+        self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+
+    def _set_mode_cmd(self, msg: Any, t: float) -> None:
+        if self.autopilot == ARDUPILOT:
+            custom = int(msg.param2)
+        else:
+            custom = (int(msg.param2) << 16) | (int(msg.param3) << 24)
+        name = mode_name(self.autopilot, custom)
+        if name not in self.modes:
+            self._text(f"Unknown mode {name}")
+            self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)
+            return
+        if name in NEEDS_POSITION[self.autopilot] and not self.gps:
+            self._text(f"Mode change to {name} failed: requires position")
+            self._ack(msg, self._refuse_ap())
+            return
+        if name == "OFFBOARD" and not (t - self._sp_last <= 0.5 and t - self._sp_first > 1.0):
+            self._text("Switching to Offboard rejected: no setpoint stream for 1 s")
+            self._ack(msg, self._refuse_ap())
+            return
+        self._enter(name)
+        self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
+
+    def _enter(self, name: str) -> None:
+        self.mode = name
+        if name in ("LAND", "AUTO.LAND"):
+            self.fc.set_mode("land")
+        elif name in ("RTL", "AUTO.RTL"):
+            self.fc.set_mode("rtl")
+        elif name in ("LOITER", "BRAKE", "AUTO.LOITER", "POSCTL"):
+            self.fc.set_mode("hold")
+        else:  # GUIDED*, OFFBOARD, ALT_HOLD, STABILIZE, ALTCTL: level at this altitude
+            self.fc.set_mode("level")
+            self.fc.z_target = max(0.0, self.quad.z)
+        self._target_kind = ""
+
+    # -- the vehicle's own loop -------------------------------------------------------------
+    def update(self, dt: float) -> None:
+        """Timeouts, battery, then the flight controller for the next ``dt`` seconds."""
+        t = self.t
+        self.battery_pct = max(0.0, self.battery_pct - self.battery_drain * dt * self.fc.armed)
+        if self.autopilot == ARDUPILOT and self.mode in ("GUIDED", "GUIDED_NOGPS") and \
+                self._target_kind in ("attitude", "velocity") and \
+                t - self._target_t > self.params["GUID_TIMEOUT"]:
+            # GUID_TIMEOUT: "stop or return to level" (ArduCopter/Parameters.cpp).
+            if self._target_kind == "attitude":
+                self.fc.set_mode("level")
+                self.fc.z_target = self.quad.z
+            else:
+                self.fc.velocity(0.0, 0.0, self.quad.psi, vz=0.0)
+            self._target_kind = ""
+        if self.autopilot == PX4 and self.mode == "OFFBOARD" and \
+                t - self._sp_last > self.params["COM_OF_LOSS_T"]:
+            self._text(f"Failsafe: offboard lost, switching to {self.offboard_loss_mode}")
+            self._enter(self.offboard_loss_mode)
+        self.fc.update(dt)
+
+    def set_pilot_mode(self, name: str) -> None:
+        """A pilot flips the mode switch (RC): the mode changes without any command."""
+        if name not in self.modes:
+            raise LinkError(f"{self.autopilot} has no mode {name!r}")
+        self._enter(name)
+
+    # -- sending ------------------------------------------------------------------------------
+    def _send(self, msg: Any) -> None:
+        if not self.muted:
+            self.conn.mav.send(msg)
+
+    def _heartbeat(self) -> Any:
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.fc.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if self.mode in ("GUIDED", "GUIDED_NOGPS", "OFFBOARD"):
+            base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        ap = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA if self.autopilot == ARDUPILOT else \
+            mavlink.MAV_AUTOPILOT_PX4
+        state = mavlink.MAV_STATE_ACTIVE if self.fc.armed else mavlink.MAV_STATE_STANDBY
+        return self.conn.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, ap, base,
+                                              self.modes[self.mode], state)
+
+    def _ekf_flags(self) -> int:
+        f = mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_VERT | mavlink.EKF_POS_VERT_ABS
+        if self.gps:
+            f |= (mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_POS_HORIZ_REL | mavlink.EKF_POS_HORIZ_ABS
+                  | mavlink.EKF_PRED_POS_HORIZ_REL | mavlink.EKF_PRED_POS_HORIZ_ABS)
+        return f
+
+    def _message(self, mid: int, t: float) -> Any:
+        """The message ``mid`` as the vehicle would send it now (None: not simulated)."""
+        mav = self.conn.mav
+        ms = self.boot_ms(t)
+        if mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            return self._heartbeat()
+        if mid == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            sw = (4 << 24) | (5 << 16) | (7 << 8) | 255 if self.autopilot == ARDUPILOT else \
+                (1 << 24) | (14 << 16) | (0 << 8) | 255
+            return mav.autopilot_version_encode(
+                mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
+                sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid)
+        m = self._measure(t)
+        if mid == mavlink.MAVLINK_MSG_ID_ATTITUDE:
+            r, p, y = enu_to_ned_euler(m.roll, m.pitch, m.yaw)
+            pr, qr, rr = self.quad.rates
+            return mav.attitude_encode(ms, r, p, y, pr, -qr, -rr)
+        if mid == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            q = euler_to_quaternion(*enu_to_ned_euler(m.roll, m.pitch, m.yaw))
+            pr, qr, rr = self.quad.rates
+            return mav.attitude_quaternion_encode(ms, *q, pr, -qr, -rr)
+        if mid == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            x, y, z = enu_to_ned(m.x, m.y, m.z)
+            vx, vy, vz = enu_to_ned(m.vx, m.vy, m.vz)
+            return mav.local_position_ned_encode(ms, x, y, z, vx, vy, vz)
+        if mid == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            vn, ve, vd = enu_to_ned(m.vx, m.vy, m.vz)
+            _, _, yaw = enu_to_ned_euler(0.0, 0.0, m.yaw)
+            hdg = int(round(math.degrees(yaw) % 360.0 * 100)) % 36000
+            return mav.global_position_int_encode(
+                ms, int(m.lat * 1e7), int(m.lon * 1e7), int(m.alt_msl * 1000), int(m.z * 1000),
+                int(vn * 100), int(ve * 100), int(vd * 100), hdg)
+        if mid == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
+            pct = int(round(self.battery_pct))
+            volts = 12.8 + 4.0 * self.battery_pct / 100.0
+            sensors = mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            return mav.sys_status_encode(sensors, sensors, sensors, 200, int(volts * 1000), 1500,
+                                         pct, 0, 0, 0, 0, 0, 0)
+        if mid == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
+            fix = mavlink.GPS_FIX_TYPE_3D_FIX if self.gps else mavlink.GPS_FIX_TYPE_NO_GPS
+            return mav.gps_raw_int_encode(int((t + self.boot_s) * 1e6), fix, int(m.lat * 1e7),
+                                          int(m.lon * 1e7), int(m.alt_msl * 1000), 80, 120, 0,
+                                          0, 12 if self.gps else 0)
+        if mid == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+            lat0, lon0, alt0 = self.home_lla
+            hx, hy = self.fc.home
+            return mav.home_position_encode(int(lat0 * 1e7), int(lon0 * 1e7), int(alt0 * 1000),
+                                            hy, hx, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+        if mid == mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT and self.autopilot == ARDUPILOT:
+            return mav.ekf_status_report_encode(self._ekf_flags(), 0.1, 0.1, 0.1, 0.1, 0.0)
+        if mid == mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS and self.autopilot == PX4:
+            return mav.estimator_status_encode(int((t + self.boot_s) * 1e6), self._ekf_flags(),
+                                               0.1, 0.1, 0.1, 0.1, 0.0, 0.0, 0.5, 0.5)
+        return None
+
+    def emit(self, t: float) -> None:
+        """Send the heartbeat and every stream due at simulated time ``t``."""
+        self.t = t
+        if not self.heard_gcs and self.kind == "udp":
+            return  # a udpin endpoint has nobody to send to yet
+        if t >= self._hb_due - 1e-9:
+            self._send(self._heartbeat())
+            self._hb_due = max(self._hb_due + 1.0, t + 0.5)
+        for mid, period in list(self.intervals.items()):
+            if t >= self._due.get(mid, t) - 1e-9:
+                out = self._message(mid, t)
+                if out is not None:
+                    self._send(out)
+                due = self._due.get(mid, t) + period
+                self._due[mid] = due if due > t else t + period
+
+    # -- alone, against the wall clock (``agc fake-vehicle``) ---------------------------------------
+    def run_realtime(self, step_s: float = 0.005, duration_s: float | None = None,
+                     stop: Any = None) -> None:
+        """Serve a GCS in real time until ``duration_s`` or ``stop.is_set()``."""
+        t0 = time.monotonic()
+        t = 0.0
+        while (duration_s is None or t < duration_s) and not (stop is not None and stop.is_set()):
+            self.service(t)
+            self.update(step_s)
+            self.quad.step(step_s)
+            t += step_s
+            self.emit(t)
+            lag = t0 + t - time.monotonic()
+            if lag > 0:
+                time.sleep(lag)
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except Exception:  # noqa: BLE001
+            pass
