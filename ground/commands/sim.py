@@ -92,8 +92,23 @@ def _list_scenarios(ctx: click.Context, _param, value: bool) -> None:
                    "markers instead of rendered video (fast, no MicroPython).")
 @click.option("--duration", type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="Stop after this many simulated seconds (default: the scenario's limit).")
+@click.option("--uav-link", "uav_link", type=click.Choice(["sim", "mavlink"]), default="sim",
+              show_default=True,
+              help="sim: the quadcopter in process; mavlink: the same quadcopter behind a "
+                   "simulated ArduCopter/PX4 on a loopback socket, flown through real "
+                   "MAVLink bytes by the same link that flies a real drone.")
+@click.option("--autopilot", type=click.Choice(["ardupilot", "px4"]), default="ardupilot",
+              show_default=True, help="The simulated autopilot behind --uav-link mavlink.")
+@click.option("--uav-output", "uav_output", type=click.Choice(["attitude", "velocity"]),
+              default="attitude", show_default=True,
+              help="attitude: the paper's servo law (roll, pitch targets); velocity: velocity "
+                   "targets for the autopilot's own velocity loop.")
+@click.option("--mavlink-transport", "transport", type=click.Choice(["udp", "tcp"]),
+              default="udp", show_default=True,
+              help="The loopback socket of --uav-link mavlink.")
 def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool, no_comp: bool,
-        mode: str, duration: float | None) -> None:
+        mode: str, duration: float | None, uav_link: str, autopilot: str, uav_output: str,
+        transport: str) -> None:
     """Run SCENARIO (a built-in name such as `paper` or `short`, or a .toml file) end to end.
 
     Prints a summary and writes the session record (MCAP) and the figures
@@ -130,7 +145,9 @@ def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool,
     run = None
     try:
         run = run_simulation(sc, out_dir, seed=seed, mode=mode, realtime=realtime,
-                             compensate=not no_comp, on_tick=on_tick, duration_s=duration)
+                             compensate=not no_comp, on_tick=on_tick, duration_s=duration,
+                             rig_options=dict(uav_link=uav_link, autopilot=autopilot,
+                                              transport=transport, uav_output=uav_output))
     except KeyboardInterrupt:
         interrupted = True
     except AgcError as exc:

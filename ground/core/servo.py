@@ -89,6 +89,27 @@ def servo_law(e_xy: tuple[float, float], e_dot_xy: tuple[float, float],
     return roll, pitch
 
 
+def velocity_servo(e_xy: tuple[float, float], e_dot_xy: tuple[float, float],
+                   v_uav_xy: tuple[float, float], gain: float = 0.8,
+                   v_max: float = 2.0) -> tuple[float, float]:
+    """Desired UAV velocity (m/s, level frame) for a vehicle with its own velocity loop.
+
+    The UGV's offset ``e`` (m) from the nadir changes at ``e_dot = v_ugv - v_uav``, so
+    the UGV moves at ``e_dot + v_uav``; the UAV is asked for that velocity plus
+    ``gain * e`` (1/s), which makes ``e`` decay with time constant 1/gain.  The
+    magnitude is limited to ``v_max``.  Raises ValueError on non-finite input.
+    """
+    vals = (*e_xy, *e_dot_xy, *v_uav_xy)
+    if not all(math.isfinite(c) for c in vals):
+        raise ValueError(f"velocity servo input is not finite: {vals!r}")
+    vx = v_uav_xy[0] + e_dot_xy[0] + gain * e_xy[0]
+    vy = v_uav_xy[1] + e_dot_xy[1] + gain * e_xy[1]
+    n = math.hypot(vx, vy)
+    if n > v_max:
+        vx, vy = vx * v_max / n, vy * v_max / n
+    return vx, vy
+
+
 def tilt_of(roll: float, pitch: float) -> float:
     """Angle (rad) between the thrust axis and the vertical for a roll and pitch."""
     return math.acos(max(-1.0, min(1.0, math.cos(roll) * math.cos(pitch))))

@@ -74,6 +74,7 @@ What it does, and the autopilot documentation each rule comes from:
 from __future__ import annotations
 
 import math
+import os
 import select
 import threading
 import time
@@ -86,7 +87,10 @@ from ground.errors import LinkError
 from ground.links.uav import (ACTIONS, AttitudeSample, AttitudeTarget, PositionSample,
                               UavHealth, UavLink, VelocityTarget)
 
-try:  # pymavlink picks its dialect from the environment; agc speaks ardupilotmega (a superset of common)
+# pymavlink speaks MAVLink 1 unless MAVLINK20 is set before it loads its dialect; both
+# autopilots default to MAVLink 2 (and PX4 needs it for message ids above 255).
+os.environ.setdefault("MAVLINK20", "1")
+try:  # agc speaks the ardupilotmega dialect (a superset of common)
     from pymavlink import mavutil
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
 except ImportError as _exc:  # pragma: no cover - pymavlink is a dependency

@@ -32,10 +32,33 @@ ground-side decision, as in the paper, where the operator clicks the next waypoi
 when the UGV has reached the last one.
 
 Phases: ``takeoff`` (climb to the hover altitude, level), ``acquire`` (hover until
-the UGV is tracked), ``track`` (the loop above), ``stop``.  The orderly stop --
-STOP to the UGV, a level hover to the UAV, the record closed with its summary --
-happens at the end of the route, at the duration limit, on Ctrl-C and on any
-error; the error is then re-raised.
+the UGV is tracked), ``track`` (the loop above), ``paused`` (see below), ``stop``.
+The orderly stop -- STOP to the UGV, a level hover to the UAV, the record closed with
+its summary -- happens at the end of the route, at the duration limit, on Ctrl-C and
+on any error; the error is then re-raised.  At the end of the route the UAV is also
+handed to the autopilot's own hold (``end_action``, "hold": LOITER / AUTO.LOITER), so
+it stays over the stopped UGV and waits for the operator.
+
+UAV output (``uav_output``): "attitude" sends the paper's servo law (roll, pitch);
+"velocity" sends ``ground.core.servo.velocity_servo``'s velocity for autopilots whose
+own velocity loop should do the work (altitude held by the link).
+
+UAV failsafes, checked every tick from ``UavLink.health`` (nothing here leaves the UGV
+driving):
+
+* the vehicle's heartbeat silent for ``heartbeat_silence_s`` (2 s) -> STOP to the UGV
+  and the session *pauses* (phase ``paused``, STOP every tick, the UAV still asked to
+  hold level); when heartbeats return it resumes at ``acquire`` (same waypoint);
+* the UGV lost in the video -> at once the UAV holds level at zero velocity (the
+  brake), the UGV gets STOP; after ``lost_abort_s`` the ``lost_action``: "abort"
+  (the session ends with an error, the UAV levelled), or the autopilot's "hold",
+  "land" or "rtl" (the session ends with that reason);
+* the vehicle leaves the mode the link put it in (a pilot took over, or the
+  autopilot's own failsafe) -> the session stops commanding the UAV (``release``),
+  stops the UGV and ends, saying which mode the vehicle is in now;
+* battery at or below ``battery_warn_pct`` -> one warning; at or below
+  ``battery_action_pct`` -> STOP to the UGV, the ``battery_action`` ("land", "rtl"
+  or "hold"), and the session ends.
 
 Time comes from a ``Clock``: ``WallClock`` for real runs; the simulator's clock
 advances the simulated world in lockstep (``ground.sim.rig``), so the same
@@ -56,7 +79,7 @@ from ground.core.frames import level_to_world_xy, world_to_level_xy
 from ground.links.uav import UavLink
 from ground.links.ugv import UgvLink
 from ground.core.pose import MARKER_SPACING_M, PoseEstimator, alpha_d
-from ground.core.servo import ServoGains, servo_law
+from ground.core.servo import ServoGains, servo_law, velocity_servo
 from protocol import messages as pm
 
 
@@ -223,6 +246,15 @@ class SessionConfig:
     link_silence_s: float = 2.0
     attitude_at_capture: bool = True
     start_at: float | None = None
+    uav_output: str = "attitude"
+    velocity_gain: float = 0.8
+    velocity_max: float = 2.0
+    lost_action: str = "abort"
+    heartbeat_silence_s: float = 2.0
+    battery_warn_pct: float = 30.0
+    battery_action_pct: float = 20.0
+    battery_action: str = "land"
+    end_action: str | None = "hold"
     record_wire: bool = True
 
     def __post_init__(self) -> None:
@@ -233,6 +265,17 @@ class SessionConfig:
                            f"({self.L} m): d converges to L, never below it")
         if not self.control_hz > 0:
             raise AgcError("control_hz must be > 0")
+        if self.uav_output not in ("attitude", "velocity"):
+            raise AgcError(f"uav_output must be attitude or velocity, not {self.uav_output!r}")
+        if self.lost_action not in ("abort", "hold", "land", "rtl"):
+            raise AgcError(f"lost_action must be abort, hold, land or rtl, not "
+                           f"{self.lost_action!r}")
+        if self.battery_action not in ("hold", "land", "rtl"):
+            raise AgcError(f"battery_action must be hold, land or rtl, not "
+                           f"{self.battery_action!r}")
+        if self.end_action not in (None, "hold", "land", "rtl"):
+            raise AgcError(f"end_action must be hold, land, rtl or none, not "
+                           f"{self.end_action!r}")
 
 
 @dataclass
@@ -250,7 +293,7 @@ class SessionResult:
 
 # ------------------------------------------------------------------------------ session
 
-TAKEOFF, ACQUIRE, TRACK, STOPPED = "takeoff", "acquire", "track", "stop"
+TAKEOFF, ACQUIRE, TRACK, PAUSED, STOPPED = "takeoff", "acquire", "track", "paused", "stop"
 
 
 class Session:
@@ -296,6 +339,9 @@ class Session:
         self.stop_reason = ""
         self.t = 0.0
         self.t_start = 0.0
+        self._uav_released = False   # a pilot or an autopilot action has the UAV
+        self._battery_warned = False
+        self._pause_reason = ""
         if record is not None and config.record_wire:
             ugv.tap = self._tap
 
@@ -356,6 +402,8 @@ class Session:
             applied = self.ugv.configure(c.K, c.L, c.vmax, c.accel, c.link_timeout,
                                          c.telem_hz, pump=self.clock.pump)
             self._log(f"UGV configured: {applied}")
+        self.uav.start_flight(self.clock.now(), c.hover_altitude, pump=self.clock.pump)
+        self._log(f"UAV ready: {self.uav.health(self.clock.now()).mode}")
         if c.start_at is not None and self.clock.now() < c.start_at:
             self.clock.wait_until(c.start_at)
         self.t = self._last_rx = self.clock.now()
@@ -418,7 +466,13 @@ class Session:
         if t - self.t_start > c.duration_s:
             self._finish("duration limit reached", "warning")
             return False
-        if self.phase == TAKEOFF:
+        if not self._uav_failsafes(t):
+            return False
+        if self.phase == PAUSED:
+            self.ugv.send_stop(pm.STOP_NOW)
+            self._setpoint_record(t, math.nan, math.nan, stop=True)
+            self._hover(t, "paused")
+        elif self.phase == TAKEOFF:
             self._hover(t, "takeoff")
             if pos is not None and pos.z >= c.takeoff_fraction * c.hover_altitude:
                 self._set_phase(ACQUIRE, f"at {pos.z:.2f} m")
@@ -452,7 +506,56 @@ class Session:
         if ok:
             self.rec.image("/uav/camera", frame.t, jpg.tobytes())
 
+    def _uav_failsafes(self, t: float) -> bool:
+        """The UAV-side failsafes of the module docstring; False ends the session."""
+        c = self.cfg
+        h = self.uav.health(t)
+        if h.heartbeat_age_s > c.heartbeat_silence_s:
+            if self.phase != PAUSED:
+                self._pause_reason = self.phase
+                self.ugv.send_stop(pm.STOP_NOW)
+                self._log(f"the UAV's heartbeat has been silent for {h.heartbeat_age_s:.1f} s: "
+                          "UGV stopped, session paused until the UAV is heard again", "warning")
+                self._set_phase(PAUSED, "UAV heartbeat lost")
+            return True
+        if self.phase == PAUSED:
+            self._log("the UAV's heartbeat is back: resuming", "warning")
+            self._set_phase(ACQUIRE if self._pause_reason in (ACQUIRE, TRACK) else TAKEOFF,
+                            "UAV heartbeat back")
+            self.des_wp.reset()
+        if not h.in_commanded_mode:
+            self.uav.release()
+            self._uav_released = True
+            self.ugv.send_stop(pm.STOP_NOW)
+            self._finish(f"the UAV left the commanded mode (it is in {h.mode} now"
+                         + (f"; it said: {h.text}" if h.text else "")
+                         + "): a pilot or the autopilot took over, agc stopped commanding it "
+                         "and stopped the UGV", "error")
+            return False
+        if h.battery_pct is not None:
+            if h.battery_pct <= c.battery_action_pct:
+                self.ugv.send_stop(pm.STOP_NOW)
+                self._uav_action(c.battery_action)
+                self._finish(f"UAV battery at {h.battery_pct:.0f} % (<= "
+                             f"{c.battery_action_pct:g} %): UGV stopped, UAV told to "
+                             f"{c.battery_action}", "error")
+                return False
+            if h.battery_pct <= c.battery_warn_pct and not self._battery_warned:
+                self._battery_warned = True
+                self._log(f"UAV battery low: {h.battery_pct:.0f} % (it will "
+                          f"{c.battery_action} at {c.battery_action_pct:g} %)", "warning")
+        return True
+
+    def _uav_action(self, name: str) -> None:
+        """Hand the UAV to the autopilot's hold / land / RTL; no more targets after."""
+        self.uav.action(name, self.t, pump=self.clock.pump)
+        self._uav_released = True
+        self._log(f"UAV handed to the autopilot: {name}")
+
     def _hover(self, t: float, mode: str) -> None:
+        if self.cfg.uav_output == "velocity":
+            self._command_velocity(t, 0.0, 0.0, None, mode)
+            return
         self._command(t, 0.0, 0.0, None, mode)
 
     def _brake(self, t: float) -> None:
@@ -460,18 +563,35 @@ class Session:
         the UAV's own reported velocity) -- a level attitude would coast on."""
         pos = self.uav.latest_position
         att = self.uav.latest_attitude
-        if pos is None or att is None:
+        if pos is None or att is None or self.cfg.uav_output == "velocity":
             self._hover(t, "lost")
             return
         vx, vy = world_to_level_xy(pos.vx, pos.vy, att.yaw)
         roll, pitch = servo_law((0.0, 0.0), (-vx, -vy), self.cfg.gains)
         self._command(t, roll, pitch, None, "lost")
 
+    def _command_velocity(self, t: float, vx: float, vy: float,
+                          e: tuple[float, float] | None, mode: str) -> None:
+        """Send a level-frame velocity (m/s), rotated into ENU by the UAV's yaw."""
+        c = self.cfg
+        if self._uav_released:
+            return
+        yaw = self._yaw if self._yaw is not None else 0.0
+        att = self.uav.latest_attitude
+        wx, wy = level_to_world_xy(vx, vy, att.yaw if att is not None else yaw)
+        self.uav.send_velocity_target(t, wx, wy, yaw, c.hover_altitude)
+        if self.rec is not None:
+            self.rec.write("/uav/command", t, {
+                "t": t, "vx": wx, "vy": wy, "yaw": yaw, "z": c.hover_altitude,
+                "e_x": e[0] if e else None, "e_y": e[1] if e else None, "mode": mode})
+
     def _command(self, t: float, roll: float, pitch: float, e: tuple[float, float] | None,
                  mode: str) -> None:
         if not self.uav.flies:
             return  # a fixed camera: no vehicle to command
         c = self.cfg
+        if self._uav_released:
+            return
         yaw = self._yaw if self._yaw is not None else 0.0
         self.uav.send_attitude_target(t, roll, pitch, yaw, c.hover_altitude)
         if self.rec is not None:
@@ -537,16 +657,28 @@ class Session:
             self._setpoint_record(t, math.nan, math.nan, stop=True)
             self._brake(t)
             if t - self._lost_since > c.lost_abort_s:
-                raise AgcError(f"the UGV has been out of view for {c.lost_abort_s:g} s: "
-                               "session aborted")
+                if c.lost_action == "abort":
+                    raise AgcError(f"the UGV has been out of view for {c.lost_abort_s:g} s: "
+                                   "session aborted")
+                self._uav_action(c.lost_action)
+                self._finish(f"the UGV has been out of view for {c.lost_abort_s:g} s: UGV "
+                             f"stopped, UAV told to {c.lost_action}", "warning")
+                return False
             return True
         if self._lost_since is not None:
             self._log(f"UGV seen again after {t - self._lost_since:.2f} s")
             self._lost_since = None
         _, _, ex, ey = ps
-        roll, pitch = servo_law((ex, ey), self.des_servo.e_dot, c.gains)
-        roll, pitch = self._keep_in_view(roll, pitch, ex, ey)
-        self._command(t, roll, pitch, (ex, ey), "servo")
+        if c.uav_output == "velocity":
+            pos, att = self.uav.latest_position, self.uav.latest_attitude
+            v_uav = world_to_level_xy(pos.vx, pos.vy, att.yaw) if pos and att else (0.0, 0.0)
+            vx, vy = velocity_servo((ex, ey), self.des_servo.e_dot, v_uav, c.velocity_gain,
+                                    c.velocity_max)
+            self._command_velocity(t, vx, vy, (ex, ey), "servo")
+        else:
+            roll, pitch = servo_law((ex, ey), self.des_servo.e_dot, c.gains)
+            roll, pitch = self._keep_in_view(roll, pitch, ex, ey)
+            self._command(t, roll, pitch, (ex, ey), "servo")
         if pw is None:
             # A new waypoint and no frame since: hold the UGV, keep following it.
             self.ugv.send_stop(pm.STOP_NOW)
@@ -569,6 +701,14 @@ class Session:
                 self._reach_since = None
                 if self.wp_index + 1 >= len(c.waypoints):
                     self._finish("route complete")
+                    self.ugv.send_stop(pm.STOP_NOW)
+                    if c.end_action is not None:
+                        # Over the stopped UGV: the autopilot holds it there for the operator.
+                        try:
+                            self._uav_action(c.end_action)
+                        except AgcError as exc:
+                            self._log(f"could not hand the UAV to its {c.end_action}: {exc}",
+                                      "error")
                     return False
                 self.wp_index += 1
                 self.des_wp.reset()
@@ -658,7 +798,7 @@ class Session:
             if self._yaw is None:
                 att = self.uav.latest_attitude
                 self._yaw = att.yaw if att is not None else 0.0
-            self._command(t, 0.0, 0.0, None, "stop")
+            self._hover(t, "stop")
         except Exception as exc:  # noqa: BLE001
             self._log(f"could not level the UAV: {exc}", "error")
         try:

@@ -510,6 +510,22 @@ class MavlinkVehicle:
                 due = self._due.get(mid, t) + period
                 self._due[mid] = due if due > t else t + period
 
+    # -- lockstep with a link in the same process (``ground.sim.rig``, ``VehicleClock``) ----------
+    def before_step(self, link: Any, t: float, dt: float) -> None:
+        """Take in every packet ``link`` has sent by now, then run the vehicle's loop
+        for the coming step of ``dt`` seconds."""
+        if link is not None:
+            self.receive_until(link.tx_packets, t)
+        else:
+            self.service(t)
+        self.update(dt)
+
+    def after_step(self, link: Any, t: float) -> None:
+        """Send what is due at ``t`` and let ``link`` take all of it in, stamped ``t``."""
+        self.emit(t)
+        if link is not None:
+            link.receive_until(self.tx_packets, t)
+
     # -- alone, against the wall clock (``agc fake-vehicle``) ---------------------------------------
     def run_realtime(self, step_s: float = 0.005, duration_s: float | None = None,
                      stop: Any = None) -> None:
@@ -531,3 +547,34 @@ class MavlinkVehicle:
             self.conn.close()
         except Exception:  # noqa: BLE001
             pass
+
+
+class VehicleClock:
+    """A lockstep session clock for a lone ``MavlinkVehicle`` (tests, benchmarks): each
+    ``pump()`` is one step of ``step_s`` of the vehicle and its quadcopter; ``link`` is
+    the ``MavlinkUavLink`` to keep in step once it exists.  ``on_step(t)`` runs after
+    each step (truth recording)."""
+
+    def __init__(self, vehicle: MavlinkVehicle, step_s: float = 0.01, on_step: Any = None):
+        self.vehicle = vehicle
+        self.dt = float(step_s)
+        self.t = 0.0
+        self.link: Any = None
+        self.on_step = on_step
+
+    def now(self) -> float:
+        return self.t
+
+    def pump(self) -> float:
+        v = self.vehicle
+        v.before_step(self.link, self.t, self.dt)
+        v.quad.step(self.dt)
+        self.t = round(self.t + self.dt, 9)
+        v.after_step(self.link, self.t)
+        if self.on_step is not None:
+            self.on_step(self.t)
+        return self.t
+
+    def wait_until(self, t: float) -> None:
+        while self.t + 0.5 * self.dt <= t:
+            self.pump()

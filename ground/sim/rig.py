@@ -9,7 +9,17 @@
   ``mode="dynamics"`` the in-process ``InProcessBoard`` (the firmware's own main loop on
   CPython) behind ``InProcessUgvLink`` -- for tests and sweeps where the firmware
   is not the subject;
-* the UAV link: ``SimUavLink`` on the world's quadcopter, sampled every step;
+* the UAV link: ``SimUavLink`` on the world's quadcopter, sampled every step
+  (``uav_link="sim"``), or (``uav_link="mavlink"``) the real ``MavlinkUavLink`` talking
+  real MAVLink bytes over a loopback socket (UDP or TCP, ``transport``) to
+  ``ground.sim.mavlink_vehicle.MavlinkVehicle`` -- the same quadcopter behind a
+  simulated ArduCopter or PX4.  Lockstep: at each step the vehicle first takes in
+  every packet the link has sent (it waits, in wall time, until the kernel has
+  delivered them all), the world steps, the vehicle sends the streams due and the
+  link takes in every packet the vehicle sent, stamped with the step's time.  The
+  vehicle's ``time_boot_ms`` is the simulated time plus its boot time on a slightly
+  fast clock, so the link's clock mapping is exercised, and the run stays
+  deterministic for a seed (the GCS heartbeat thread's packets change nothing);
 * the video: ``SimVideo``, the renderer's frames at the camera's rate (``sil``), or
   in ``dynamics`` mode the true markers projected through the same camera model
   with the true attitude (``level_to_pixel``) plus pixel noise, as a ready
@@ -51,6 +61,7 @@ from ground.links.ugv import SerialUgvLink, UgvLink
 from ground.mission.session import Frame, Session, SessionConfig, SessionResult
 
 MODES = ("sil", "dynamics")
+UAV_LINKS = ("sim", "mavlink")
 
 
 class _GeometricDetection:
@@ -131,11 +142,18 @@ class SimRig:
                  latency_s: float = 0.05, pixel_noise_px: float = 0.3,
                  record: Any = None, render_noise: bool = True,
                  board_period_s: float = 0.02, render_thread: bool = True,
+                 uav_link: str = "sim", autopilot: str = "ardupilot", transport: str = "udp",
+                 uav_output: str = "attitude", vehicle_options: dict[str, Any] | None = None,
+                 link_options: dict[str, Any] | None = None,
                  fault: Any = None):
         from ground.sim.world import World
 
         if mode not in MODES:
             raise AgcError(f"unknown simulation mode {mode!r}: use one of {', '.join(MODES)}")
+        if uav_link not in UAV_LINKS:
+            raise AgcError(f"unknown UAV link {uav_link!r}: use one of {', '.join(UAV_LINKS)}")
+        if transport not in ("udp", "tcp"):
+            raise AgcError(f"unknown MAVLink transport {transport!r}: use udp or tcp")
         self.sc = scenario
         self.mode = mode
         self.world = World(scenario, seed)
@@ -148,8 +166,14 @@ class SimRig:
         self.rng = np.random.default_rng(seed + 1000)
         self.rec = record
         self.video = SimVideo()
-        self.uav_link = SimUavLink(self.world.uav)
-        self.uav_link.sample(0.0)
+        self.uav_output = uav_output
+        self.uav_link_kind = uav_link
+        self.autopilot = autopilot if uav_link == "mavlink" else None
+        self.vehicle = None
+        self.uav_link: Any = None
+        if uav_link == "sim":
+            self.uav_link = SimUavLink(self.world.uav)
+            self.uav_link.sample(0.0)
         self.frame_index = 0
         self._next_frame_t = 0.0
         self.render_s = 0.0
@@ -188,6 +212,25 @@ class SimRig:
             self.judge = Judge(self.firmware_config)
             self.radio = RadioFaults(fault, seed, lambda: self.world.t, self.judge)
             self.radio.wrap(self.ugv_link)
+        if uav_link == "mavlink":
+            try:
+                self._open_mavlink(autopilot, transport, uav_output, vehicle_options or {},
+                                   link_options or {})
+            except BaseException:
+                self.close()
+                raise
+
+    def _open_mavlink(self, autopilot: str, transport: str, output: str,
+                      vehicle_options: dict[str, Any], link_options: dict[str, Any]) -> None:
+        from ground.links.mavlink import MavlinkUavLink
+        from ground.sim.mavlink_vehicle import MavlinkVehicle
+
+        listen = "udpin:127.0.0.1:0" if transport == "udp" else "tcpin:127.0.0.1:0"
+        self.vehicle = MavlinkVehicle(self.world.uav, listen, autopilot, **vehicle_options)
+        opts = dict(gps_denied=output == "attitude")
+        opts.update(link_options)
+        self.uav_link = MavlinkUavLink(self.vehicle.gcs_address, clock=self.clock,
+                                       output=output, **opts)
 
     @property
     def t(self) -> float:
@@ -196,6 +239,9 @@ class SimRig:
     def advance(self, step_board: bool = True) -> None:
         """One dynamics step: firmware (when asked), wheels, robots, UAV report, camera."""
         w = self.world
+        veh, link = self.vehicle, self.uav_link
+        if veh is not None:
+            veh.before_step(link, w.t, self.dt)
         if step_board or w.t - self._board_t >= self.board_period - 1e-9:
             t0 = time.perf_counter()
             if self.radio is not None:
@@ -211,7 +257,10 @@ class SimRig:
         w.step(self.dt)
         # Rounding keeps the step grid exact over long runs (10 ms steps, 30 fps frames).
         w.t = round(w.t, 9)
-        self.uav_link.sample(w.t)
+        if veh is None:
+            self.uav_link.sample(w.t)
+        else:
+            veh.after_step(link, w.t)
         if w.t >= self._next_frame_t - 1e-9:
             self._capture()
             self.frame_index += 1
@@ -317,7 +366,8 @@ class SimRig:
             reach_distance=sc.route.reach_distance, compensate=compensate,
             takeoff_timeout_s=max(sc.limits.takeoff_s * 3.0, 10.0),
             duration_s=sc.limits.duration_s, settle_s=sc.limits.settle_s,
-            image_hz=2.0 if self.mode == "sil" else 0.0, start_at=0.5)
+            image_hz=2.0 if self.mode == "sil" else 0.0, start_at=0.5,
+            uav_output=self.uav_output)
         kw.update(over)
         return SessionConfig(**kw)
 
@@ -340,6 +390,8 @@ class SimRig:
         return {"scenario": sc.name, "mode": self.mode, "seed": self.world.seed,
                 "obstacles": obstacles, "extent": [x0, y0, x1, y1],
                 "latency_s": self.latency, "step_s": self.dt, "fps": self.fps,
+                "uav_link": self.uav_link_kind, "autopilot": self.autopilot,
+                "uav_output": self.uav_output,
                 "scenario_data": scenario_to_dict(sc)}
 
     def close(self) -> None:
@@ -352,6 +404,11 @@ class SimRig:
             if self.fw is not None:
                 self.fw.close()
                 self.fw = None
+            if self.vehicle is not None:
+                if self.uav_link is not None:
+                    self.uav_link.close()
+                self.vehicle.close()
+                self.vehicle = None
 
     def __enter__(self) -> "SimRig":
         return self
@@ -422,6 +479,7 @@ def run_simulation(scenario: Any = "paper", out_dir: str | Path | None = None, *
                    mode: str = "sil", realtime: bool = False, compensate: bool = True,
                    record: bool = True, on_tick: Callable[[Session, float], None] | None = None,
                    duration_s: float | None = None, latency_s: float = 0.05,
+                   rig_options: dict[str, Any] | None = None,
                    **session_over: Any) -> SimRun:
     """Run one scenario end to end; write ``record.mcap`` into ``out_dir`` when given."""
     from ground.infra.record import Recorder, read_record, record_metrics
@@ -436,7 +494,8 @@ def run_simulation(scenario: Any = "paper", out_dir: str | Path | None = None, *
         rec = Recorder(rec_path)
     wall0 = time.perf_counter()
     try:
-        rig = SimRig(sc, seed=seed, mode=mode, record=rec, latency_s=latency_s)
+        rig = SimRig(sc, seed=seed, mode=mode, record=rec, latency_s=latency_s,
+                     **(rig_options or {}))
     except BaseException:
         if rec is not None:
             rec.close({"reason": "could not start the simulation"})
