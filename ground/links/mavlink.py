@@ -702,9 +702,20 @@ class MavlinkUavLink(UavLink):
     def _boot_ms(self) -> int:
         return int(self._now() * 1000.0) & 0xFFFFFFFF
 
-    def _altitude_climb(self, z_d: float) -> float:
-        """Climb rate (m/s, up) toward z_d from the reported altitude, within the limits."""
+    STALE_S = 0.5
+
+    def _fresh_position(self) -> PositionSample | None:
+        """The latest position, or None once it is older than ``STALE_S``: an altitude
+        loop closed on a stale altitude would climb or sink without end."""
         pos = self.latest_position
+        if pos is None or self._now() - pos.t > self.STALE_S:
+            return None
+        return pos
+
+    def _altitude_climb(self, z_d: float) -> float:
+        """Climb rate (m/s, up) toward z_d from the reported altitude, within the limits
+        (0, hold, without a fresh altitude)."""
+        pos = self._fresh_position()
         if pos is None:
             return 0.0
         return max(-self.climb_down, min(self.climb_up, self.altitude_gain * (z_d - pos.z)))
@@ -717,10 +728,12 @@ class MavlinkUavLink(UavLink):
             if climb >= 0.0:
                 return 0.5 + 0.5 * climb / self.climb_up
             return 0.5 + 0.5 * climb / self.climb_down
-        pos = self.latest_position
+        pos = self._fresh_position()
         now = self._now()
         if pos is None:
-            return 0.0
+            # No fresh altitude: hover thrust when flying, nothing on the ground.
+            return self.hover_thrust if self.armed and self.latest_position is not None \
+                and self.latest_position.z > 0.05 else 0.0
         err = z_d - pos.z
         if self._z_int_t is not None and self.armed and pos.z > 0.05:
             dt = min(0.1, max(0.0, now - self._z_int_t))

@@ -46,6 +46,8 @@ own velocity loop should do the work (altitude held by the link).
 UAV failsafes, checked every tick from ``UavLink.health`` (nothing here leaves the UGV
 driving):
 
+* no fresh UAV attitude for ``uav_stale_s`` (0.5 s) while tracking -> STOP to the UGV
+  and a level hold, until the attitude stream is back;
 * the vehicle's heartbeat silent for ``heartbeat_silence_s`` (2 s) -> STOP to the UGV
   and the session *pauses* (phase ``paused``, STOP every tick, the UAV still asked to
   hold level); when heartbeats return it resumes at ``acquire`` (same waypoint);
@@ -251,6 +253,7 @@ class SessionConfig:
     velocity_max: float = 2.0
     lost_action: str = "abort"
     heartbeat_silence_s: float = 2.0
+    uav_stale_s: float = 0.5
     battery_warn_pct: float = 30.0
     battery_action_pct: float = 20.0
     battery_action: str = "land"
@@ -480,7 +483,10 @@ class Session:
                 raise AgcError(f"the UAV did not reach {c.hover_altitude:g} m within "
                                f"{c.takeoff_timeout_s:g} s: check the UAV")
         elif self.phase == ACQUIRE:
-            self._hover(t, "acquire")
+            if self._pause_reason:
+                self._brake(t)  # back from a pause: stop where it is, do not coast on
+            else:
+                self._hover(t, "acquire")
             if not self.des_servo.is_lost(t) and not self.des_wp.is_lost(t):
                 self._set_phase(TRACK, "UGV in view")
                 self._waypoint_event("current", "first waypoint")
@@ -646,6 +652,15 @@ class Session:
 
     def _track(self, t: float) -> bool:
         c = self.cfg
+        att = self.uav.latest_attitude
+        if att is None or t - att.t > c.uav_stale_s:
+            # No fresh attitude: the servo and the de-rotation would act on the past.
+            # The UGV waits and the UAV is asked to hold level until the link recovers
+            # (or the heartbeat failsafe pauses the session).
+            self.ugv.send_stop(pm.STOP_NOW)
+            self._setpoint_record(t, math.nan, math.nan, stop=True)
+            self._hover(t, "stale")
+            return True
         ps = self.des_servo.predict_to(t)
         pw = self.des_wp.predict_to(t)
         if ps is None:

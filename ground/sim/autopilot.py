@@ -96,6 +96,15 @@ class SimFlightController:
         self.mode = mode
 
     # -- the loop ---------------------------------------------------------------------
+    LEASH_M = 1.0
+
+    def _integrate_climb(self, dt: float) -> None:
+        """A climb rate moves the altitude target, kept within a leash of the actual
+        altitude (as a position controller limits its target), so it cannot run ahead."""
+        z = self.quad.z
+        zt = self.z_target + self.climb * dt
+        self.z_target = max(0.0, min(z + self.LEASH_M, max(z - self.LEASH_M, zt)))
+
     def _tilt_for_velocity(self, vx_d: float, vy_d: float) -> tuple[float, float]:
         q = self.quad
         ex, ey = world_to_level_xy(vx_d - q.vx, vy_d - q.vy, q.psi)
@@ -121,7 +130,7 @@ class SimFlightController:
                 q.command_thrust(self.roll, self.pitch, self.yaw, self.thrust)
                 return
             if self.climb is not None:
-                self.z_target = max(0.0, self.z_target + self.climb * dt)
+                self._integrate_climb(dt)
             q.command(self.roll, self.pitch, self.yaw, self.z_target)
             return
         if m == "level":
@@ -147,7 +156,7 @@ class SimFlightController:
                 self.mode = "land"
                 vx, vy = self._toward(hx, hy, 1.0)
         if m == "velocity" and self.climb is not None:
-            self.z_target = max(0.0, self.z_target + self.climb * dt)
+            self._integrate_climb(dt)
         roll, pitch = self._tilt_for_velocity(vx, vy)
         q.command(roll, pitch, self.yaw, self.z_target)
         if self.mode == "land" and q.z <= 0.0 and self.z_target <= 0.0:
