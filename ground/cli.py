@@ -32,6 +32,8 @@ LAZY_COMMANDS: dict[str, str] = {
     "campaign": "ground.commands.campaign:campaign",
     "sweep": "ground.commands.campaign:sweep",
     "waypoints": "ground.commands.waypoints:waypoints",
+    "uav": "ground.commands.uav:uav",
+    "fake-vehicle": "ground.commands.fake_vehicle:fake_vehicle",
 }
 
 
@@ -91,6 +93,8 @@ COMMAND_SUMMARIES = {
     "campaign": "Inject faults into many simulated sessions; print the table of outcomes.",
     "sweep": "Run a scenario over a grid of settings and seeds.",
     "waypoints": "Show a waypoint file's route in metres and convert between CSV, QGC WPL and .plan.",
+    "uav": "Look at a MAVLink vehicle: status, live monitor.",
+    "fake-vehicle": "A simulated ArduCopter/PX4 on a MAVLink endpoint, in real time.",
 }
 
 

@@ -14,6 +14,7 @@ BENCHES = {
     "sim": "ground.bench.sim:bench_sim",
     "campaign": "ground.bench.campaign:bench_campaign",
     "session": "ground.bench.session:bench_session",
+    "mavlink": "ground.bench.mavlink:bench_mavlink",
 }
 
 SUMMARIES = {
@@ -24,6 +25,7 @@ SUMMARIES = {
     "sim": "The paper scenario: real-time factors, tracking and waypoint figures.",
     "campaign": "Fault-campaign throughput on 1 and 2 Dask workers and the process pool.",
     "session": "agc run's loop: frame to wire, 50 Hz jitter, stream delay (1280x720).",
+    "mavlink": "MAVLink link: attitude-target rate and gaps at the vehicle, command RTT.",
 }
 
 

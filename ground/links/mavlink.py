@@ -217,16 +217,23 @@ class CommandRefused(LinkError):
 
 
 class _WallClock:
-    """Session time for a link used alone (``agc uav status``): monotonic seconds."""
+    """Session time for a link used alone (``agc uav status``): monotonic seconds;
+    ``pump()`` waits up to 2 ms for the link's socket to have data."""
 
     def __init__(self) -> None:
         self._t0 = time.monotonic()
+        self.fd: Any = None
 
     def now(self) -> float:
         return time.monotonic() - self._t0
 
     def pump(self) -> float:
-        time.sleep(0.002)
+        try:
+            if self.fd is None:
+                raise ValueError
+            select.select([self.fd], [], [], 0.002)
+        except (OSError, ValueError, TypeError):
+            time.sleep(0.002)
         return self.now()
 
 
@@ -328,6 +335,8 @@ class MavlinkUavLink(UavLink):
             raise LinkError(f"cannot open the MAVLink connection {connection!r}: {exc}; "
                             "give a pymavlink connection string such as udpin:0.0.0.0:14550, "
                             "tcp:127.0.0.1:5760 or /dev/ttyACM0,57600") from exc
+        if isinstance(self.clock, _WallClock):
+            self.clock.fd = getattr(self.conn, "fd", None)
         self._stop = threading.Event()
         self._send_heartbeat()
         self._hb_thread = threading.Thread(target=self._heartbeat_loop, args=(heartbeat_period_s,),

@@ -141,9 +141,11 @@ class MavlinkVehicle:
         self.target_wall: list[float] = []   # wall arrival time of every setpoint
         self.gcs_heartbeats = 0
         try:
+            # udp_timeout: a GCS silent for 3 s is dropped from a udpin endpoint's
+            # clients (else a closed one makes pymavlink stop sending to the others).
             self.conn = mavutil.mavlink_connection(listen, source_system=self.sysid,
                                                    source_component=self.compid,
-                                                   dialect="ardupilotmega")
+                                                   dialect="ardupilotmega", udp_timeout=3)
         except Exception as exc:  # noqa: BLE001
             raise LinkError(f"the simulated vehicle cannot listen on {listen!r}: {exc}") from exc
         self.kind = "udp" if listen.startswith("udpin:") else "tcp"
@@ -501,7 +503,7 @@ class MavlinkVehicle:
             return  # a udpin endpoint has nobody to send to yet
         if t >= self._hb_due - 1e-9:
             self._send(self._heartbeat())
-            self._hb_due = max(self._hb_due + 1.0, t + 0.5)
+            self._hb_due = self._hb_due + 1.0 if self._hb_due + 1.0 > t else t + 1.0
         for mid, period in list(self.intervals.items()):
             if t >= self._due.get(mid, t) - 1e-9:
                 out = self._message(mid, t)
@@ -529,7 +531,11 @@ class MavlinkVehicle:
     # -- alone, against the wall clock (``agc fake-vehicle``) ---------------------------------------
     def run_realtime(self, step_s: float = 0.005, duration_s: float | None = None,
                      stop: Any = None) -> None:
-        """Serve a GCS in real time until ``duration_s`` or ``stop.is_set()``."""
+        """Serve a GCS in real time until ``duration_s`` or ``stop.is_set()``: steps of
+        ``step_s``; between them it waits on its socket, so a command is answered as
+        soon as it arrives (as an autopilot's MAVLink thread does)."""
+        import select
+
         t0 = time.monotonic()
         t = 0.0
         while (duration_s is None or t < duration_s) and not (stop is not None and stop.is_set()):
@@ -538,9 +544,18 @@ class MavlinkVehicle:
             self.quad.step(step_s)
             t += step_s
             self.emit(t)
-            lag = t0 + t - time.monotonic()
-            if lag > 0:
-                time.sleep(lag)
+            while True:
+                lag = t0 + t - time.monotonic()
+                if lag <= 0:
+                    break
+                fd = getattr(self.conn, "fd", None)
+                try:
+                    ready = select.select([fd], [], [], lag)[0] if fd is not None else []
+                except (OSError, ValueError, TypeError):
+                    time.sleep(lag)
+                    break
+                if ready:
+                    self.service(t)
 
     def close(self) -> None:
         try:

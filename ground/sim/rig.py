@@ -144,7 +144,7 @@ class SimRig:
                  board_period_s: float = 0.02, render_thread: bool = True,
                  uav_link: str = "sim", autopilot: str = "ardupilot", transport: str = "udp",
                  uav_output: str = "attitude", vehicle_options: dict[str, Any] | None = None,
-                 link_options: dict[str, Any] | None = None,
+                 link_options: dict[str, Any] | None = None, realtime: bool = False,
                  fault: Any = None):
         from ground.sim.world import World
 
@@ -201,7 +201,7 @@ class SimRig:
         else:
             self.board = InProcessBoard(self.firmware_config)
             self.ugv_link = InProcessUgvLink(self.board)
-        self.clock = SimClock(self)
+        self.clock = SimClock(self, realtime=realtime)
         # A fault campaign's run (ground.sim.faults): the radio between the link and the
         # board, the judge of the board's wheel outputs, the video faults at capture.
         self.fault = fault
@@ -439,16 +439,21 @@ class SimClock:
             # the slew limit).
             rig.advance(step_board=first)
             first = False
+        self._pace()
+
+    def _pace(self) -> None:
+        """In real time: sleep until the wall clock has caught up with the world."""
         if self.realtime:
             if self._wall0 is None:
-                self._wall0 = time.monotonic() - rig.world.t
-            lag = self._wall0 + rig.world.t - time.monotonic()
+                self._wall0 = time.monotonic() - self.rig.world.t
+            lag = self._wall0 + self.rig.world.t - time.monotonic()
             if lag > 0:
                 time.sleep(lag)
 
     def pump(self) -> float:
         """One step while the session waits for an answer (handshake, CONFIG)."""
         self.rig.advance()
+        self._pace()
         link = self.rig.ugv_link
         if isinstance(link, _SilUgvLink):
             # The firmware answered within this step, but the pty hands its bytes over

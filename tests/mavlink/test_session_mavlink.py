@@ -124,7 +124,7 @@ def test_low_battery_warns_then_acts(autopilot, mode):
     assert s._battery_warned
 
 
-@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+@pytest.mark.parametrize("autopilot", ["ardupilot"])   # PX4's velocity path: the contract test
 def test_velocity_output_flies_the_route_and_holds_at_the_end(autopilot):
     s, log, _, err = fly(None, autopilot=autopilot, uav_output="velocity", duration=60.0)
     assert err is None and s.stop_reason == "route complete"
