@@ -554,6 +554,8 @@ class Session:
 
     def _uav_action(self, name: str) -> None:
         """Hand the UAV to the autopilot's hold / land / RTL; no more targets after."""
+        if not self.uav.flies:
+            return  # a fixed camera: nothing to hand over
         self.uav.action(name, self.t, pump=self.clock.pump)
         self._uav_released = True
         self._log(f"UAV handed to the autopilot: {name}")
@@ -580,7 +582,7 @@ class Session:
                           e: tuple[float, float] | None, mode: str) -> None:
         """Send a level-frame velocity (m/s), rotated into ENU by the UAV's yaw."""
         c = self.cfg
-        if self._uav_released:
+        if self._uav_released or not self.uav.flies:
             return
         yaw = self._yaw if self._yaw is not None else 0.0
         att = self.uav.latest_attitude
