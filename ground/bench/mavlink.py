@@ -55,7 +55,8 @@ def attitude_target_stream(duration_s: float, scenario: str, seed: int) -> dict[
             first_tick.append(time.monotonic())
 
     with rig:
-        cfg = rig.session_config(duration_s=duration_s, end_action=None)
+        # + 2 s: the link's start-up (streams, arming) comes before the first tick.
+        cfg = rig.session_config(duration_s=duration_s + 2.0, end_action=None)
         s = Session(cfg, rig.video, None, rig.ugv_link, rig.uav_link, rig.clock,
                     on_tick=on_tick, meta=rig.meta())
         try:

@@ -26,7 +26,7 @@ from ground.commands.uav import MavlinkConnection
 @click.option("--no-gps", "no_gps", is_flag=True,
               help="No position estimate: GUIDED/LOITER/RTL are refused, GUIDED_NOGPS works.")
 @click.option("--prearm-failure", "prearm", default=None, metavar="TEXT",
-              help="Refuse to arm with this PreArm reason (to try the error path).")
+              help="Refuse to arm with this reason (sent as an \"Arm: TEXT\" STATUSTEXT), to try the error path.")
 @click.option("--duration", type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="Stop after this many seconds (default: until Ctrl-C).")
 def fake_vehicle(autopilot: str, listen: str, scenario: str, system_id: int, no_gps: bool,

@@ -34,7 +34,7 @@ What it does, and the autopilot documentation each rule comes from:
   is sent again (``confirmation`` counting up, as the MAVLink command protocol says)
   up to ``command_retries`` times; MAV_RESULT_IN_PROGRESS keeps waiting.  A refusal
   is one ``CommandRefused`` with the result's name and the vehicle's latest
-  STATUSTEXT (ArduPilot sends its "PreArm: ..." reasons that way).  While it waits
+  STATUSTEXT (ArduCopter sends its "Arm: ..." / "PreArm: ..." reasons that way).  While it waits
   the link keeps streaming the last target, so no wait ever opens a gap.
 * **ArduCopter** (``output="attitude"``, ``gps_denied=True``, the paper's setting):
   GUIDED_NOGPS, arm, then SET_ATTITUDE_TARGET streamed at the control rate:
@@ -623,7 +623,7 @@ class MavlinkUavLink(UavLink):
         self._commanded_mode = custom
 
     def arm(self, pump: Callable[[], float] | None = None) -> None:
-        """Arm (MAV_CMD_COMPONENT_ARM_DISARM, param1 = 1); refusals carry the PreArm text."""
+        """Arm (MAV_CMD_COMPONENT_ARM_DISARM, param1 = 1); refusals carry the "Arm: ..." text."""
         self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, pump=pump)
         t0 = now = self._now()
         while not self.armed:

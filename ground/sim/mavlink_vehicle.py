@@ -15,9 +15,10 @@ vehicle and a real one:
   -1 stops it), plus MAV_CMD_REQUEST_MESSAGE for one message.
 * COMMAND_LONG -> COMMAND_ACK for every command addressed to it (target system and
   component checked); PARAM_REQUEST_READ -> PARAM_VALUE.
-* Arming (MAV_CMD_COMPONENT_ARM_DISARM): refused with MAV_RESULT_FAILED and a
-  "PreArm: ..." STATUSTEXT (ArduPilot's way) when ``prearm_failure`` is set, or in
-  GUIDED without a position ("PreArm: Need Position Estimate"); on PX4 with
+* Arming (MAV_CMD_COMPONENT_ARM_DISARM): refused with MAV_RESULT_FAILED and an
+  "Arm: ..." STATUSTEXT when ``prearm_failure`` is set, or in GUIDED without a
+  position ("Arm: Need Position Estimate") -- what ArduCopter 4.7 SITL answers
+  (shared/sitl/README.md, measured: COMMAND_ACK 4 with "Arm: ..." texts); on PX4 with
   MAV_RESULT_DENIED and a "Preflight Fail: ..." STATUSTEXT.  The texts follow the
   autopilots' style; they are not copied from their sources.
 * Mode changes (MAV_CMD_DO_SET_MODE): ArduCopter's GUIDED, LOITER, RTL, BRAKE need a
@@ -344,7 +345,7 @@ class MavlinkVehicle:
             reason = "Need Position Estimate"
         if reason is not None:
             if self.autopilot == ARDUPILOT:
-                self._text(f"PreArm: {reason}")
+                self._text(f"Arm: {reason}")
                 self._ack(msg, mavlink.MAV_RESULT_FAILED)
             else:
                 self._text(f"Preflight Fail: {reason}")

@@ -109,7 +109,7 @@ def test_refused_arm_is_one_clear_error(pair_factory):
         p.link.start_flight(p.clock.t, 3.0)
     msg = str(err.value)
     assert "MAV_CMD_COMPONENT_ARM_DISARM" in msg and "MAV_RESULT_FAILED" in msg
-    assert "PreArm: Battery below minimum arming voltage" in msg
+    assert "Arm: Battery below minimum arming voltage" in msg
     assert not p.vehicle.fc.armed
 
 
