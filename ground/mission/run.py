@@ -75,10 +75,19 @@ class RealRun:
         self.video_source, self.ugv_url, self.uav_conn = video, ugv, uav
         self.clock = WallClock()
         self.video = self.ugv = self.uav = None
+        # A link that cannot be opened is a failed checklist item (with the others still
+        # checked), not an error before the checklist.
+        self.link_errors: dict[str, AgcError] = {}
         try:
             self.video = CaptureVideo(video, self.clock, self.settings.video.latency_s)
-            self.ugv = open_ugv_link(ugv, self.settings.ugv.baud)
-            self.uav = open_uav_link(uav, self.settings)
+            try:
+                self.ugv = open_ugv_link(ugv, self.settings.ugv.baud)
+            except AgcError as exc:
+                self.link_errors["UGV"] = exc
+            try:
+                self.uav = open_uav_link(uav, self.settings)
+            except AgcError as exc:
+                self.link_errors["UAV"] = exc
         except BaseException:
             self.close()
             raise
@@ -97,15 +106,18 @@ class RealRun:
         cl = Checklist()
         self.echo("pre-flight check")
         frames = watch_video(self.video, self.clock, self.settings.video.check_s,
-                             poll=self.uav.poll)
+                             poll=self.uav.poll if self.uav is not None else None)
         check_video(cl, self.video_source, frames)
         check_calibration(cl, self.camera_path)
         self.colors, seen = check_colors(cl, self.colors_path, self._tracker, frames)
-        check_ugv(cl, self.ugv)
-        check_uav(cl, self.uav)
+        for name, edge, check in (("UGV", self.ugv, check_ugv), ("UAV", self.uav, check_uav)):
+            if edge is None:
+                cl.add(name, False, str(self.link_errors[name]))
+            else:
+                check(cl, edge)
         if self.route is not None or need_route:
             start = ugv_start(seen, cl.camera, self.settings.ugv.marker_spacing, self.uav) \
-                if cl.camera is not None else None
+                if cl.camera is not None and self.uav is not None else None
             self.waypoints = check_route(cl, self.route, start)
         for line in cl.lines():
             self.echo(line)

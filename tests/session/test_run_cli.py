@@ -130,6 +130,12 @@ def test_a_failed_pre_flight_item_refuses_to_start_and_moves_nothing(scene, tmp_
     assert "[ok]   colours" in res.output
     assert isinstance(res.exception, Exception) and "nothing was moved" in str(res.exception)
     assert not (tmp_path / "out" / "record.mcap").exists()
+    # A port that does not open is a failed item too, with the rest still checked.
+    res = CliRunner().invoke(cli, ["run", "--check", "--video", str(scene / "uav.mp4"),
+                                   "--ugv", str(tmp_path / "ttyNOPE"), "--uav", "none",
+                                   "--camera", str(scene / "camera.toml")])
+    assert res.exit_code != 0 and "[FAIL] UGV" in res.output and "cannot open the UGV link" in res.output
+    assert "[ok]   calibration" in res.output and "[ok]   UAV" in res.output
 
 
 def test_session_settings_errors_name_the_key_and_line(scene, tmp_path):
