@@ -222,15 +222,49 @@ def check_uav(cl: Checklist, uav: Any) -> None:
         cl.add("UAV", True, "none: a fixed camera, the session drives the UGV only (camera "
                + (f"{h:g} m above the markers)" if h > 0 else "height from the marker spacing)"))
         return
-    check = getattr(uav, "preflight", None)
-    if check is None:
-        cl.add("UAV", False, f"{type(uav).__name__} has no pre-flight check (heartbeat, mode, "
+    if not hasattr(uav, "ekf_flags"):
+        cl.add("UAV", False, f"{type(uav).__name__} has no pre-flight state (heartbeat, mode, "
                "GPS/EKF, battery)")
         return
-    try:
-        items = check()
-    except AgcError as exc:
-        cl.add("UAV", False, str(exc))
-        return
-    for name, ok, detail in items:
-        cl.add(name, ok, detail)
+    check_mavlink(cl, uav, uav.clock.now())
+
+
+MIN_BATTERY_PCT = 30.0
+
+
+def check_mavlink(cl: Checklist, uav: Any, now: float) -> None:
+    """The UAV items of a ``MavlinkUavLink`` from what it has heard (HEARTBEAT, SYS_STATUS,
+    GPS_RAW_INT, EKF_STATUS_REPORT; ``agc uav status`` shows the same state).
+
+    GPS/EKF: in the paper's setting (attitude output, ``gps_denied``: ArduCopter's
+    GUIDED_NOGPS) the vehicle flies without a position, so neither is required; otherwise
+    the EKF must report an absolute horizontal position (EKF_POS_HORIZ_ABS), which
+    ArduCopter needs for GUIDED (``ground.links.mavlink``)."""
+    from ground.links.mavlink import mav_name, mavlink
+
+    age = uav.health(now).heartbeat_age_s
+    who = f"{uav.connection}: {uav.autopilot or 'unknown autopilot'}, system {uav.target_system}"
+    cl.add("UAV", age <= 3.0, f"{who}, heartbeat {age:.1f} s ago" if age <= 3.0 else
+           f"{who}: no HEARTBEAT for {age:.1f} s: check the telemetry radio")
+    streams = [k for k in ("ATTITUDE", "LOCAL_POSITION_NED")
+               if k in uav.rates and uav.rates[k].count >= 3]
+    cl.add("UAV mode", True, f"{uav.mode}, {'ARMED' if uav.armed else 'disarmed'}; streams "
+           + (", ".join(f"{k} {uav.rates[k].hz:.0f} Hz" for k in streams) or "none yet"))
+    fix = mav_name("GPS_FIX_TYPE", uav.gps_fix) if uav.gps_fix is not None else "no GPS report"
+    ekf = uav.ekf_flags
+    pos_ok = ekf is not None and bool(ekf & mavlink.EKF_POS_HORIZ_ABS)
+    nogps = uav.output == "attitude" and uav.gps_denied
+    ekf_txt = "EKF position ok" if pos_ok else ("EKF: no position" if ekf is not None
+                                                 else "no EKF report")
+    if nogps:
+        cl.add("UAV GPS/EKF", True, f"{fix}, {ekf_txt} (not needed: flown without a position)")
+    else:
+        cl.add("UAV GPS/EKF", pos_ok, f"{fix}, {ekf_txt}" + ("" if pos_ok else
+               ": wait for the EKF's position, or set [uav] gps_denied = true"))
+    bat = uav.battery_pct
+    if bat is None:
+        cl.add("UAV battery", False, "the vehicle reports no battery level (SYS_STATUS)")
+    else:
+        volts = f" ({uav.battery_v:.2f} V)" if uav.battery_v is not None else ""
+        cl.add("UAV battery", bat >= MIN_BATTERY_PCT, f"{bat:.0f} %{volts}" + (
+            "" if bat >= MIN_BATTERY_PCT else f": below {MIN_BATTERY_PCT:.0f} %, charge it"))

@@ -35,18 +35,18 @@ from ground.mission.settings import SessionSettings, load_session_settings, sess
 NO_UAV = "none"
 
 
-def open_uav_link(conn: str, settings: SessionSettings):
-    """The UAV link of ``conn``: ``"none"`` (a fixed camera) or a pymavlink string."""
+def open_uav_link(conn: str, settings: SessionSettings, clock: Any):
+    """The UAV link of ``conn``: ``"none"`` (a fixed camera) or a pymavlink connection
+    string (``ground.links.mavlink.MavlinkUavLink``, its samples stamped on ``clock``,
+    the session's), with the ``[uav]`` output and GPS settings."""
     from ground.links.uav import FixedCameraLink
 
     if conn.strip().lower() == NO_UAV:
         return FixedCameraLink(settings.video.fixed_height)
-    try:
-        from ground.links.mavlink import MavlinkUavLink  # type: ignore[import-not-found]
-    except ImportError:
-        raise ConfigError(f"--uav {conn!r}: this version of agc has no MAVLink link yet; run with "
-                          "--uav none (a hand-held or mast-mounted camera, UGV only)") from None
-    return MavlinkUavLink(conn)
+    from ground.links.mavlink import MavlinkUavLink
+
+    u = settings.uav
+    return MavlinkUavLink(conn.strip(), clock=clock, output=u.output, gps_denied=u.gps_denied)
 
 
 @dataclass
@@ -85,7 +85,7 @@ class RealRun:
             except AgcError as exc:
                 self.link_errors["UGV"] = exc
             try:
-                self.uav = open_uav_link(uav, self.settings)
+                self.uav = open_uav_link(uav, self.settings, self.clock)
             except AgcError as exc:
                 self.link_errors["UAV"] = exc
         except BaseException:
@@ -151,8 +151,25 @@ class RealRun:
         except BaseException:
             rec.close({"reason": "could not start the session"})
             raise
-        result = session.run()  # the orderly stop and the record's close, whatever happens
+        try:
+            result = session.run()  # the orderly stop and the record's close, whatever happens
+        finally:
+            self._hold_uav()
         return RunResult(cl, result, path)
+
+    def _hold_uav(self) -> None:
+        """After the session: the vehicle is switched to its hold mode (ArduCopter ALT_HOLD
+        when flown without a position, else LOITER; PX4 AUTO.LOITER: ``MavlinkUavLink.action``)
+        rather than left in the guided mode with no more targets, where only the
+        autopilot's own guided timeout would catch it.  Tried even after an error."""
+        uav = self.uav
+        if uav is None or not uav.flies or not hasattr(uav, "action"):
+            return
+        try:
+            uav.action("hold", self.clock.now())
+            self.echo(f"UAV: holding ({uav.mode})")
+        except Exception as exc:  # noqa: BLE001 - report it, do not mask the session's outcome
+            self.echo(f"UAV: could not switch to its hold mode: {exc}; take over with the RC")
 
     def close(self) -> None:
         errors: list[BaseException] = []

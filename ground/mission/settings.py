@@ -9,7 +9,7 @@ the key and its line), so a scenario's tables can be copied into a session file:
     K = 0.1
     [route]             # the reach rule: reach_distance (m, > L), reach_alpha (rad), reach_hold_s
     reach_distance = 0.25
-    [uav]               # hover_altitude (m)
+    [uav]               # hover_altitude (m), output ("attitude" | "velocity"), gps_denied
     hover_altitude = 3.0
     [ugv]               # marker_spacing (m, R_c to R_h), max_wheel_speed (m/s), baud
     marker_spacing = 0.2
@@ -57,9 +57,15 @@ class SessionRoute:
 
 @dataclass
 class SessionUav:
-    """The UAV: ``hover_altitude`` (m above the ground) held during the session."""
+    """The UAV: ``hover_altitude`` (m above the ground) held during the session;
+    ``output``: what the MAVLink link sends, "attitude" (SET_ATTITUDE_TARGET, the
+    paper's roll/pitch servo) or "velocity" (SET_POSITION_TARGET_LOCAL_NED);
+    ``gps_denied``: ArduCopter flies GUIDED_NOGPS, servoed by the video alone (the
+    paper), instead of GUIDED with a position (``ground.links.mavlink``)."""
 
     hover_altitude: float = _f(3.0, lo=0.1)
+    output: str = "attitude"
+    gps_denied: bool = True
 
 
 @dataclass
@@ -135,6 +141,8 @@ def load_session_settings(path: str | Path | None) -> SessionSettings:
         why = cfg.check_value(key, value)
         if why:
             raise error(("firmware", key), f"is not a valid firmware setting: {why}")
+    if st.uav.output not in ("attitude", "velocity"):
+        raise error(("uav", "output"), f"must be \"attitude\" or \"velocity\", got {st.uav.output!r}")
     if st.route.reach_distance <= st.gains.L:
         raise error(("route", "reach_distance"),
                     f"must exceed gains.L = {st.gains.L} m (the law drives d to L, never below)")
