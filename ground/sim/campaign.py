@@ -4,6 +4,7 @@ A campaign file (TOML) names a scenario, the seeds, and the faults to inject::
 
     scenario = "short"          # built-in name or a scenario file
     seeds = [0, 1]
+    uav_link = "sim"            # or "mavlink"; UAV faults always fly through MAVLink
     mode = "sil"                # radio faults always run the real firmware (sil)
     duration_s = 40.0           # optional: cap each run
     baseline = true             # also run each seed with no fault
@@ -63,6 +64,7 @@ class CampaignSpec:
     duration_s: float | None = None
     baseline: bool = True
     source: str = "<spec>"
+    uav_link: str = "sim"
 
     def tasks(self, out_dir: str | Path | None = None) -> list[dict[str, Any]]:
         """One plain, picklable task per (fault, seed): what ``run_task`` takes."""
@@ -72,7 +74,10 @@ class CampaignSpec:
             # Radio faults concern the firmware: they always run it (sil); the others
             # may use the in-process board when the spec asks for the faster mode.
             mode = "sil" if fault.radio else self.mode
+            # UAV faults act on the simulated MAVLink vehicle: those runs fly through it.
+            uav = "mavlink" if fault.uav else self.uav_link
             task = {"name": name, "fault": asdict(fault), "seed": int(seed), "mode": mode,
+                    "uav_link": uav,
                     "scenario": self.scenario, "duration_s": self.duration_s,
                     "index": len(out)}
             if out_dir is not None:
@@ -98,7 +103,7 @@ def campaign_from_dict(data: dict[str, Any], source: str = "<spec>") -> Campaign
     def bad(msg: str) -> ConfigError:
         return ConfigError(f"{source}: {msg}")
 
-    known = {"scenario", "seeds", "mode", "duration_s", "baseline", "fault"}
+    known = {"scenario", "seeds", "mode", "duration_s", "baseline", "fault", "uav_link"}
     for k in data:
         if k not in known:
             raise bad(f"unknown key {k!r}: the campaign keys are {', '.join(sorted(known))}")
@@ -116,6 +121,10 @@ def campaign_from_dict(data: dict[str, Any], source: str = "<spec>") -> Campaign
     if duration is not None and (isinstance(duration, bool) or not isinstance(duration, (int, float))
                                  or not duration > 0):
         raise bad("duration_s must be a number of seconds > 0")
+    uav_link = data.get("uav_link", "sim")
+    if uav_link not in ("sim", "mavlink"):
+        raise bad(f"uav_link {uav_link!r}: use sim (in process) or mavlink (the simulated "
+                  "vehicle over a loopback socket)")
     baseline = data.get("baseline", True)
     if not isinstance(baseline, bool):
         raise bad("baseline must be true or false")
@@ -146,7 +155,8 @@ def campaign_from_dict(data: dict[str, Any], source: str = "<spec>") -> Campaign
             raise bad(f"fault #{i}: name must be a string")
         faults.append((name, fault))
     return CampaignSpec(scenario, faults, list(seeds), mode,
-                        float(duration) if duration is not None else None, baseline, source)
+                        float(duration) if duration is not None else None, baseline, source,
+                        uav_link)
 
 
 # ----------------------------------------------------------------------------- one run
@@ -206,7 +216,8 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
     # Board stepped every dynamics step: the wheel outputs (and the time to stop) are
     # seen at 10 ms resolution, not only at the 20 ms SETPOINT period.
     rig = SimRig(sc, seed=seed, mode=task["mode"], record=rec, fault=fault,
-                 board_period_s=float(sc.limits.step_s))
+                 board_period_s=float(sc.limits.step_s),
+                 uav_link=task.get("uav_link", "sim"))
     # A kill is judged against the recorder's flushing, which runs on the wall clock:
     # this run is paced to real time so a second of the session is a second of the disk.
     rig.clock.realtime = fault.kind == "kill"

@@ -16,7 +16,12 @@ occlusion     both markers are hidden from the UAV's camera (something in the wa
 freeze        the video link delivers no frame (a stalled stream)
 kill          the ground process dies at ``at_s`` (SIGKILL: no orderly stop, nothing
               more on the radio, the record left as the disk has it)
+uav_silent    the UAV's MAVLink link carries nothing from the vehicle (heartbeat loss)
+gps_loss      the vehicle loses its GPS fix (GPS_RAW_INT fix 0, EKF without position)
 ============  ==========================================================================
+
+The UAV faults act on the simulated MAVLink vehicle (``ground.sim.mavlink_vehicle``):
+their runs fly the UAV through ``MavlinkUavLink`` over a loopback socket.
 
 ``RadioFaults`` sits between the session's ``UgvLink`` and the board: it wraps the link's
 ``_write`` (one call = one ground frame) and ``_read``.  Before it alters anything it
@@ -50,7 +55,8 @@ from protocol.codec import Decoder
 
 RADIO_KINDS = ("dropout", "corrupt", "duplicate", "delay", "reorder")
 VIDEO_KINDS = ("occlusion", "freeze")
-KINDS = ("none",) + RADIO_KINDS + VIDEO_KINDS + ("kill",)
+UAV_KINDS = ("uav_silent", "gps_loss")
+KINDS = ("none",) + RADIO_KINDS + VIDEO_KINDS + ("kill",) + UAV_KINDS
 DIRECTIONS = ("up", "down", "both")
 
 
@@ -92,8 +98,9 @@ class Fault:
         """Whether the wheels must come to rest because of this fault: the radio or the
         ground station is gone past the board's link timeout, or the UGV cannot be seen
         (the session stops it).  Corruption, duplicates, delay and reordering cost
-        frames, not the link: the UGV may drive on through them."""
-        return self.kind in ("dropout", "kill", "occlusion", "freeze")
+        frames, not the link: the UGV may drive on through them; so may a UAV that lost
+        its GPS while the session servos it by vision."""
+        return self.kind in ("dropout", "kill", "occlusion", "freeze", "uav_silent")
 
     @property
     def radio(self) -> bool:
@@ -102,6 +109,18 @@ class Fault:
     @property
     def video(self) -> bool:
         return self.kind in VIDEO_KINDS
+
+    @property
+    def uav(self) -> bool:
+        return self.kind in UAV_KINDS
+
+    def apply_to_vehicle(self, vehicle: Any, t: float) -> None:
+        """Set the simulated MAVLink vehicle's state for session time ``t``."""
+        on = self.active(t)
+        if self.kind == "uav_silent":
+            vehicle.muted = on
+        elif self.kind == "gps_loss":
+            vehicle.gps = not on
 
     def describe(self) -> str:
         span = "for good" if math.isinf(self.duration_s) else f"{self.duration_s:g} s"

@@ -241,6 +241,8 @@ class SimRig:
         w = self.world
         veh, link = self.vehicle, self.uav_link
         if veh is not None:
+            if self.fault is not None and self.fault.uav:
+                self.fault.apply_to_vehicle(veh, w.t)
             veh.before_step(link, w.t, self.dt)
         if step_board or w.t - self._board_t >= self.board_period - 1e-9:
             t0 = time.perf_counter()

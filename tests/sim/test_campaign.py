@@ -151,7 +151,13 @@ def test_the_default_campaign_covers_every_fault_kind(tmp_path):
     cs = load_campaign(DEFAULT_CAMPAIGN)
     kinds = {f.kind for _, f in cs.faults}
     assert kinds == {"dropout", "corrupt", "duplicate", "delay", "reorder", "occlusion",
-                     "freeze", "kill"}
+                     "freeze", "kill", "uav_silent", "gps_loss"}
+    tasks = cs.tasks()
+    # radio faults run the real firmware; UAV faults fly through the MAVLink vehicle
+    for t in tasks:
+        kind = t["fault"]["kind"]
+        assert (t["mode"] == "sil") if kind in ("dropout", "corrupt", "duplicate", "delay", "reorder") else True
+        assert t["uav_link"] == ("mavlink" if kind in ("uav_silent", "gps_loss") else "sim")
     rates = sorted(f.rate for _, f in cs.faults if f.kind == "corrupt")
     assert rates == [1e-4, 1e-3, 1e-2]
     bad = tmp_path / "bad.toml"
