@@ -16,6 +16,27 @@ import click
 from ground.commands.sim import _default_out, print_summary
 
 
+def _status_line(every_s: float = 2.0):
+    """An ``on_tick`` printing the session's state every ``every_s`` seconds: phase,
+    waypoint, the last SETPOINT's d (m) and alpha (deg), frames with the UGV found."""
+    import math
+
+    last = {"t": -math.inf}
+
+    def on_tick(session, t: float) -> None:
+        if t - last["t"] < every_s:
+            return
+        last["t"] = t
+        sp = session.last_setpoint
+        what = f"d {sp[0]:.2f} m, alpha {math.degrees(sp[1]):+.1f} deg" if sp else "no setpoint yet"
+        n = len(session.cfg.waypoints)
+        click.echo(f"{t - session.t_start:7.1f} s  {session.phase:<8} waypoint "
+                   f"{min(session.wp_index + 1, n)}/{n}  {what}  UGV found in "
+                   f"{session.frames_detected}/{session.frames} frames")
+
+    return on_tick
+
+
 @click.command()
 @click.option("--video", "video", required=True, metavar="SRC",
               help="The UAV's (or the fixed camera's) video: a camera index (0, 1, ...), a file, "
@@ -41,7 +62,9 @@ from ground.commands.sim import _default_out, print_summary
               help="Folder for record.mcap and the figures (default: agc-runs/<timestamp>/).")
 @click.option("--check", "check_only", is_flag=True,
               help="Run the pre-flight checklist only, then exit (0 when every item passed).")
-def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, out, check_only):
+@click.option("--quiet", is_flag=True, help="No status line during the session.")
+def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, out, check_only,
+        quiet):
     """Run a real session: track the UGV in SRC and drive it over PORT along the route.
 
     Prints a pre-flight checklist first (video, calibration, colours, UGV HELLO, UAV)
@@ -76,7 +99,7 @@ def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, 
         interrupted = False
         failure = None
         try:
-            done = rr.run(out_dir)
+            done = rr.run(out_dir, on_tick=None if quiet else _status_line())
         except KeyboardInterrupt:
             interrupted = True
         except PreflightFailed:

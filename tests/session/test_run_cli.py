@@ -88,6 +88,8 @@ def test_agc_run_drives_the_real_firmware_towards_the_waypoint_then_stops(scene,
     for item in ("video", "calibration", "colours", "UGV", "UAV", "route"):
         assert any(line.strip().startswith("[ok]") and item in line for line in out.splitlines()), out
     assert "640x480" in out and "board unix" in out and "stopped: the video ended" in out
+    status = [line for line in out.splitlines() if " track " in line and "waypoint 1/1" in line]
+    assert status and " d 1." in status[-1]  # the status line shows the SETPOINT being sent
 
     # The wheels: while driving, the law's speeds for the scene's true d and alpha.
     d, alpha = expected_d_alpha()
