@@ -1,0 +1,253 @@
+"""Coverage-guided fuzzing of every parser that takes outside input (maintainers' tool).
+
+Usage::
+
+    python3 tools/fuzz.py list
+    python3 tools/fuzz.py TARGET [--runs N] [--max-len BYTES] [--seconds S]
+    python3 tools/fuzz.py all --runs 200000
+
+Each target is a function of one ``bytes`` input that feeds it to one parser the way the
+outside world does (a radio's bytes, a file a user hands over).  The parser may accept the
+input or reject it with the project's one clear error (an ``AgcError``: a single line
+that says what is wrong); anything else -- another exception, a multi-line or empty
+message, a board that ends in its ERROR state, a latch entered on an unproven frame -- is
+a crash.  The fuzzer is atheris (libFuzzer for CPython; ``pip install atheris``): it
+instruments the project's modules and grows its corpus from the seed files of
+``tests/fuzz/corpus/TARGET/``; a crash is written as ``crash-*`` in the current folder
+and should be added to that corpus once fixed.  ``tests/fuzz/test_corpus.py`` replays
+every corpus file through the same targets on every test run.
+
+The firmware targets run the firmware's own ``App`` on CPython (``InProcessBoard``):
+coverage guidance needs CPython; the same code runs on the board.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CORPUS = ROOT / "tests" / "fuzz" / "corpus"
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+class Crash(AssertionError):
+    """A target's input made a parser misbehave (see the module docstring)."""
+
+
+def _clear_error(exc: BaseException) -> None:
+    from ground.errors import AgcError
+
+    if not isinstance(exc, AgcError):
+        raise exc
+    msg = str(exc)
+    if not msg.strip() or "\n" in msg.strip() or "Traceback" in msg:
+        raise Crash(f"not one clear line: {msg!r}") from exc
+
+
+_TMP = tempfile.mkdtemp(prefix="agc-fuzz-")
+
+
+def _as_file(data: bytes, name: str) -> Path:
+    p = Path(_TMP) / name
+    p.write_bytes(data)
+    return p
+
+
+# ---------------------------------------------------------------------------- targets
+def target_frames_ground(data: bytes) -> None:
+    """The ground's UGV link decoding radio bytes (``UgvLink.poll``), in odd-sized reads."""
+    from ground.links.ugv import UgvLink
+
+    class _Link(UgvLink):
+        def __init__(self, chunks):
+            super().__init__()
+            self.chunks = chunks
+
+        def _write(self, d):
+            pass
+
+        def _read(self):
+            return self.chunks.pop(0) if self.chunks else b""
+
+    step = 1 + (data[0] % 37 if data else 0)
+    link = _Link([data[i:i + step] for i in range(0, len(data), step)])
+    try:
+        for _ in range(len(link.chunks) + 1):
+            for msg in link.poll():
+                if msg.name not in ("HELLO", "TELEMETRY", "ACK", "SETPOINT", "STOP", "CONFIG"):
+                    raise Crash(f"decoded an unknown message {msg!r}")
+    except BaseException as exc:  # noqa: BLE001 - judged by _clear_error
+        _clear_error(exc)
+
+
+def _board():
+    from ground.links.board import InProcessBoard
+
+    return InProcessBoard({})
+
+
+def target_frames_firmware(data: bytes) -> None:
+    """The firmware's own main loop fed radio bytes between ticks: it must never fail
+    (ERROR state: an exception inside the loop) nor latch the refusal to drive or the
+    e-stop on bytes that are not a proven frame.  A proven frame is checked by the
+    firmware's own decoder; this target feeds only random bytes, so a latch is found
+    only where the decoder trusts a frame it has not proven."""
+    from protocol import messages as pm
+
+    board = _board()
+    app = board.app
+    t = 0.0
+    step = 1 + (data[0] % 29 if data else 0)
+    for i in range(0, len(data), step):
+        board.feed(data[i:i + step])
+        t += 0.01
+        out = board.step(t)
+        if out.state == pm.ST_ERROR:
+            raise Crash("the firmware loop failed (ERROR state) on radio bytes")
+    board.read()
+    if app.safety.refusing:
+        raise Crash("the board latched its refusal to drive on noise")
+
+
+def target_scenario(data: bytes) -> None:
+    from ground.sim.scenario import load_scenario
+
+    try:
+        load_scenario(_as_file(data, "scenario.toml"))
+    except BaseException as exc:  # noqa: BLE001
+        _clear_error(exc)
+
+
+def target_session(data: bytes) -> None:
+    from ground.mission.settings import load_session_settings
+
+    try:
+        load_session_settings(_as_file(data, "session.toml"))
+    except BaseException as exc:  # noqa: BLE001
+        _clear_error(exc)
+
+
+def target_camera(data: bytes) -> None:
+    from ground.core.camera import load_camera
+
+    try:
+        load_camera(_as_file(data, "camera.toml"))
+    except BaseException as exc:  # noqa: BLE001
+        _clear_error(exc)
+
+
+def target_colors(data: bytes) -> None:
+    from ground.vision.colors import load_colors
+
+    try:
+        load_colors(_as_file(data, "colors.toml"))
+    except BaseException as exc:  # noqa: BLE001
+        _clear_error(exc)
+
+
+def _route(data: bytes, name: str) -> None:
+    from ground.mission.waypoints import load_route
+
+    try:
+        load_route(_as_file(data, name))
+    except BaseException as exc:  # noqa: BLE001
+        _clear_error(exc)
+
+
+def target_waypoints_csv(data: bytes) -> None:
+    _route(data, "route.csv")
+
+
+def target_waypoints_wpl(data: bytes) -> None:
+    _route(data, "mission.waypoints")
+
+
+def target_waypoints_plan(data: bytes) -> None:
+    _route(data, "mission.plan")
+
+
+def target_campaign(data: bytes) -> None:
+    from ground.sim.campaign import load_campaign
+
+    try:
+        load_campaign(_as_file(data, "campaign.toml"))
+    except BaseException as exc:  # noqa: BLE001
+        _clear_error(exc)
+
+
+TARGETS = {name[len("target_"):].replace("_", "-"): fn for name, fn in sorted(globals().items())
+           if name.startswith("target_")}
+
+
+def corpus_files(target: str) -> list[Path]:
+    d = CORPUS / target
+    return sorted(p for p in d.iterdir() if p.is_file()) if d.is_dir() else []
+
+
+# ---------------------------------------------------------------------------- driver
+def _fuzz_one(target: str, runs: int, max_len: int, seconds: int) -> int:
+    """Fuzz one target in this process with atheris; return libFuzzer's exit status."""
+    import atheris
+
+    with atheris.instrument_imports(include=["ground", "protocol", "app", "codec", "safety",
+                                             "law", "config", "messages"]):
+        import ground.core.camera  # noqa: F401
+        import ground.links.board  # noqa: F401
+        import ground.links.ugv  # noqa: F401
+        import ground.mission.settings  # noqa: F401
+        import ground.mission.waypoints  # noqa: F401
+        import ground.sim.campaign  # noqa: F401
+        import ground.sim.scenario  # noqa: F401
+        import ground.vision.colors  # noqa: F401
+        _board()  # imports the firmware modules under instrumentation
+    fn = TARGETS[target]
+    work = Path(tempfile.mkdtemp(prefix=f"agc-fuzz-{target}-"))
+    seeds = CORPUS / target
+    args = [sys.argv[0], f"-atheris_runs={runs}", f"-max_len={max_len}", "-print_final_stats=1"]
+    if seeds.is_dir():
+        args += [str(work), str(seeds)]
+    if seconds:
+        args.append(f"-max_total_time={seconds}")
+    atheris.Setup(args, fn)
+    atheris.Fuzz()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("target", help="a target name, 'all' or 'list'")
+    ap.add_argument("--runs", type=int, default=100_000, help="inputs per target")
+    ap.add_argument("--max-len", type=int, default=4096, help="longest input, bytes")
+    ap.add_argument("--seconds", type=int, default=0, help="stop a target after this long (0: no limit)")
+    a = ap.parse_args(argv)
+    if a.target == "list":
+        for name, fn in TARGETS.items():
+            print(f"{name:<18} {(fn.__doc__ or '').strip().splitlines()[0] if fn.__doc__ else ''}")
+        return 0
+    if a.target == "all":
+        import subprocess
+
+        worst = 0
+        for name in TARGETS:
+            t0 = time.monotonic()
+            print(f"== {name}", flush=True)
+            rc = subprocess.call([sys.executable, __file__, name, "--runs", str(a.runs),
+                                  "--max-len", str(a.max_len), "--seconds", str(a.seconds)])
+            print(f"== {name}: exit {rc} in {time.monotonic() - t0:.0f} s", flush=True)
+            worst = worst or rc
+        return worst
+    if a.target not in TARGETS:
+        print(f"unknown target {a.target!r}: one of {', '.join(TARGETS)}", file=sys.stderr)
+        return 2
+    os.environ.setdefault("AGC_FUZZ", "1")
+    return _fuzz_one(a.target, a.runs, a.max_len, a.seconds)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
