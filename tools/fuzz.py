@@ -181,6 +181,96 @@ def target_campaign(data: bytes) -> None:
         _clear_error(exc)
 
 
+_MAV: dict = {}
+
+
+def _mavlink_link():
+    """One MavlinkUavLink, made once, against the project's simulated vehicle on a
+    loopback socket (its handshake is real); the inputs then arrive as that vehicle."""
+    if not _MAV:
+        from ground.links.mavlink import MavlinkUavLink
+        from ground.sim.mavlink_vehicle import MavlinkVehicle, VehicleClock
+        from ground.sim.quad import Quadcopter
+
+        veh = MavlinkVehicle(Quadcopter(), "udpin:127.0.0.1:0", "ardupilot")
+        clock = VehicleClock(veh)
+        link = MavlinkUavLink(veh.gcs_address, clock=clock, request_streams=False)
+        clock.link = link
+        _MAV.update(vehicle=veh, link=link, clock=clock, sysid=veh.sysid)
+    return _MAV
+
+
+_MAV_KINDS = ("HEARTBEAT", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
+              "GLOBAL_POSITION_INT", "SYS_STATUS", "BATTERY_STATUS", "EKF_STATUS_REPORT",
+              "ESTIMATOR_STATUS", "GPS_RAW_INT", "HOME_POSITION", "COMMAND_ACK", "STATUSTEXT",
+              "PARAM_VALUE", "AUTOPILOT_VERSION", "TIMESYNC", "MOUNT_ORIENTATION",
+              "GIMBAL_DEVICE_ATTITUDE_STATUS")
+
+
+def _mav_frames(data: bytes, sysid: int) -> bytes:
+    """Well-framed MAVLink 2 packets (right length, CRC and CRC_EXTRA) whose payloads are
+    the fuzzer's bytes: NaN and infinite floats, bad enums, unterminated strings -- what a
+    misbehaving vehicle can send that the parser will pass on.  Raw bytes are mixed in."""
+    from pymavlink.dialects.v20 import ardupilotmega as m
+
+    out = bytearray()
+    i, seq = 0, 0
+    while i + 2 <= len(data):
+        sel = data[i]
+        i += 1
+        if sel & 0x80:  # raw noise of the next few bytes
+            n = 1 + (sel & 0x0F)
+            out += data[i:i + n]
+            i += n
+            continue
+        name = _MAV_KINDS[sel % len(_MAV_KINDS)]
+        cls = getattr(m, "MAVLink_" + name.lower() + "_message")
+        n = cls.lengths and sum(cls.lengths) and struct_size(cls)
+        payload = bytes(data[i:i + n]).ljust(n, b"\0")
+        i += n
+        msgid = cls.id
+        src = sysid if data[i - 1:i] != b"\xff" else 42  # now and then another vehicle
+        hdr = bytes([0xFD, len(payload), 0, 0, seq & 0xFF, src, 1,
+                     msgid & 0xFF, (msgid >> 8) & 0xFF, msgid >> 16])
+        crc = m.x25crc(hdr[1:] + payload)
+        crc.accumulate(bytes([cls.crc_extra]))
+        out += hdr + payload + bytes([crc.crc & 0xFF, crc.crc >> 8])
+        seq += 1
+    return bytes(out)
+
+
+def struct_size(cls) -> int:
+    import struct
+
+    return struct.calcsize(cls.unpacker.format)
+
+
+def target_mavlink(data: bytes) -> None:
+    """A misbehaving vehicle: MAVLink messages with any payload reach MavlinkUavLink.
+    It may ignore them or end in one clear LinkError; what it keeps (attitude, position)
+    must be finite, since the session de-rotates and commands with it."""
+    import math
+
+    from pymavlink.dialects.v20 import ardupilotmega as m
+
+    h = _mavlink_link()
+    link = h["link"]
+    parser = m.MAVLink(None)
+    parser.robust_parsing = True
+    try:
+        msgs = parser.parse_buffer(_mav_frames(data, h["sysid"])) or []
+        now = h["clock"].now()
+        for msg in msgs:
+            link._handle(msg, now)
+    except BaseException as exc:  # noqa: BLE001
+        _clear_error(exc)
+    a, p = link.latest_attitude, link.latest_position
+    for sample in (a, p):
+        if sample is not None and not all(math.isfinite(v) for v in vars(sample).values()
+                                          if isinstance(v, float)):
+            raise Crash(f"the link kept a non-finite sample from the vehicle: {sample}")
+
+
 TARGETS = {name[len("target_"):].replace("_", "-"): fn for name, fn in sorted(globals().items())
            if name.startswith("target_")}
 

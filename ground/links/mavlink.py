@@ -205,6 +205,23 @@ def quaternion_to_euler(q) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+# The fields of the state messages the link keeps, which must be finite to be used.
+_STATE_FIELDS = {
+    "ATTITUDE": ("roll", "pitch", "yaw"),
+    "ATTITUDE_QUATERNION": ("q1", "q2", "q3", "q4"),
+    "LOCAL_POSITION_NED": ("x", "y", "z", "vx", "vy", "vz"),
+}
+
+
+def _sane(msg: Any, kind: str) -> bool:
+    vals = [getattr(msg, f) for f in _STATE_FIELDS[kind]]
+    if not all(math.isfinite(v) for v in vals):
+        return False
+    if kind == "ATTITUDE_QUATERNION":
+        return sum(v * v for v in vals) > 1e-6
+    return True
+
+
 # ------------------------------------------------------------------ errors, clock
 
 class CommandRefused(LinkError):
@@ -301,6 +318,7 @@ class MavlinkUavLink(UavLink):
         self.system_status = 0
         self.armed = False
         self.others: set[int] = set()
+        self.rejected: dict[str, int] = {}  # samples dropped as not finite, by message
         self.clockmap = BootClockMap()
         self.rates: dict[str, _RateMeter] = {}
         self.statustexts: list[tuple[float, int, str]] = []
@@ -441,6 +459,13 @@ class MavlinkUavLink(UavLink):
             self._rate(kind, now)
             return 0
         if self.target_system is None or src != self.target_system:
+            return 0
+        if kind in _STATE_FIELDS and not _sane(msg, kind):
+            # A vehicle can put NaN, infinities or a zero quaternion on the wire (a
+            # sensor fault, a bad bridge): the session de-rotates and commands with these
+            # values, so such a sample is dropped and counted, never kept.
+            self.rejected[kind] = self.rejected.get(kind, 0) + 1
+            self.counters["rejected"] = self.counters.get("rejected", 0) + 1
             return 0
         self._rate(kind, now)
         if kind == "ATTITUDE":

@@ -44,3 +44,17 @@ def test_mutated_corpus_inputs_never_crash(target):
             else:
                 b[i:i] = bytes(rng.randrange(256) for _ in range(rng.randint(1, 8)))
         fuzz.TARGETS[target](bytes(b))
+
+
+def test_a_vehicle_sending_nan_or_a_zero_quaternion_does_not_disturb_the_attitude_kept():
+    h = fuzz._mavlink_link()
+    link = h["link"]
+    fuzz.TARGETS["mavlink"]((fuzz.CORPUS / "mavlink" / "heartbeat-attitude.bin").read_bytes())
+    good = link.latest_attitude
+    assert good is not None and abs(good.yaw) > 0  # 0.5 rad NED yaw, converted to ENU
+    before = dict(link.rejected)
+    for name in ("zero-quaternion.bin", "attitude-nan.bin"):
+        fuzz.TARGETS["mavlink"]((fuzz.CORPUS / "mavlink" / name).read_bytes())
+    assert link.latest_attitude == good
+    assert link.rejected.get("ATTITUDE_QUATERNION", 0) > before.get("ATTITUDE_QUATERNION", 0)
+    assert link.rejected.get("ATTITUDE", 0) > before.get("ATTITUDE", 0)
