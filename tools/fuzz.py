@@ -1,4 +1,4 @@
-"""Coverage-guided fuzzing of every parser that takes outside input (maintainers' tool).
+"""Coverage-guided fuzzing of the parsers that take files and MAVLink (maintainers' tool).
 
 Usage::
 
@@ -7,18 +7,16 @@ Usage::
     python3 tools/fuzz.py all --runs 200000
 
 Each target is a function of one ``bytes`` input that feeds it to one parser the way the
-outside world does (a radio's bytes, a file a user hands over).  The parser may accept the
+outside world does (a file a user hands over, a vehicle's MAVLink).  The radio's frame
+decoders have their own structure-aware fuzzer, ``agc bench fuzz`` (millions of hostile
+byte streams into the firmware's and the ground's decoders and the firmware's App).  The parser may accept the
 input or reject it with the project's one clear error (an ``AgcError``: a single line
 that says what is wrong); anything else -- another exception, a multi-line or empty
-message, a board that ends in its ERROR state, a latch entered on an unproven frame -- is
-a crash.  The fuzzer is atheris (libFuzzer for CPython; ``pip install atheris``): it
+message, a non-finite sample kept from a vehicle -- is a crash.  The fuzzer is atheris (libFuzzer for CPython; ``pip install atheris``): it
 instruments the project's modules and grows its corpus from the seed files of
 ``tests/fuzz/corpus/TARGET/``; a crash is written as ``crash-*`` in the current folder
 and should be added to that corpus once fixed.  ``tests/fuzz/test_corpus.py`` replays
 every corpus file through the same targets on every test run.
-
-The firmware targets run the firmware's own ``App`` on CPython (``InProcessBoard``):
-coverage guidance needs CPython; the same code runs on the board.
 """
 
 from __future__ import annotations
@@ -60,61 +58,6 @@ def _as_file(data: bytes, name: str) -> Path:
 
 
 # ---------------------------------------------------------------------------- targets
-def target_frames_ground(data: bytes) -> None:
-    """The ground's UGV link decoding radio bytes (``UgvLink.poll``), in odd-sized reads."""
-    from ground.links.ugv import UgvLink
-
-    class _Link(UgvLink):
-        def __init__(self, chunks):
-            super().__init__()
-            self.chunks = chunks
-
-        def _write(self, d):
-            pass
-
-        def _read(self):
-            return self.chunks.pop(0) if self.chunks else b""
-
-    step = 1 + (data[0] % 37 if data else 0)
-    link = _Link([data[i:i + step] for i in range(0, len(data), step)])
-    try:
-        for _ in range(len(link.chunks) + 1):
-            for msg in link.poll():
-                if msg.name not in ("HELLO", "TELEMETRY", "ACK", "SETPOINT", "STOP", "CONFIG"):
-                    raise Crash(f"decoded an unknown message {msg!r}")
-    except BaseException as exc:  # noqa: BLE001 - judged by _clear_error
-        _clear_error(exc)
-
-
-def _board():
-    from ground.links.board import InProcessBoard
-
-    return InProcessBoard({})
-
-
-def target_frames_firmware(data: bytes) -> None:
-    """The firmware's own main loop fed radio bytes between ticks: it must never fail
-    (ERROR state: an exception inside the loop) nor latch the refusal to drive or the
-    e-stop on bytes that are not a proven frame.  A proven frame is checked by the
-    firmware's own decoder; this target feeds only random bytes, so a latch is found
-    only where the decoder trusts a frame it has not proven."""
-    from protocol import messages as pm
-
-    board = _board()
-    app = board.app
-    t = 0.0
-    step = 1 + (data[0] % 29 if data else 0)
-    for i in range(0, len(data), step):
-        board.feed(data[i:i + step])
-        t += 0.01
-        out = board.step(t)
-        if out.state == pm.ST_ERROR:
-            raise Crash("the firmware loop failed (ERROR state) on radio bytes")
-    board.read()
-    if app.safety.refusing:
-        raise Crash("the board latched its refusal to drive on noise")
-
-
 def target_scenario(data: bytes) -> None:
     from ground.sim.scenario import load_scenario
 
@@ -285,17 +228,14 @@ def _fuzz_one(target: str, runs: int, max_len: int, seconds: int) -> int:
     """Fuzz one target in this process with atheris; return libFuzzer's exit status."""
     import atheris
 
-    with atheris.instrument_imports(include=["ground", "protocol", "app", "codec", "safety",
-                                             "law", "config", "messages"]):
+    with atheris.instrument_imports(include=["ground", "pymavlink"]):
         import ground.core.camera  # noqa: F401
-        import ground.links.board  # noqa: F401
-        import ground.links.ugv  # noqa: F401
         import ground.mission.settings  # noqa: F401
         import ground.mission.waypoints  # noqa: F401
         import ground.sim.campaign  # noqa: F401
         import ground.sim.scenario  # noqa: F401
         import ground.vision.colors  # noqa: F401
-        _board()  # imports the firmware modules under instrumentation
+        import ground.links.mavlink  # noqa: F401
     fn = TARGETS[target]
     work = Path(tempfile.mkdtemp(prefix=f"agc-fuzz-{target}-"))
     seeds = CORPUS / target
