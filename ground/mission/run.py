@@ -165,6 +165,10 @@ class RealRun:
         uav = self.uav
         if uav is None or not uav.flies or not hasattr(uav, "action"):
             return
+        if getattr(uav, "_released", False):
+            # The session already handed the vehicle over (its end_action, a failsafe's
+            # land/rtl, or a pilot who took over): switching modes now would undo that.
+            return
         try:
             uav.action("hold", self.clock.now())
             self.echo(f"UAV: holding ({uav.mode})")

@@ -18,6 +18,8 @@ the key and its line), so a scenario's tables can be copied into a session file:
     [firmware]          # what CONFIG carries besides K, L, vmax: accel_mm_s2, timeout_ms, telem_hz
     timeout_ms = 100
     [limits]            # duration_s, settle_s, takeoff_s, acquire_s, lost_abort_s, link_silence_s
+    [failsafe]          # lost_action, heartbeat_silence_s, uav_stale_s, battery_warn_pct,
+    end_action = "hold" # battery_action_pct, battery_action, end_action (SessionFailsafe)
 
 ``video.fixed_height`` (m) is for a run without a UAV (``--uav none``: a hand-held or
 mast-mounted camera looking down): the camera's height above the markers' plane;
@@ -106,6 +108,30 @@ class SessionLimits:
 
 
 @dataclass
+class SessionFailsafe:
+    """What the session does when something goes wrong (``ground.mission.session``):
+    ``lost_action`` after the UGV has been out of view for ``limits.lost_abort_s``
+    ("abort" the session, or the autopilot's "hold", "land" or "rtl");
+    ``heartbeat_silence_s`` (s) of no HEARTBEAT pauses the session; ``uav_stale_s`` (s)
+    without a fresh attitude stops the UGV; at ``battery_warn_pct`` (%) a warning, at
+    ``battery_action_pct`` (%) the ``battery_action`` ("hold", "land", "rtl") ends it;
+    ``end_action`` at the route's end: "hold", "land", "rtl" or "none"."""
+
+    lost_action: str = "abort"
+    heartbeat_silence_s: float = _f(2.0, lo=0.0, lo_open=True)
+    uav_stale_s: float = _f(0.5, lo=0.0, lo_open=True)
+    battery_warn_pct: float = _f(30.0, lo=0.0, hi=100.0)
+    battery_action_pct: float = _f(20.0, lo=0.0, hi=100.0)
+    battery_action: str = "land"
+    end_action: str = "hold"
+
+
+_ACTION_CHOICES = {"lost_action": ("abort", "hold", "land", "rtl"),
+                   "battery_action": ("hold", "land", "rtl"),
+                   "end_action": ("hold", "land", "rtl", "none")}
+
+
+@dataclass
 class SessionSettings:
     """Everything ``agc run --config`` can set; the defaults are the paper's."""
 
@@ -116,6 +142,7 @@ class SessionSettings:
     video: SessionVideo = field(default_factory=SessionVideo)
     firmware: dict[str, Any] = field(default_factory=dict)
     limits: SessionLimits = field(default_factory=SessionLimits)
+    failsafe: SessionFailsafe = field(default_factory=SessionFailsafe)
     source: str = ""
 
 
@@ -143,6 +170,13 @@ def load_session_settings(path: str | Path | None) -> SessionSettings:
             raise error(("firmware", key), f"is not a valid firmware setting: {why}")
     if st.uav.output not in ("attitude", "velocity"):
         raise error(("uav", "output"), f"must be \"attitude\" or \"velocity\", got {st.uav.output!r}")
+    for key, choices in _ACTION_CHOICES.items():
+        value = getattr(st.failsafe, key)
+        if value not in choices:
+            raise error(("failsafe", key), f"must be one of {', '.join(choices)}, got {value!r}")
+    if st.failsafe.battery_action_pct > st.failsafe.battery_warn_pct:
+        raise error(("failsafe", "battery_action_pct"),
+                    f"must not exceed failsafe.battery_warn_pct = {st.failsafe.battery_warn_pct}")
     if st.route.reach_distance <= st.gains.L:
         raise error(("route", "reach_distance"),
                     f"must exceed gains.L = {st.gains.L} m (the law drives d to L, never below)")
@@ -169,7 +203,7 @@ def session_config(st: SessionSettings, camera: CameraModel,
 
     fw = dict(load_firmware_module("config").DEFAULTS)
     fw.update(st.firmware)
-    g, lim = st.gains, st.limits
+    g, lim, fs = st.gains, st.limits, st.failsafe
     kw: dict[str, Any] = dict(
         waypoints=[tuple(w) for w in waypoints], camera=camera,
         marker_spacing=st.ugv.marker_spacing, L=g.L, K=g.K, vmax=st.ugv.max_wheel_speed,
@@ -179,6 +213,10 @@ def session_config(st: SessionSettings, camera: CameraModel,
         reach_alpha=st.route.reach_alpha, reach_hold_s=st.route.reach_hold_s,
         takeoff_timeout_s=lim.takeoff_s, acquire_timeout_s=lim.acquire_s,
         lost_abort_s=lim.lost_abort_s, link_silence_s=lim.link_silence_s,
-        duration_s=lim.duration_s, settle_s=lim.settle_s)
+        duration_s=lim.duration_s, settle_s=lim.settle_s, uav_output=st.uav.output,
+        lost_action=fs.lost_action, heartbeat_silence_s=fs.heartbeat_silence_s,
+        uav_stale_s=fs.uav_stale_s, battery_warn_pct=fs.battery_warn_pct,
+        battery_action_pct=fs.battery_action_pct, battery_action=fs.battery_action,
+        end_action=None if fs.end_action == "none" else fs.end_action)
     kw.update(over)
     return SessionConfig(**kw)

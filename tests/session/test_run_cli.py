@@ -154,6 +154,19 @@ def test_session_settings_errors_name_the_key_and_line(scene, tmp_path):
     bad.write_text("[uav]\nmass = 1.4\n", encoding="utf-8")
     with pytest.raises(ConfigError, match=r"line 2: key 'uav.mass' is not a known setting"):
         load_session_settings(bad)
+    bad.write_text("[failsafe]\nlost_action = \"land\"\nend_action = \"loiter\"\n", encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"line 3: key 'failsafe.end_action' must be one of hold, "
+                                          r"land, rtl, none, got 'loiter'"):
+        load_session_settings(bad)
+    # What the file sets is what the session runs with.
+    from ground.core.camera import default_camera
+    from ground.mission.settings import session_config
+
+    good = tmp_path / "good.toml"
+    good.write_text("[gains]\nK = 0.2\n[failsafe]\nlost_action = \"land\"\nend_action = \"none\"\n"
+                    "[firmware]\ntimeout_ms = 250\n", encoding="utf-8")
+    cfg = session_config(load_session_settings(good), default_camera(), [(1.0, 0.0)])
+    assert (cfg.K, cfg.lost_action, cfg.end_action, cfg.link_timeout) == (0.2, "land", None, 0.25)
     # Through the command: one line, exit 2, before any port is opened.
     from ground.cli import main
 
