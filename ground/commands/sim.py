@@ -14,6 +14,8 @@ from pathlib import Path
 
 import click
 
+from ground.hmi.cli import hmi_option, start_hmi
+
 
 def _default_out() -> Path:
     stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -91,7 +93,8 @@ def _list_scenarios(ctx: click.Context, _param, value: bool) -> None:
                    "dynamics: the same firmware code run in process on CPython and projected "
                    "markers instead of rendered video (fast, no MicroPython).")
 @click.option("--duration", type=click.FloatRange(min=0.0, min_open=True), default=None,
-              help="Stop after this many simulated seconds (default: the scenario's limit).")
+              help="Stop after this many simulated seconds (default: the scenario's limit; "
+                   "with --hmi: none, the operator stops the run).")
 @click.option("--uav-link", "uav_link", type=click.Choice(["sim", "mavlink"]), default="sim",
               show_default=True,
               help="sim: the quadcopter in process; mavlink: the same quadcopter behind a "
@@ -106,22 +109,58 @@ def _list_scenarios(ctx: click.Context, _param, value: bool) -> None:
 @click.option("--mavlink-transport", "transport", type=click.Choice(["udp", "tcp"]),
               default="udp", show_default=True,
               help="The loopback socket of --uav-link mavlink.")
+@hmi_option
+@click.option("--no-route", "no_route", is_flag=True,
+              help="Start with an empty route: the UGV waits for the waypoints the operator "
+                   "clicks in the HMI (needs --hmi).")
 def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool, no_comp: bool,
         mode: str, duration: float | None, uav_link: str, autopilot: str, uav_output: str,
-        transport: str) -> None:
+        transport: str, hmi: tuple[str, int] | None, no_route: bool) -> None:
     """Run SCENARIO (a built-in name such as `paper` or `short`, or a .toml file) end to end.
 
     Prints a summary and writes the session record (MCAP) and the figures
     (trajectories, d and alpha, roll and pitch, tracking) into --out.
+
+    With --hmi the run is paced to the wall clock and served to a browser: the
+    operator watches the UAV's video, clicks waypoints (added to the scenario's
+    route, or the only ones with --no-route) and stops the run (Stop, Land, RTL,
+    E-STOP); without --duration the run lasts until then (or Ctrl-C).
     """
     from ground.sim.rig import run_simulation
     from ground.mission.plots import make_figures
     from ground.infra.record import read_record, record_metrics
     from ground.sim.scenario import load_scenario
 
+    from ground.errors import AgcError
+
+    if no_route and hmi is None:
+        raise AgcError("--no-route needs --hmi: without the HMI nobody can give the UGV a waypoint")
+    if hmi is not None and mode != "sil":
+        raise AgcError("--hmi needs --mode sil: the dynamics-only mode draws no video to show")
     sc = load_scenario(scenario)
     out_dir = out if out is not None else _default_out()
     limit = duration if duration is not None else sc.limits.duration_s
+    session_over: dict = {}
+    server = bridge = None
+    attach = None
+    if hmi is not None:
+        from ground.hmi.bridge import HmiBridge
+
+        realtime = True
+        quiet = True
+        session_over["open_route"] = True
+        if no_route:
+            session_over["waypoints"] = []
+        if duration is None:
+            duration = 24 * 3600.0
+        server = start_hmi(hmi)
+        bridge = HmiBridge(server)
+
+        def attach(rig, session) -> None:
+            bridge.ugv_view = rig.render_ugv_view
+            bridge.attach(session)
+
+        click.echo("HMI: the run is paced to the wall clock; stop it from the HMI or with Ctrl-C")
     bar = None
     if not quiet:
         from tqdm import tqdm
@@ -138,8 +177,6 @@ def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool,
             bar.set_postfix_str(f"waypoint {min(session.wp_index + 1, len(session.cfg.waypoints))}"
                                 f"/{len(session.cfg.waypoints)}", refresh=False)
 
-    from ground.errors import AgcError
-
     interrupted = False
     failure: AgcError | None = None
     run = None
@@ -147,7 +184,8 @@ def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool,
         run = run_simulation(sc, out_dir, seed=seed, mode=mode, realtime=realtime,
                              compensate=not no_comp, on_tick=on_tick, duration_s=duration,
                              rig_options=dict(uav_link=uav_link, autopilot=autopilot,
-                                              transport=transport, uav_output=uav_output))
+                                              transport=transport, uav_output=uav_output),
+                             attach=attach, **session_over)
     except KeyboardInterrupt:
         interrupted = True
     except AgcError as exc:
@@ -156,6 +194,11 @@ def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool,
     finally:
         if bar is not None:
             bar.close()
+        if server is not None:
+            reason = run.result.reason if run is not None else (
+                "interrupted" if interrupted else f"error: {failure}")
+            bridge.finished(reason)
+            server.close(linger_s=0.3)
     record_path = out_dir / "record.mcap"
     if not record_path.is_file():
         # Stopped before the record was opened: nothing to summarise.

@@ -105,8 +105,14 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     }, "agc.Telemetry: one decoded message from the UGV (SI units)"),
     "agc.Waypoint": _obj({
         "t": _NUM, "index": _INT, "wp_id": _INT, "x": _NUM, "y": _NUM,
-        "event": {"enum": ["current", "reached"]}, "reason": _STR,
-    }, "agc.Waypoint: a waypoint (ENU, m) becoming current, or reached"),
+        "event": {"enum": ["current", "reached", "added", "moved", "deleted"]}, "reason": _STR,
+        "source": {"type": "object"},
+    }, "agc.Waypoint: a waypoint (ENU, m) becoming current, reached, or edited by the "
+       "operator (source: the click's frame time and pixel)"),
+    "agc.OperatorCommand": _obj({
+        "t": _NUM, "op": _STR, "x": _NUM_OR_NULL, "y": _NUM_OR_NULL,
+        "index": {"type": ["integer", "null"]}, "source": {"type": "object"}, "result": _STR,
+    }, "agc.OperatorCommand: a command from the operator (HMI) and what the session did"),
     "agc.Phase": _obj({"t": _NUM, "phase": _STR, "reason": _STR},
                       "agc.Phase: the session's phase (takeoff, acquire, track, stop)"),
     "agc.SimTruth": _obj({
@@ -130,6 +136,7 @@ TOPICS: dict[str, str] = {
     "/ugv/telemetry": "agc.Telemetry",
     "/session/waypoint": "agc.Waypoint",
     "/session/phase": "agc.Phase",
+    "/session/operator": "agc.OperatorCommand",
     "/sim/truth": "agc.SimTruth",
     "/session/meta": "agc.SessionMeta",
 }

@@ -71,10 +71,12 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
 from ground.core.camera import CameraModel
+from ground.core.clicks import FramePose
 from ground.core.des import DESBank, DESParams
 from ground.errors import AgcError, LinkError, ProtocolMismatch
 from ground.core.frames import level_to_world_xy, world_to_level_xy
@@ -82,6 +84,7 @@ from ground.links.uav import UavLink
 from ground.links.ugv import UgvLink
 from ground.core.pose import MARKER_SPACING_M, PoseEstimator, alpha_d
 from ground.core.servo import ServoGains, servo_law, velocity_servo
+from ground.mission.operator import OperatorCommand, OperatorError
 from protocol import messages as pm
 
 
@@ -215,7 +218,9 @@ class SessionConfig:
     switches exist for the comparisons).  ``view_margin_px``: the keep-in-view tilt
     limit's margin (< 0 disables it).  ``start_at``: begin the loop at this clock
     time (the simulator's: so the run does not depend on how many round trips the
-    handshake took).
+    handshake took).  ``open_route``: the route may start empty and grows with the
+    operator's waypoints; at its end the UGV waits for more instead of the session
+    ending.  ``start_held``: the UGV waits for the operator's ``start`` command.
     """
 
     waypoints: list[tuple[float, float]]
@@ -259,9 +264,11 @@ class SessionConfig:
     battery_action: str = "land"
     end_action: str | None = "hold"
     record_wire: bool = True
+    open_route: bool = False
+    start_held: bool = False
 
     def __post_init__(self) -> None:
-        if not self.waypoints:
+        if not self.waypoints and not self.open_route:
             raise AgcError("the route has no waypoints: give at least one (ENU, m)")
         if self.reach_distance <= self.L:
             raise AgcError(f"reach_distance ({self.reach_distance} m) must exceed L "
@@ -297,6 +304,9 @@ class SessionResult:
 # ------------------------------------------------------------------------------ session
 
 TAKEOFF, ACQUIRE, TRACK, PAUSED, STOPPED = "takeoff", "acquire", "track", "paused", "stop"
+# Operator holds of the UGV (Session.hold) and UAV tasks (Session.uav_task).
+HELD_READY, HELD_PAUSED, HELD_ESTOP = "ready", "paused", "estop"
+LAND, RTL = "land", "rtl"
 
 
 class Session:
@@ -304,7 +314,10 @@ class Session:
 
     ``record``: a ``ground.infra.record.Recorder`` or None; the session closes it.
     ``on_tick``: optional ``callable(session, t)`` after each tick (progress bars,
-    the simulator's truth recording).
+    the simulator's truth recording).  ``on_frame``: optional
+    ``callable(session, frame)`` after each video frame was processed (the HMI's
+    video; ``last_detection`` holds its detection).  Both run on the loop's thread
+    and must not block.  ``post(cmd)`` takes operator commands from any thread.
     """
 
     def __init__(self, config: SessionConfig, video: VideoSource, tracker: Any,
@@ -345,6 +358,21 @@ class Session:
         self._uav_released = False   # a pilot or an autopilot action has the UAV
         self._battery_warned = False
         self._pause_reason = ""
+        # The route as it is now (the operator edits it); cfg.waypoints stays the plan.
+        self.route: list[tuple[float, float]] = [(float(w[0]), float(w[1]))
+                                                 for w in config.waypoints]
+        # Bumped whenever the current waypoint changes (next one, moved, deleted): the
+        # wire's wp_id tells the board it is a new target.
+        self._wp_serial = 0
+        # Operator commands from other threads; deque append/popleft are atomic.
+        self._inbox: deque[OperatorCommand] = deque()
+        self.hold: str | None = HELD_READY if config.start_held else None
+        self.uav_task: str | None = None
+        self._operator_stop = False
+        self._held_mode, self._held_at, self._held_sp = -1, -math.inf, -1
+        self.on_frame: Callable[["Session", Frame], None] | None = None
+        self.last_detection: Any = None
+        self.last_mode = ""
         if record is not None and config.record_wire:
             ugv.tap = self._tap
 
@@ -365,22 +393,135 @@ class Session:
             self._log(f"phase {phase}: {reason}")
 
     @property
-    def waypoint(self) -> tuple[float, float]:
-        return self.cfg.waypoints[min(self.wp_index, len(self.cfg.waypoints) - 1)]
+    def waypoint(self) -> tuple[float, float] | None:
+        """The current waypoint (m, ENU), None when the route is empty or done (an
+        open route waiting for the operator)."""
+        if self.wp_index < len(self.route):
+            return self.route[self.wp_index]
+        if self.cfg.open_route or not self.route:
+            return None
+        return self.route[-1]
 
     @property
     def wp_id(self) -> int:
         # The wire's waypoint id is 4 bits (it wraps); the board only compares it.
-        return self.wp_index & 0x0F
+        return self._wp_serial & 0x0F
 
-    def _waypoint_event(self, event: str, reason: str) -> None:
+    def _waypoint_event(self, event: str, reason: str, index: int | None = None,
+                        source: dict[str, Any] | None = None) -> None:
+        i = self.wp_index if index is None else index
+        if i >= len(self.route):
+            return
+        x, y = self.route[i]
         if self.rec is not None:
-            x, y = self.waypoint
-            self.rec.write("/session/waypoint", self.t, {
-                "t": self.t, "index": self.wp_index, "wp_id": self.wp_id, "x": x, "y": y,
-                "event": event, "reason": reason})
-        self._log(f"waypoint {self.wp_index + 1}/{len(self.cfg.waypoints)} "
-                  f"({self.waypoint[0]:.2f}, {self.waypoint[1]:.2f}) {event}: {reason}")
+            row = {"t": self.t, "index": i, "wp_id": self.wp_id, "x": x, "y": y,
+                   "event": event, "reason": reason}
+            if source:
+                row["source"] = source
+            self.rec.write("/session/waypoint", self.t, row)
+        self._log(f"waypoint {i + 1}/{len(self.route)} ({x:.2f}, {y:.2f}) {event}: {reason}")
+
+    # -- operator commands -------------------------------------------------------------
+    def post(self, cmd: OperatorCommand) -> None:
+        """Queue an operator command (any thread); it is applied at the next tick."""
+        if not isinstance(cmd, OperatorCommand):
+            raise OperatorError(f"post() takes an OperatorCommand, got {type(cmd).__name__}")
+        self._inbox.append(cmd)
+
+    def frame_pose(self, t: float) -> FramePose:
+        """The camera's pose at session time ``t`` in the session's ground frame (today
+        the UAV's reported position and yaw): what a click on a frame captured at ``t``
+        is placed with (``ground.core.clicks``)."""
+        att = self.uav.attitude_at(t)
+        pos = self.uav.position_at(t)
+        return FramePose(pos.x, pos.y, pos.z, att.roll, att.pitch, att.yaw)
+
+    def _new_current(self, reason: str, source: dict[str, Any] | None = None) -> None:
+        self._wp_serial += 1
+        self._reach_since = None
+        self.des_wp.reset()
+        self._waypoint_event("current", reason, source=source)
+
+    def _apply_commands(self) -> None:
+        while self._inbox:
+            cmd = self._inbox.popleft()
+            try:
+                result = self._apply(cmd)
+            except OperatorError as exc:
+                result = f"refused: {exc}"
+                self._log(f"operator {cmd.op}: {result}", "warning")
+            if self.rec is not None:
+                self.rec.write("/session/operator", self.t, {
+                    "t": self.t, "op": cmd.op, "x": cmd.x, "y": cmd.y, "index": cmd.index,
+                    "source": dict(cmd.source), "result": result})
+
+    def _apply(self, cmd: OperatorCommand) -> str:
+        op, n = cmd.op, len(self.route)
+        if op == "estop":
+            # Sent at once (before anything else this tick); repeated while latched.
+            self._held_mode = -1
+            self._hold_ugv(self.t, pm.STOP_ESTOP)
+            if self.hold != HELD_ESTOP:
+                self._log("operator: EMERGENCY STOP (UGV latched, UAV holding)", "warning")
+            self.hold = HELD_ESTOP
+            return "ok"
+        if op == "release":
+            if self.hold != HELD_ESTOP:
+                raise OperatorError("no emergency stop to release")
+            self.ugv.send_stop(pm.STOP_RELEASE)
+            self.hold = HELD_PAUSED
+            self._log("operator: emergency stop released; paused (resume to drive)")
+            return "ok"
+        if op == "stop":
+            self._operator_stop = True
+            return "ok"
+        if op in ("land", "rtl"):
+            if self.uav_task == LAND and op == "rtl":
+                raise OperatorError("the UAV is already landing")
+            self.uav_task = LAND if op == "land" else RTL
+            self._log(f"operator: {'landing' if op == 'land' else 'returning to launch'}")
+            return "ok"
+        if op in ("start", "resume", "pause"):
+            if self.hold == HELD_ESTOP:
+                raise OperatorError("the emergency stop is latched: release it first")
+            if op == "pause":
+                self.hold = HELD_PAUSED
+            elif op == "start" and self.hold != HELD_READY:
+                raise OperatorError("already started (use resume after a pause)")
+            else:
+                self.hold = None
+            self._log(f"operator: {op}")
+            return "ok"
+        if op == "add":
+            was_waiting = self.wp_index >= n
+            self.route.append((float(cmd.x), float(cmd.y)))
+            self._waypoint_event("added", "operator", index=n, source=cmd.source)
+            if was_waiting and self.phase == TRACK:
+                self.wp_index = n
+                self._new_current("added by the operator", cmd.source)
+            return "ok"
+        i = cmd.index
+        if i >= n:
+            raise OperatorError(f"there is no waypoint {i + 1} (the route has {n})")
+        if op == "move":
+            self.route[i] = (float(cmd.x), float(cmd.y))
+            self._waypoint_event("moved", "operator", index=i, source=cmd.source)
+            if i == self.wp_index:
+                self._new_current("moved by the operator", cmd.source)
+            return "ok"
+        # delete
+        self._waypoint_event("deleted", "operator", index=i)
+        del self.route[i]
+        if i < self.wp_index:
+            self.wp_index -= 1
+        elif i == self.wp_index:
+            if self.wp_index < len(self.route):
+                self._new_current("previous one deleted by the operator")
+            else:
+                self._wp_serial += 1
+                self.des_wp.reset()
+                self._log("route empty: waiting for waypoints")
+        return "ok"
 
     # -- start -----------------------------------------------------------------------------
     def start(self) -> None:
@@ -435,6 +576,10 @@ class Session:
         self.t = t
         self.ticks += 1
         c = self.cfg
+        self._apply_commands()
+        if self._operator_stop:
+            self._finish("stopped by the operator")
+            return False
         self.uav.poll(t)
         for msg in self.ugv.poll():
             self._last_rx = t
@@ -461,6 +606,8 @@ class Session:
         self._fresh = False
         if frame is not None:
             self._process_frame(frame)
+            if self.on_frame is not None:
+                self.on_frame(self, frame)
         elif getattr(self.video, "ended", False):
             # A file played to its end, or a stream that closed: nothing more to see.
             self._finish("the video ended", "warning")
@@ -472,9 +619,12 @@ class Session:
         if not self._uav_failsafes(t):
             return False
         if self.phase == PAUSED:
-            self.ugv.send_stop(pm.STOP_NOW)
+            self.ugv.send_stop(pm.STOP_ESTOP if self.hold == HELD_ESTOP else pm.STOP_NOW)
             self._setpoint_record(t, math.nan, math.nan, stop=True)
             self._hover(t, "paused")
+        elif self.uav_task is not None and self.phase in (ACQUIRE, TRACK):
+            if not self._uav_task(t):
+                return False
         elif self.phase == TAKEOFF:
             self._hover(t, "takeoff")
             if pos is not None and pos.z >= c.takeoff_fraction * c.hover_altitude:
@@ -487,9 +637,13 @@ class Session:
                 self._brake(t)  # back from a pause: stop where it is, do not coast on
             else:
                 self._hover(t, "acquire")
-            if not self.des_servo.is_lost(t) and not self.des_wp.is_lost(t):
+            if not self.des_servo.is_lost(t) and (self.waypoint is None
+                                                  or not self.des_wp.is_lost(t)):
                 self._set_phase(TRACK, "UGV in view")
-                self._waypoint_event("current", "first waypoint")
+                if self.waypoint is None:
+                    self._log("no waypoint yet: the UGV waits for the operator's")
+                else:
+                    self._waypoint_event("current", "first waypoint")
             elif t - self.t_phase > c.acquire_timeout_s:
                 raise AgcError(f"the UGV was not seen within {c.acquire_timeout_s:g} s after "
                                "take-off: check the marker colours and that the UGV is "
@@ -566,17 +720,18 @@ class Session:
             return
         self._command(t, 0.0, 0.0, None, mode)
 
-    def _brake(self, t: float) -> None:
-        """UGV out of sight: stop the UAV where it is (the servo law on zero offset and
-        the UAV's own reported velocity) -- a level attitude would coast on."""
+    def _brake(self, t: float, mode: str = "lost") -> None:
+        """UGV out of sight (or an E-STOP, ``mode="hold"``): stop the UAV where it is
+        (the servo law on zero offset and the UAV's own reported velocity) -- a level
+        attitude would coast on."""
         pos = self.uav.latest_position
         att = self.uav.latest_attitude
         if pos is None or att is None or self.cfg.uav_output == "velocity":
-            self._hover(t, "lost")
+            self._hover(t, mode)
             return
         vx, vy = world_to_level_xy(pos.vx, pos.vy, att.yaw)
         roll, pitch = servo_law((0.0, 0.0), (-vx, -vy), self.cfg.gains)
-        self._command(t, roll, pitch, None, "lost")
+        self._command(t, roll, pitch, None, mode)
 
     def _command_velocity(self, t: float, vx: float, vy: float,
                           e: tuple[float, float] | None, mode: str) -> None:
@@ -594,18 +749,48 @@ class Session:
                 "e_x": e[0] if e else None, "e_y": e[1] if e else None, "mode": mode})
 
     def _command(self, t: float, roll: float, pitch: float, e: tuple[float, float] | None,
-                 mode: str) -> None:
+                 mode: str, z: float | None = None) -> None:
+        self.last_mode = mode
         if not self.uav.flies:
             return  # a fixed camera: no vehicle to command
         c = self.cfg
         if self._uav_released:
             return
         yaw = self._yaw if self._yaw is not None else 0.0
-        self.uav.send_attitude_target(t, roll, pitch, yaw, c.hover_altitude)
+        z = c.hover_altitude if z is None else z
+        self.uav.send_attitude_target(t, roll, pitch, yaw, z)
         if self.rec is not None:
             self.rec.write("/uav/command", t, {
-                "t": t, "roll": roll, "pitch": pitch, "yaw": yaw, "z": c.hover_altitude,
+                "t": t, "roll": roll, "pitch": pitch, "yaw": yaw, "z": z,
                 "e_x": e[0] if e else None, "e_y": e[1] if e else None, "mode": mode})
+
+    def _hold_ugv(self, t: float, mode: int) -> None:
+        """Keep the UGV stopped while it waits (operator hold, no waypoint, E-STOP,
+        land/RTL): STOP at once when the reason starts, then repeated at 0.8 x the
+        board's link timeout -- often enough that the board never times out, not at
+        50 Hz (the board ACKs every STOP, and its ACKs would fill the 9600-baud uplink)."""
+        every = 0.8 * self.cfg.link_timeout if self.cfg.link_timeout > 0 else 0.08
+        if mode != self._held_mode or t - self._held_at >= every - 1e-9 \
+                or self.ugv.tx_counts.get("SETPOINT", 0) != self._held_sp:
+            self.ugv.send_stop(mode)
+            self._held_mode, self._held_at = mode, t
+            self._held_sp = self.ugv.tx_counts.get("SETPOINT", 0)
+            self._setpoint_record(t, math.nan, math.nan, stop=True)
+
+    def _uav_task(self, t: float) -> bool:
+        """Land or return to launch (operator commands): the UGV is held (latched if
+        the emergency stop is) and the UAV handed to the autopilot's own LAND or RTL
+        (``UavLink.action``; the MAVLink adapter cites the modes it switches to); the
+        session ends once the UAV reports it is down (at once without a UAV)."""
+        self._hold_ugv(t, pm.STOP_ESTOP if self.hold == HELD_ESTOP else pm.STOP_NOW)
+        if not self._uav_released:
+            self._uav_action(self.uav_task)
+        pos = self.uav.latest_position
+        if not self.uav.flies or (pos is not None and pos.z < 0.1):
+            self._finish(f"{'landed' if self.uav_task == LAND else 'returned and landed'} "
+                         "(operator)")
+            return False
+        return True
 
     def _process_frame(self, frame: Frame) -> None:
         c = self.cfg
@@ -623,6 +808,7 @@ class Session:
                 # Encoded at the end of the tick (_record_image): a JPEG of a 1280x720
                 # frame takes milliseconds, which must not delay this tick's SETPOINT.
                 self._pending_image = frame
+        self.last_detection = det
         if not det.found:
             return
         self.frames_detected += 1
@@ -636,10 +822,15 @@ class Session:
         if pose is None:
             return
         self.last_pose = pose
-        wx, wy = self.waypoint
+        self.des_servo.update(frame.t, 0.0, 0.0, pose.rc[0], pose.rc[1])
+        wp = self.waypoint
+        if wp is None:
+            # No waypoint (an open route waiting for the operator): only the servo.
+            self._fresh = True
+            return
+        wx, wy = wp
         wp_level = world_to_level_xy(wx - pos.x, wy - pos.y, att.yaw)
         alpha, d = alpha_d(pose.rc, pose.rh, wp_level)
-        self.des_servo.update(frame.t, 0.0, 0.0, pose.rc[0], pose.rc[1])
         self.des_wp.update(frame.t, d, alpha, 0.0, 0.0)
         self._fresh = True
         if self.rec is not None:
@@ -654,6 +845,14 @@ class Session:
 
     def _track(self, t: float) -> bool:
         c = self.cfg
+        if self.hold == HELD_ESTOP:
+            # Latched on the board already; repeated so a lost frame cannot undo it.
+            self._hold_ugv(t, pm.STOP_ESTOP)
+            self._brake(t, "hold")
+            return True
+        if self.waypoint is None and not c.open_route:
+            self._finish("route complete")
+            return False
         att = self.uav.latest_attitude
         if att is None or t - att.t > c.uav_stale_s:
             # No fresh attitude: the servo and the de-rotation would act on the past.
@@ -696,6 +895,10 @@ class Session:
             roll, pitch = servo_law((ex, ey), self.des_servo.e_dot, c.gains)
             roll, pitch = self._keep_in_view(roll, pitch, ex, ey)
             self._command(t, roll, pitch, (ex, ey), "servo")
+        if self.hold is not None or self.waypoint is None:
+            # Held by the operator, or no waypoint yet: the UGV waits, the UAV follows.
+            self._hold_ugv(t, pm.STOP_NOW)
+            return True
         if pw is None:
             # A new waypoint and no frame since: hold the UGV, keep following it.
             self.ugv.send_stop(pm.STOP_NOW)
@@ -705,7 +908,7 @@ class Session:
         if d < 0.0:
             d = 0.0
         flags = (0 if self._fresh else pm.SP_PREDICTED) | \
-            (pm.SP_LAST_WP if self.wp_index == len(c.waypoints) - 1 else 0)
+            (pm.SP_LAST_WP if self.wp_index == len(self.route) - 1 and not c.open_route else 0)
         self.ugv.send_setpoint(d, alpha, self.wp_id, flags)
         self.last_setpoint = (d, alpha)
         self._setpoint_record(t, d, alpha, predicted=not self._fresh)
@@ -716,7 +919,7 @@ class Session:
                 self.reached += 1
                 self._waypoint_event("reached", f"d = {d:.3f} m for {c.reach_hold_s:g} s")
                 self._reach_since = None
-                if self.wp_index + 1 >= len(c.waypoints):
+                if self.wp_index + 1 >= len(self.route) and not c.open_route:
                     self._finish("route complete")
                     self.ugv.send_stop(pm.STOP_NOW)
                     if c.end_action is not None:
@@ -728,8 +931,12 @@ class Session:
                                       "error")
                     return False
                 self.wp_index += 1
-                self.des_wp.reset()
-                self._waypoint_event("current", "previous waypoint reached")
+                if self.wp_index < len(self.route):
+                    self._new_current("previous waypoint reached")
+                else:
+                    self._wp_serial += 1
+                    self.des_wp.reset()
+                    self._log("route complete: the UGV waits for the operator's next waypoint")
         else:
             self._reach_since = None
         return True
@@ -856,10 +1063,10 @@ class Session:
 
     def _result(self, reason: str) -> SessionResult:
         summary = {"reason": reason, "waypoints_reached": self.reached,
-                   "waypoints_total": len(self.cfg.waypoints),
+                   "waypoints_total": len(self.route),
                    "duration_s": self.t - self.t_start, "frames": self.frames,
                    "frames_detected": self.frames_detected, "ticks": self.ticks,
                    "view_limited_ticks": self.view_limited,
                    "ugv_link": self.ugv.counters, "uav_link": dict(self.uav.counters)}
-        return SessionResult(reason, self.reached, len(self.cfg.waypoints),
+        return SessionResult(reason, self.reached, len(self.route),
                              self.t - self.t_start, self.frames, self.frames_detected, summary)

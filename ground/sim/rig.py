@@ -373,6 +373,15 @@ class SimRig:
         kw.update(over)
         return SessionConfig(**kw)
 
+    def render_ugv_view(self) -> Any:
+        """The UGV's own camera frame now: a Future on the render worker (so it never
+        runs beside a UAV frame on the renderer) or, without the worker, the image.
+        Call from the session's thread (the pose is read here)."""
+        pose = tuple(self.world.ugv.pose)
+        if self._pool is not None:
+            return self._pool.submit(self.world.renderer.render_ugv_view, pose)
+        return self.world.renderer.render_ugv_view(pose)
+
     def meta(self) -> dict[str, Any]:
         """What the figures need from the scenario: obstacles, world size, mode."""
         from ground.sim.scenario import scenario_to_dict
@@ -487,8 +496,12 @@ def run_simulation(scenario: Any = "paper", out_dir: str | Path | None = None, *
                    record: bool = True, on_tick: Callable[[Session, float], None] | None = None,
                    duration_s: float | None = None, latency_s: float = 0.05,
                    rig_options: dict[str, Any] | None = None,
+                   attach: Callable[["SimRig", Session], None] | None = None,
                    **session_over: Any) -> SimRun:
-    """Run one scenario end to end; write ``record.mcap`` into ``out_dir`` when given."""
+    """Run one scenario end to end; write ``record.mcap`` into ``out_dir`` when given.
+
+    ``attach(rig, session)``, when given, is called once both exist and before the
+    session starts (the HMI hooks itself in there)."""
     from ground.infra.record import Recorder, read_record, record_metrics
     from ground.sim.scenario import Scenario, load_scenario
     from ground.vision import make_tracker
@@ -516,6 +529,8 @@ def run_simulation(scenario: Any = "paper", out_dir: str | Path | None = None, *
             tracker = make_tracker("color") if mode == "sil" else None
             session = Session(cfg, rig.video, tracker, rig.ugv_link, rig.uav_link, rig.clock,
                               record=rec, on_tick=on_tick, meta=rig.meta())
+            if attach is not None:
+                attach(rig, session)
         except BaseException:
             if rec is not None:
                 rec.close({"reason": "could not start the session"})
