@@ -15,6 +15,7 @@ BENCHES = {
     "campaign": "ground.bench.campaign:bench_campaign",
     "session": "ground.bench.session:bench_session",
     "mavlink": "ground.bench.mavlink:bench_mavlink",
+    "hmi": "ground.bench.hmi:bench_hmi",
 }
 
 SUMMARIES = {
@@ -26,6 +27,7 @@ SUMMARIES = {
     "campaign": "Fault-campaign throughput on 1 and 2 Dask workers and the process pool.",
     "session": "agc run's loop: frame to wire, 50 Hz jitter, stream delay (1280x720).",
     "mavlink": "MAVLink link: attitude-target rate and gaps at the vehicle, command RTT.",
+    "hmi": "The web HMI in Chromium: click and E-STOP latencies, video fps, loop jitter.",
 }
 
 

@@ -359,7 +359,9 @@ class HmiServer:
         origin = request.headers.get("Origin")
         if origin is not None and origin.split("://", 1)[-1] != request.host:
             return web.Response(status=403, text="cross-origin WebSocket refused")
-        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=1 << 16)
+        # No permessage-deflate: JPEG does not compress, and deflating 30 frames a
+        # second per viewer would cost the CPU the control loop shares.
+        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=1 << 16, compress=False)
         await ws.prepare(request)
         client = request.query.get("client", "")
         if not _CLIENT_ID.match(client):
