@@ -14,6 +14,7 @@ from pathlib import Path
 import click
 
 from ground.commands.sim import _default_out, print_summary
+from ground.hmi.cli import hmi_option, start_hmi
 
 
 def _status_line(every_s: float = 2.0):
@@ -29,7 +30,7 @@ def _status_line(every_s: float = 2.0):
         last["t"] = t
         sp = session.last_setpoint
         what = f"d {sp[0]:.2f} m, alpha {math.degrees(sp[1]):+.1f} deg" if sp else "no setpoint yet"
-        n = len(session.cfg.waypoints)
+        n = len(session.route)   # the operator may edit it (--hmi)
         click.echo(f"{t - session.t_start:7.1f} s  {session.phase:<8} waypoint "
                    f"{min(session.wp_index + 1, n)}/{n}  {what}  UGV found in "
                    f"{session.frames_detected}/{session.frames} frames")
@@ -63,8 +64,9 @@ def _status_line(every_s: float = 2.0):
 @click.option("--check", "check_only", is_flag=True,
               help="Run the pre-flight checklist only, then exit (0 when every item passed).")
 @click.option("--quiet", is_flag=True, help="No status line during the session.")
+@hmi_option
 def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, out, check_only,
-        quiet):
+        quiet, hmi):
     """Run a real session: track the UGV in SRC and drive it over PORT along the route.
 
     Prints a pre-flight checklist first (video, calibration, colours, UGV HELLO, UAV)
@@ -82,9 +84,10 @@ def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, 
         route = load_route(waypoints_path)
         for warning in route.warnings:
             click.echo(f"agc: warning: {warning}", err=True)
-    elif not check_only:
+    elif not check_only and hmi is None:
         raise click.UsageError("give the route with --waypoints FILE (CSV in metres from the "
-                               "UGV's start, QGC WPL 110 or a QGroundControl .plan)")
+                               "UGV's start, QGC WPL 110 or a QGroundControl .plan), or "
+                               "--hmi to click the waypoints on the video")
 
     with RealRun(video, ugv, uav, route=route, camera_path=camera_path,
                  colors_path=colors_path, config_path=config_path, echo=click.echo) as rr:
@@ -98,14 +101,26 @@ def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, 
         out_dir = out if out is not None else _default_out()
         interrupted = False
         failure = None
+        server = bridge = None
+        if hmi is not None:
+            from ground.hmi.bridge import HmiBridge
+
+            server = start_hmi(hmi)
+            bridge = HmiBridge(server)
         try:
-            done = rr.run(out_dir, on_tick=None if quiet else _status_line())
+            done = rr.run(out_dir, on_tick=None if quiet else _status_line(),
+                          attach=bridge.attach if bridge else None, open_route=hmi is not None)
         except KeyboardInterrupt:
             interrupted = True
         except PreflightFailed:
             raise
         except Exception as exc:  # noqa: BLE001 - the record is closed; summarise, then re-raise
             failure = exc
+        finally:
+            if server is not None:
+                bridge.finished("interrupted" if interrupted else
+                                (f"error: {failure}" if failure else "done"))
+                server.close(linger_s=0.3)
     record_path = out_dir / "record.mcap"
     if record_path.is_file():
         data = read_record(record_path)

@@ -125,16 +125,22 @@ class RealRun:
         return cl
 
     def run(self, out_dir: str | Path, on_tick: Callable[[Any, float], None] | None = None,
-            record: Any = None) -> RunResult:
-        """Check, then run the session; the record goes to ``out_dir/record.mcap``."""
+            record: Any = None, attach: Callable[[Any], None] | None = None,
+            open_route: bool = False) -> RunResult:
+        """Check, then run the session; the record goes to ``out_dir/record.mcap``.
+
+        ``attach(session)`` is called once the session exists, before it starts (the
+        HMI hooks itself in there); ``open_route``: the route may be empty and grows
+        with the operator's waypoints (the HMI), the UGV waiting at its end."""
         from ground.infra.record import Recorder
         from ground.mission.session import Session
 
-        cl = self.check()
+        cl = self.check(need_route=not open_route)
         if not cl.ok:
             reasons = "; ".join(f"{c.name}: {c.detail}" for c in cl.failures())
             raise PreflightFailed(f"pre-flight check failed, nothing was moved: {reasons}")
-        cfg = session_config(self.settings, cl.camera, self.waypoints, image_hz=2.0)
+        cfg = session_config(self.settings, cl.camera, self.waypoints or [], image_hz=2.0,
+                             open_route=open_route)
         out = Path(out_dir)
         try:
             out.mkdir(parents=True, exist_ok=True)
@@ -148,6 +154,8 @@ class RealRun:
         try:
             session = Session(cfg, self.video, self._tracker(self.colors), self.ugv, self.uav,
                               self.clock, record=rec, on_tick=on_tick, meta=meta)
+            if attach is not None:
+                attach(session)
         except BaseException:
             rec.close({"reason": "could not start the session"})
             raise

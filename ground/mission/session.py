@@ -431,10 +431,14 @@ class Session:
     def frame_pose(self, t: float) -> FramePose:
         """The camera's pose at session time ``t`` in the session's ground frame (today
         the UAV's reported position and yaw): what a click on a frame captured at ``t``
-        is placed with (``ground.core.clicks``)."""
+        is placed with (``ground.core.clicks``).  Without a reported altitude (a fixed
+        camera of unknown height) z is the one the markers' spacing last gave."""
         att = self.uav.attitude_at(t)
         pos = self.uav.position_at(t)
-        return FramePose(pos.x, pos.y, pos.z, att.roll, att.pitch, att.yaw)
+        z = pos.z
+        if not z > 0.05 and self.last_pose is not None:
+            z = self.last_pose.z   # no altitude reported: the one the markers gave
+        return FramePose(pos.x, pos.y, z, att.roll, att.pitch, att.yaw)
 
     def _new_current(self, reason: str, source: dict[str, Any] | None = None) -> None:
         self._wp_serial += 1

@@ -130,7 +130,19 @@ def test_a_viewer_that_does_not_read_neither_blocks_the_publisher_nor_the_others
 def test_a_websocket_from_another_origin_is_refused():
     import aiohttp
 
+    errors: list = []
+
+    def client(port: int) -> None:
+        # On a thread of its own: Playwright's sync API may own this thread's loop.
+        try:
+            asyncio.run(_viewer(port, [], asyncio.Event(), origin="http://evil.example"))
+        except Exception as exc:  # noqa: BLE001 - checked below
+            errors.append(exc)
+
     with HmiServer("127.0.0.1", 0) as server:
         server.start()
-        with pytest.raises(aiohttp.WSServerHandshakeError, match="403"):
-            asyncio.run(_viewer(server.port, [], asyncio.Event(), origin="http://evil.example"))
+        t = threading.Thread(target=client, args=(server.port,))
+        t.start()
+        t.join(10)
+    assert len(errors) == 1 and isinstance(errors[0], aiohttp.WSServerHandshakeError)
+    assert errors[0].status == 403
