@@ -17,8 +17,9 @@ on 127.0.0.1 and drives two Chromium viewers (Playwright, /usr/bin/chromium):
     frames decoded and drawn per second by the slower of two viewers at once, over
     ``--seconds`` s (the camera's rate, ``video_source_fps``, is the ceiling).
 ``loop_jitter_ms_p99``
-    the control loop's timing: p99 of |interval between consecutive tick starts -
-    20 ms| (wall clock), measured while the two viewers watch, and the same
+    the control loop's timing as ``agc bench session`` defines it: how late each 50 Hz
+    tick starts against its schedule (the real-time clock's wall origin + the tick's
+    time), p99, measured while the two viewers watch; the same
     (``loop_jitter_ms_p99_baseline``) in a run of the same scenario without any HMI,
     in the same invocation; ``loop_jitter_ms_p99_delta`` is the difference.
 
@@ -69,17 +70,16 @@ def _p(values: list[float], q: float) -> float | None:
     return float(v[min(len(v) - 1, int(math.ceil(q * len(v))) - 1)])
 
 
-def jitter_ms(stamps: list[float], period_s: float) -> float | None:
-    """p99 of |tick-start interval - period| in ms."""
-    d = [abs((b - a) - period_s) * 1e3 for a, b in zip(stamps, stamps[1:])]
-    return _p(d, 0.99)
+def jitter_ms(late_s: list[float]) -> float | None:
+    """p99 of the ticks' lateness (s) against their schedule, in ms."""
+    return _p([1e3 * x for x in late_s], 0.99)
 
 
 class _Probe:
     """Taps on a simulated run: tick starts, SETPOINT writes, board wheel outputs."""
 
     def __init__(self) -> None:
-        self.ticks: list[float] = []
+        self.ticks: list[float] = []                      # lateness (s) of each tick
         self.setpoints: list[tuple[float, int]] = []      # (wall s, wp_id)
         self.wheels: list[tuple[float, int, int]] = []    # (wall s, left, right mm/s)
         self.session: Any = None
@@ -92,8 +92,13 @@ class _Probe:
         self.rig, self.session = rig, session
         tick = session.tick
 
+        clock = rig.clock
+
         def timed_tick(t: float) -> bool:
-            self.ticks.append(time.perf_counter())
+            # SimClock paces sim time t to the wall clock from _wall0 (set at the
+            # first wait): a tick is due at _wall0 + t.
+            if clock._wall0 is not None:
+                self.ticks.append(time.monotonic() - (clock._wall0 + t))
             return tick(t)
 
         session.tick = timed_tick
@@ -170,7 +175,6 @@ def bench_hmi(samples: int, seconds: float, size: str, as_json: bool) -> None:
     from playwright.sync_api import sync_playwright
 
     w, h = (int(v) for v in size.split("x"))
-    period = 0.02
 
     # 1. The baseline: the same run, no HMI at all.
     base = _Probe()
@@ -188,7 +192,7 @@ def bench_hmi(samples: int, seconds: float, size: str, as_json: bool) -> None:
     th.join(30)
     if "error" in res:
         raise res["error"]
-    jit_base = jitter_ms(base_ticks, period)
+    jit_base = jitter_ms(base_ticks)
     click.echo(f"baseline (no HMI): {len(base_ticks)} ticks, loop jitter p99 "
                f"{jit_base:.2f} ms")
 
@@ -232,7 +236,7 @@ def bench_hmi(samples: int, seconds: float, size: str, as_json: bool) -> None:
             shown1 = [pg.evaluate("agcStats.shown") for pg in pages]
             fps = [(b - a_) / dt for a_, b in zip(shown0, shown1)]
             src_fps = (probe.session.frames - frames0) / dt
-            jit = jitter_ms(probe.ticks[n0:], period)
+            jit = jitter_ms(probe.ticks[n0:])
             out.update(hmi_video_fps=round(min(fps), 1), hmi_video_fps_viewers=[round(f, 1) for f in fps],
                        video_source_fps=round(src_fps, 1), loop_jitter_ms_p99=round(jit, 3),
                        loop_jitter_ms_p99_baseline=round(jit_base, 3),
