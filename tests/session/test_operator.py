@@ -115,7 +115,7 @@ def test_moving_and_deleting_the_current_waypoint_retargets_the_ugv():
     assert run.result.waypoints_reached == 1
 
 
-def test_land_and_rtl_bring_the_uav_down():
+def test_land_and_rtl_hand_the_uav_to_the_autopilot_and_bring_it_down():
     run, s, _ = fly([(1.0, OperatorCommand("land"))], duration=15.0)
     assert run.result.reason == "landed (operator)"
     assert s[-1][6] < 0.15
@@ -123,7 +123,7 @@ def test_land_and_rtl_bring_the_uav_down():
     run, s, _ = fly([(6.0, OperatorCommand("rtl"))], duration=40.0)
     home = s[0][4:6]
     assert math.dist(at(s, 5.9)[4:6], home) > 0.5          # it had followed the UGV away
-    assert run.result.reason == "landed (operator)"
+    assert run.result.reason == "returned and landed (operator)"
     assert math.dist(s[-1][4:6], home) < 0.35
 
 
