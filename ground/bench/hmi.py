@@ -254,17 +254,19 @@ def bench_hmi(samples: int, seconds: float, size: str, as_json: bool) -> None:
                 return a.evaluate(f"agcStats.sent.filter(s => s.op === '{op}').slice(-1)[0].t_ms") / 1e3
 
             def route_len() -> int:
-                return int(a.evaluate("window.agcState.route.length"))
+                # Read from the session (a list's length is safe to read across
+                # threads): the page's view of it lags by its own state rate.
+                return len(probe.session.route)
 
             # The first click asks for confirmation: confirm once, then delete it.
             a.mouse.click(*page_xy(w / 2, h / 2 - h / 5))
             a.click("#confirm-yes")
-            _wait(lambda: route_len() == 1, 5, "the first waypoint")
+            _wait(lambda: route_len() == 1, 20, "the first waypoint")
 
             def delete_all() -> None:
                 while route_len() > 0:
                     probe.session.post(OperatorCommand("delete", index=0))
-                    _wait(lambda: route_len() == 0, 5, "the route emptied")
+                    _wait(lambda: route_len() == 0, 20, "the route emptied")
 
             delete_all()
             time.sleep(0.5)
@@ -276,16 +278,12 @@ def bench_hmi(samples: int, seconds: float, size: str, as_json: bool) -> None:
                 u, v = w / 2 + 0.15 * w * math.cos(ang), h / 2 + 0.15 * h * math.sin(ang)
                 k = len(probe.setpoints)
                 a.mouse.click(*page_xy(u, v))
-                _wait(lambda: len(probe.setpoints) > k, 5, "a SETPOINT after the click")
+                _wait(lambda: len(probe.setpoints) > k, 20, "a SETPOINT after the click")
                 t_click = sent("add")
                 wp = probe.session.wp_id
                 t_sp = next(t for t, wid in probe.setpoints[k:] if wid == wp)
                 c2s.append((t_sp - t_click) * 1e3)
-                # Delete it again: right-click where the page draws it now.
-                _wait(lambda: a.evaluate("!!(agcStats.frame.route[0])"), 5, "the waypoint drawn")
-                pu, pv = a.evaluate("agcStats.frame.route[0]")
-                a.mouse.click(*page_xy(pu, pv), button="right")
-                _wait(lambda: route_len() == 0, 5, "the waypoint deleted")
+                delete_all()     # not timed: straight to the session
                 time.sleep(0.3)
             out["click_to_setpoint_ms_p50"] = round(statistics.median(c2s), 1)
             out["click_to_setpoint_ms_samples"] = [round(x, 1) for x in c2s]
@@ -297,22 +295,22 @@ def bench_hmi(samples: int, seconds: float, size: str, as_json: bool) -> None:
             for i in range(samples):
                 ang = 2 * math.pi * i / samples
                 a.mouse.click(*page_xy(w / 2 + 0.35 * w * math.cos(ang), h / 2 + 0.35 * h * math.sin(ang)))
-                _wait(lambda: route_len() == 1, 5, "a waypoint to drive to")
+                _wait(lambda: route_len() == 1, 20, "a waypoint to drive to")
                 _wait(lambda: probe.wheels and (abs(probe.wheels[-1][1]) > 50 or abs(probe.wheels[-1][2]) > 50),
-                      10, "the wheels turning")
+                      20, "the wheels turning")
                 time.sleep(0.2)
                 k = len(probe.wheels)
                 a.click("#estop")
-                _wait(lambda: any(l_ == 0 and r_ == 0 for _, l_, r_ in probe.wheels[k:]), 5,
+                _wait(lambda: any(l_ == 0 and r_ == 0 for _, l_, r_ in probe.wheels[k:]), 20,
                       "the wheels stopped")
                 t_click = sent("estop")
                 t_stop = next(t for t, l_, r_ in probe.wheels[k:] if l_ == 0 and r_ == 0)
                 e2w.append((t_stop - t_click) * 1e3)
                 a.click("#release")
-                _wait(lambda: a.evaluate("window.agcState.hold") == "paused", 5, "released")
+                _wait(lambda: probe.session.hold == "paused", 20, "released")
                 delete_all()
                 a.click("#buttons button[data-op=resume]")
-                _wait(lambda: a.evaluate("window.agcState.hold") is None, 5, "resumed")
+                _wait(lambda: probe.session.hold is None, 20, "resumed")
             out["estop_to_wheels_stopped_ms_p50"] = round(statistics.median(e2w), 1)
             out["estop_to_wheels_stopped_ms_samples"] = [round(x, 1) for x in e2w]
             click.echo(f"E-STOP button -> firmware wheels at 0: median {statistics.median(e2w):.1f} ms "
