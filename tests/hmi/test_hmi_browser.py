@@ -172,7 +172,21 @@ def test_click_drives_the_ugv_there_two_viewers_reload_and_space_bar_estop(brows
     # A second waypoint far enough to be driving, then the space bar.
     click_image(b, cam_w / 2 + 120, cam_h / 2 + 110)
     b.click("#confirm-yes")              # B's first waypoint: B is asked too
-    wait_for(b, "window.agcState.route.length === 2", 3, "second waypoint")
+    wait_for(b, "window.agcState.route.length === 2 && agcStats.frame.route[1] !== null", 3,
+             "second waypoint")
+    # Drag it somewhere else on the video: moved, not added.
+    before = b.evaluate("[window.agcState.route[1].x, window.agcState.route[1].y]")
+    pu, pv = b.evaluate("agcStats.frame.route[1]")
+    box = b.locator("#uav").bounding_box()
+    sx, sy = box["width"] / cam_w, box["height"] / cam_h
+    b.mouse.move(box["x"] + pu * sx, box["y"] + pv * sy)
+    b.mouse.down()
+    b.mouse.move(box["x"] + (pu - 60) * sx, box["y"] + (pv + 40) * sy, steps=5)
+    b.mouse.up()
+    wait_for(b, "(() => { const w = window.agcState.route[1];"
+                f" return Math.hypot(w.x - {before[0]}, w.y - {before[1]}) > 0.2; }})()", 3,
+             "the waypoint moved")
+    assert b.evaluate("window.agcState.route.length") == 2
     wait_for(b, "(() => { const u = window.agcState.ugv;"
                 " return Math.abs(u.left) > 0.05 || Math.abs(u.right) > 0.05; })()", 10, "driving")
     b.keyboard.press("Space")
@@ -182,6 +196,11 @@ def test_click_drives_the_ugv_there_two_viewers_reload_and_space_bar_estop(brows
              "wheels at 0")
     b.screenshot(path=str(SCREENSHOTS / "hmi-estop.png"))
     let_run(b, 1.0)
+    # Right-click on the (current) waypoint deletes it.
+    wait_for(b, "agcStats.frame.route.length === 2 && agcStats.frame.route[1] !== null", 3)
+    pu, pv = b.evaluate("agcStats.frame.route[1]")
+    click_image(b, pu, pv, button="right")
+    wait_for(b, "window.agcState.route.length === 1", 3, "the waypoint deleted")
     b.click("#buttons button[data-op=stop]")
     assert run.wait_exit() == 0, "\n".join(run.lines[-15:])
     assert not a.errors and not b.errors
@@ -189,6 +208,8 @@ def test_click_drives_the_ugv_there_two_viewers_reload_and_space_bar_estop(brows
     rec = record(run)
     added = [m for _, m in rec.messages("/session/waypoint") if m["event"] == "added"]
     assert len(added) == 2
+    events = [m["event"] for _, m in rec.messages("/session/waypoint")]
+    assert "moved" in events and "deleted" in events
     src = added[0]["source"]
     # The click's ground point, recomputed from the truth: where the session put it.
     p = true_ground_point(rec, src["t_frame"], src["u"], src["v"])
