@@ -162,7 +162,11 @@ class CameraConfig:
     "nearest", or "auto" (nearest while a texel covers at most 1.5 image pixels, where
     it looks the same and costs a third less; linear when magnified, e.g. during
     take-off).  Markers and obstacles are always drawn anti-aliased on top.
-    ``ugv_*``: the UGV's forward camera (size in pixels, focal length in pixels)."""
+    ``ugv_*``: the UGV's forward camera (size in pixels, focal length in pixels).
+    ``gimbal``: the camera hangs on a two-axis stabilising gimbal (the image stays
+    level up to ``gimbal_lag_s`` times the body rates; the gimbal reports the camera's
+    attitude with ``gimbal_noise_deg`` of noise, and the session de-rotates with that);
+    false = fixed under the airframe, tilting with it (the paper's setting)."""
 
     width: int = _f(640, lo=16, hi=8192)
     height: int = _f(480, lo=16, hi=8192)
@@ -176,6 +180,9 @@ class CameraConfig:
     ugv_width: int = _f(320, lo=16, hi=4096)
     ugv_height: int = _f(240, lo=16, hi=4096)
     ugv_fx: float = _f(200.0, lo=0.0, lo_open=True)
+    gimbal: bool = False
+    gimbal_lag_s: float = _f(0.02, lo=0.0, hi=1.0)
+    gimbal_noise_deg: float = _f(0.1, lo=0.0, hi=5.0)
 
     def model(self) -> CameraModel:
         """The ``ground.core.camera.CameraModel`` of this camera."""
@@ -195,6 +202,43 @@ class NoiseConfig:
     blur_sigma_px: float = _f(0.0, lo=0.0, hi=10.0)
     jpeg_quality: int = _f(0, lo=0, hi=100)
     wheel_slip: float = _f(0.0, lo=0.0, hi=0.5)
+
+
+SENSING_MODELS = ("auto", "errors", "truth")
+
+
+@dataclass
+class SensingConfig:
+    """What the UAV reports, ``ground.sim.sensing.UavSensing``.  ``model``: "truth"
+    (the simulator's exact state, the reference), "errors" (the errors below), or
+    "auto" (errors through the MAVLink path, truth in process).
+
+    Attitude: white noise ``attitude_noise_deg`` (1 sigma) per reading, a constant
+    tilt bias of ``attitude_bias_deg`` (direction drawn from the seed), a yaw bias of
+    ``yaw_bias_deg``; readings at ``attitude_hz`` arrive ``attitude_latency_s`` late.
+    Altitude: barometer noise ``baro_noise_m`` and a Gauss-Markov drift
+    (``baro_drift_m``, ``baro_drift_tau_s``).  Horizontal position: a Gauss-Markov GPS
+    error per axis (smooth, second order: ``gps_sigma_m``, ``gps_tau_s``) plus white
+    ``gps_noise_m``;
+    velocity noise ``velocity_noise_m_s``; readings at ``position_hz``.
+    ``video_latency_s``: [min, max] of the frame delay the session is not told (one
+    value drawn per seed; equal bounds fix it)."""
+
+    model: str = "auto"
+    attitude_noise_deg: float = _f(0.2, lo=0.0, hi=10.0)
+    attitude_bias_deg: float = _f(0.5, lo=0.0, hi=10.0)
+    yaw_bias_deg: float = _f(1.0, lo=0.0, hi=45.0)
+    attitude_latency_s: float = _f(0.03, lo=0.0, hi=1.0)
+    attitude_hz: float = _f(50.0, lo=1.0, hi=1000.0)
+    baro_noise_m: float = _f(0.05, lo=0.0, hi=10.0)
+    baro_drift_m: float = _f(0.2, lo=0.0, hi=10.0)
+    baro_drift_tau_s: float = _f(120.0, lo=0.0, lo_open=True)
+    gps_sigma_m: float = _f(1.0, lo=0.0, hi=50.0)
+    gps_tau_s: float = _f(60.0, lo=0.0, lo_open=True)
+    gps_noise_m: float = _f(0.02, lo=0.0, hi=10.0)
+    velocity_noise_m_s: float = _f(0.05, lo=0.0, hi=5.0)
+    position_hz: float = _f(10.0, lo=1.0, hi=1000.0)
+    video_latency_s: tuple[float, float] = (0.1, 0.2)
 
 
 @dataclass
@@ -265,6 +309,7 @@ class Scenario:
     uav: UavConfig = field(default_factory=UavConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
     route: RouteConfig = field(default_factory=RouteConfig)
     gains: GainsConfig = field(default_factory=GainsConfig)
     firmware: dict[str, Any] = field(default_factory=dict)
@@ -530,6 +575,13 @@ def _check(sc: Scenario, src: _Src) -> None:
         if getattr(sc.camera, key) >= size:
             raise src.error(("camera", key), "principal point must lie inside the image (or -1 for the centre)")
     _check_firmware(sc, src)
+    if sc.sensing.model not in SENSING_MODELS:
+        raise src.error(("sensing", "model"), f"must be one of {', '.join(map(repr, SENSING_MODELS))}, "
+                        f"got {sc.sensing.model!r}")
+    lo, hi = sc.sensing.video_latency_s
+    if not 0.0 <= lo <= hi <= 2.0:
+        raise src.error(("sensing", "video_latency_s"),
+                        f"must be [min, max] seconds with 0 <= min <= max <= 2, got {[lo, hi]}")
     if sc.uav.omega_min >= sc.uav.omega_max:
         raise src.error(("uav", "omega_min"), f"must be below uav.omega_max = {sc.uav.omega_max} rad/s")
     if sc.uav.omega_max ** 2 * 4 * sc.uav.thrust_coeff <= sc.uav.mass * G:
