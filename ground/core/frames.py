@@ -84,6 +84,21 @@ def body_to_level(roll: float, pitch: float) -> np.ndarray:
     return rot_y(pitch) @ rot_x(roll)
 
 
+def rotate_body_to_level(roll: np.ndarray, pitch: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``body_to_level(roll, pitch) @ v`` for many attitudes at once (numpy broadcasting):
+    ``roll`` and ``pitch`` of shape S (rad), ``v`` of shape S + (3,); returns S + (3,).
+
+    Ry(pitch) @ Rx(roll) written out, for the latency estimator's thousands of
+    candidate de-rotations per frame (tests hold it to ``body_to_level``).
+    """
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    y1 = cr * y - sr * z
+    z1 = sr * y + cr * z
+    return np.stack((cp * x + sp * z1, y1, -sp * x + cp * z1), axis=-1)
+
+
 def level_to_world_xy(x: float, y: float, yaw: float) -> tuple[float, float]:
     """Rotate a horizontal level-frame vector (m) by the UAV's yaw into ENU (m)."""
     c, s = math.cos(yaw), math.sin(yaw)
