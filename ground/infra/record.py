@@ -23,6 +23,7 @@ topic                    schema                     content
 ``/session/phase``       agc.Phase                  takeoff, acquire, track, stop (and why)
 ``/sim/truth``           agc.SimTruth               simulator ground truth (poses, in view,
                                                     image offset on the ground)
+``/session/latency``     agc.Latency                the video latency the session estimated
 ``/session/meta``        agc.SessionMeta            scenario, gains, options (JSON), once
 =======================  =========================  ==========================================
 
@@ -120,6 +121,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "ugv": {"type": "array"}, "in_view": _BOOL, "offset_m": _NUM_OR_NULL,
         "offset_nadir_m": _NUM,
     }, "agc.SimTruth: simulator ground truth at a camera frame (ENU m, rad)"),
+    "agc.Latency": _obj({
+        "t": _NUM, "estimate_s": _NUM, "std_s": _NUM_OR_NULL, "trusted": _BOOL, "frames": _INT,
+        "used_s": _NUM,
+    }, "agc.Latency: the session's estimate of the video latency (s) and the delay it uses"),
     "agc.SessionMeta": _obj({"meta": {"type": "object"}}, "agc.SessionMeta"),
 }
 
@@ -138,6 +143,7 @@ TOPICS: dict[str, str] = {
     "/session/phase": "agc.Phase",
     "/session/operator": "agc.OperatorCommand",
     "/sim/truth": "agc.SimTruth",
+    "/session/latency": "agc.Latency",
     "/session/meta": "agc.SessionMeta",
 }
 
@@ -500,6 +506,26 @@ def record_metrics(data: RecordData) -> dict[str, Any]:
         if est:
             out["image_offset_rms_m"] = math.sqrt(
                 sum(m["rc"][0] ** 2 + m["rc"][1] ** 2 for m in est) / len(est))
+    # Where the UGV really was (its axle point, R_c) when each waypoint was declared
+    # reached: the session decides from its own estimate, which GPS errors shift.
+    errs = []
+    for t_r, m in data.messages("/session/waypoint"):
+        if m.get("event") != "reached":
+            continue
+        before = [tm for tt, tm in truth if tt <= t_r + 1e-9]
+        if before:
+            ugv = before[-1]["ugv"]
+            errs.append(math.hypot(ugv[0] - m["x"], ugv[1] - m["y"]))
+    out["waypoint_errors_m"] = errs
+    out["waypoint_error_m"] = max(errs) if errs else None
+    # The video latency the session estimated, against the simulator's (when it knows).
+    lat = data.messages("/session/latency")
+    out["latency_estimate_s"] = lat[-1][1]["estimate_s"] if lat else None
+    out["latency_trusted"] = bool(lat[-1][1]["trusted"]) if lat else None
+    true_lat = meta.get("latency_s") if meta.get("sensing") else None
+    out["latency_true_s"] = true_lat
+    out["latency_estimate_error_ms"] = (abs(out["latency_estimate_s"] - true_lat) * 1e3
+                                        if lat and true_lat is not None else None)
     segs = tau_segments(data)
     out["tau_segments"] = segs
     K = meta.get("K")

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections import deque
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any
@@ -159,20 +160,44 @@ class _History:
         return self.items[-1] if self.items else None
 
 
+def _interpolate_attitude(h: _History, t: float, smooth_s: float = 0.0) -> AttitudeSample:
+    if smooth_s > 0.0 and h.times:
+        i0 = bisect.bisect_left(h.times, t - 3.0 * smooth_s)
+        i1 = bisect.bisect_right(h.times, t + 3.0 * smooth_s)
+        if i1 - i0 >= 2:
+            ref = h.items[i0].yaw
+            sw = sr = sp = sy = 0.0
+            for k in range(i0, i1):
+                w = math.exp(-0.5 * ((h.times[k] - t) / smooth_s) ** 2)
+                s = h.items[k]
+                sw += w
+                sr += w * s.roll
+                sp += w * s.pitch
+                sy += w * wrap_angle(s.yaw - ref)
+            return AttitudeSample(t, sr / sw, sp / sw, wrap_angle(ref + sy / sw))
+    a, b, f = h.around(t)
+    if f == 0.0:
+        return a
+    return AttitudeSample(t, a.roll + (b.roll - a.roll) * f, a.pitch + (b.pitch - a.pitch) * f,
+                          wrap_angle(a.yaw + wrap_angle(b.yaw - a.yaw) * f))
+
+
 class UavLink(ABC):
     """A connection to a UAV (simulated or an autopilot); see the module docstring.
 
     ``history_s``: how many seconds of samples are kept for ``attitude_at`` /
-    ``position_at`` (longer than the video latency).
+    ``position_at`` (longer than the video latency plus the span the video latency
+    estimator looks at, ``ground.core.latency``).
     """
 
     #: False for a camera with no vehicle under it (``FixedCameraLink``): the session
     #: then skips the take-off and sends no attitude commands.
     flies = True
 
-    def __init__(self, history_s: float = 2.0):
+    def __init__(self, history_s: float = 4.0):
         self._att = _History(history_s, "attitude")
         self._pos = _History(history_s, "position")
+        self._gim = _History(history_s, "gimbal attitude")
         self.counters: dict[str, int] = {"attitude": 0, "position": 0, "commands": 0}
         self.last_command: AttitudeTarget | VelocityTarget | None = None
 
@@ -244,6 +269,12 @@ class UavLink(ABC):
         self._att.push(s.t, s)
         self.counters["attitude"] += 1
 
+    def _push_gimbal(self, s: AttitudeSample) -> None:
+        """A gimbal attitude report (the camera's attitude in the earth frame, e.g.
+        GIMBAL_DEVICE_ATTITUDE_STATUS or MOUNT_ORIENTATION)."""
+        self._gim.push(s.t, s)
+        self.counters["gimbal"] = self.counters.get("gimbal", 0) + 1
+
     def _push_position(self, s: PositionSample) -> None:
         self._pos.push(s.t, s)
         self.counters["position"] += 1
@@ -256,17 +287,25 @@ class UavLink(ABC):
     def latest_position(self) -> PositionSample | None:
         return self._pos.latest()
 
-    def attitude_at(self, t: float) -> AttitudeSample:
+    def attitude_at(self, t: float, smooth_s: float = 0.0) -> AttitudeSample:
         """Attitude interpolated at time ``t`` (yaw through the wrap); clamped at the ends.
 
-        Raises ``LinkError`` when the UAV has sent no attitude yet.
+        ``smooth_s`` > 0: the Gaussian-weighted mean (1 sigma ``smooth_s``) of the
+        samples around ``t``, on both sides -- for a video frame 100-200 ms old the
+        later samples are already in, so the reports' noise can be averaged without
+        delaying them.  Raises ``LinkError`` when the UAV has sent no attitude yet.
         """
-        a, b, f = self._att.around(t)
-        if f == 0.0:
-            return a
-        return AttitudeSample(t, a.roll + (b.roll - a.roll) * f,
-                              a.pitch + (b.pitch - a.pitch) * f,
-                              wrap_angle(a.yaw + wrap_angle(b.yaw - a.yaw) * f))
+        return _interpolate_attitude(self._att, t, smooth_s)
+
+    def gimbal_attitude_at(self, t: float, smooth_s: float = 0.0) -> AttitudeSample:
+        """The camera gimbal's reported attitude (earth frame) at ``t``, as
+        ``attitude_at``; raises ``LinkError`` when the UAV reports no gimbal."""
+        return _interpolate_attitude(self._gim, t, smooth_s)
+
+    def attitude_history(self, gimbal: bool = False) -> tuple[list[float], list[float], list[float]]:
+        """The kept attitude samples (or the gimbal's) as (times s, roll rad, pitch rad)."""
+        h = self._gim if gimbal else self._att
+        return (list(h.times), [a.roll for a in h.items], [a.pitch for a in h.items])
 
     def position_at(self, t: float) -> PositionSample:
         """Position interpolated at ``t``; raises ``LinkError`` before the first report."""
@@ -290,9 +329,19 @@ class SimUavLink(UavLink):
     ``quad``: the world's quadcopter (``.attitude``, ``.position``, ``.velocity``,
     ``.command(roll_d, pitch_d, yaw_d, z_d)``); pass the world itself and its
     quadcopter is found.  The sim runner calls ``sample(t)`` after each dynamics step.
+
+    ``sensing``: None reports the simulator's exact state at every step (the
+    truth-fed reference); a ``ground.sim.sensing.UavSensing`` reports what a real
+    autopilot would -- its errors, at its stream rates (``cfg.attitude_hz``,
+    ``cfg.position_hz``), each reading stamped with the instant it describes (as
+    time_boot_ms does) but delivered ``attitude_latency_s`` later -- and commands go
+    to the airframe through its ``autopilot_target`` (the autopilot flies on its own
+    biased estimate).  ``gimbal``: a ``ground.sim.sensing.Gimbal`` (stepped by the
+    runner) whose camera attitude is reported with the attitude.
     """
 
-    def __init__(self, world: Any, history_s: float = 2.0):
+    def __init__(self, world: Any, history_s: float = 4.0, sensing: Any = None,
+                 gimbal: Any = None):
         super().__init__(history_s)
         from ground.sim.autopilot import SimFlightController
 
@@ -301,9 +350,14 @@ class SimUavLink(UavLink):
             raise TypeError("SimUavLink needs a World (or Quadcopter) with .command and .attitude")
         self.quad = quad
         self.fc = SimFlightController(quad)
+        self.sensing = sensing
+        self.gimbal = gimbal
         self._new = 0
+        self._t = 0.0
         self._t_last: float | None = None
         self._action: str | None = None
+        self._next_att = self._next_pos = -math.inf
+        self._queue: deque[tuple[float, Any]] = deque()
 
     def sample(self, t: float) -> None:
         """Record the quadcopter's state at simulated time ``t`` (s); the simulated
@@ -311,13 +365,39 @@ class SimUavLink(UavLink):
         if self._t_last is not None and t > self._t_last:
             self.fc.update(t - self._t_last)
         self._t_last = t
-        roll, pitch, yaw = self.quad.attitude
-        px, py, pz = self.quad.position
-        vx, vy, vz = self.quad.velocity
-        self._push_attitude(AttitudeSample(t, float(roll), float(pitch), float(yaw)))
-        self._push_position(PositionSample(t, float(px), float(py), float(pz),
-                                           float(vx), float(vy), float(vz)))
-        self._new += 1
+        self._t = t
+        roll, pitch, yaw = (float(a) for a in self.quad.attitude)
+        pos = tuple(float(p) for p in self.quad.position)
+        vel = tuple(float(v) for v in self.quad.velocity)
+        sn = self.sensing
+        if sn is None:
+            self._push_attitude(AttitudeSample(t, roll, pitch, yaw))
+            self._push_position(PositionSample(t, *pos, *vel))
+            if self.gimbal is not None:
+                self._push_gimbal(AttitudeSample(t, *self.gimbal.camera_tilt, yaw))
+            self._new += 1
+            return
+        arrive = t + sn.attitude_latency_s
+        if t >= self._next_att - 1e-9:
+            self._next_att = max(self._next_att + 1.0 / sn.cfg.attitude_hz, t)
+            r, p, y = sn.attitude(t, roll, pitch, yaw)
+            self._queue.append((arrive, AttitudeSample(t, r, p, y)))
+            if self.gimbal is not None:
+                gr, gp = self.gimbal.report()
+                self._queue.append((arrive, ("gimbal", AttitudeSample(t, gr, gp, y))))
+        if t >= self._next_pos - 1e-9:
+            self._next_pos = max(self._next_pos + 1.0 / sn.cfg.position_hz, t)
+            m = sn.position(t, pos, vel)
+            self._queue.append((arrive, PositionSample(t, m.x, m.y, m.z, m.vx, m.vy, m.vz)))
+        while self._queue and self._queue[0][0] <= t + 1e-9:
+            item = self._queue.popleft()[1]
+            if isinstance(item, AttitudeSample):
+                self._push_attitude(item)
+            elif isinstance(item, PositionSample):
+                self._push_position(item)
+            else:
+                self._push_gimbal(item[1])
+            self._new += 1
 
     def poll(self, now: float) -> int:
         n, self._new = self._new, 0
@@ -326,7 +406,10 @@ class SimUavLink(UavLink):
     def _send_target(self, target: AttitudeTarget) -> None:
         if self._action is not None:
             return  # handed to the autopilot's own mode
-        self.fc.attitude(target.roll, target.pitch, target.yaw, z=target.z)
+        r, p, y, z = target.roll, target.pitch, target.yaw, target.z
+        if self.sensing is not None:
+            r, p, y, z = self.sensing.autopilot_target(self._t, r, p, y, z)
+        self.fc.attitude(r, p, y, z=z)
         self.fc.update(0.0)  # the inner loop takes the target at once
 
     def _send_velocity(self, target: VelocityTarget) -> None:

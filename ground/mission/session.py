@@ -69,6 +69,7 @@ loop runs deterministically and faster than real time.
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from collections import deque
@@ -85,6 +86,7 @@ from ground.links.ugv import UgvLink
 from ground.core.pose import MARKER_SPACING_M, PoseEstimator, alpha_d
 from ground.core.servo import ServoGains, servo_law, velocity_servo
 from ground.mission.operator import OperatorCommand, OperatorError
+from ground.core.tiltbias import tilt_acceleration
 from protocol import messages as pm
 
 
@@ -221,6 +223,13 @@ class SessionConfig:
     handshake took).  ``open_route``: the route may start empty and grows with the
     operator's waypoints; at its end the UGV waits for more instead of the session
     ending.  ``start_held``: the UGV waits for the operator's ``start`` command.
+    ``gimbal``: the camera is on a stabilising gimbal; detections
+    are de-rotated by the gimbal's reported attitude (``UavLink.gimbal_attitude_at``)
+    instead of the airframe's.  ``video_delay_s``: how long before its stamp a frame
+    was taken (s; what the video source did not already take off); with
+    ``estimate_latency`` the session measures it in flight (``ground.core.latency``:
+    the delay that makes the de-rotated marker track smoothest) and uses its estimate
+    from the moment it is trusted.
     """
 
     waypoints: list[tuple[float, float]]
@@ -266,6 +275,12 @@ class SessionConfig:
     record_wire: bool = True
     open_route: bool = False
     start_held: bool = False
+    gimbal: bool = False
+    predict_uav_motion: bool = True
+    attitude_smooth_s: float = 0.0
+    estimate_tilt_bias: bool = False
+    video_delay_s: float = 0.0
+    estimate_latency: bool = False
 
     def __post_init__(self) -> None:
         if not self.waypoints and not self.open_route:
@@ -341,6 +356,7 @@ class Session:
         self.reached = 0
         self._reach_since: float | None = None
         self._yaw = config.yaw
+        self._hold_at: tuple[float, float] | None = None
         self._fresh = False
         self._lost_since: float | None = None
         self._last_image_t = -math.inf
@@ -373,6 +389,18 @@ class Session:
         self.on_frame: Callable[["Session", Frame], None] | None = None
         self.last_detection: Any = None
         self.last_mode = ""
+        self.video_delay = float(config.video_delay_s)
+        self.tilt_bias = (0.0, 0.0)
+        self._bias_est = None
+        if config.estimate_tilt_bias:
+            from ground.core.tiltbias import TiltBiasEstimator
+
+            self._bias_est = TiltBiasEstimator()
+        self.latency = None
+        if config.estimate_latency:
+            from ground.core.latency import LatencyEstimator
+
+            self.latency = LatencyEstimator(config.camera)
         if record is not None and config.record_wire:
             ugv.tap = self._tap
 
@@ -603,6 +631,11 @@ class Session:
                             "radio link and the board's power")
         pos = self.uav.latest_position
         att = self.uav.latest_attitude
+        if self._bias_est is not None and pos is not None and att is not None:
+            vx, vy = world_to_level_xy(pos.vx, pos.vy, att.yaw)
+            self._bias_est.add(att.t, att.roll, att.pitch, vx, vy)
+            if self._bias_est.bias is not None:
+                self.tilt_bias = self._bias_est.bias
         if self.rec is not None and pos is not None and att is not None and self.ticks % 2 == 0:
             self.rec.pose("/uav/pose", t, pos.x, pos.y, pos.z, att.roll, att.pitch, att.yaw)
 
@@ -630,7 +663,7 @@ class Session:
             if not self._uav_task(t):
                 return False
         elif self.phase == TAKEOFF:
-            self._hover(t, "takeoff")
+            self._hold(t, "takeoff")
             if pos is not None and pos.z >= c.takeoff_fraction * c.hover_altitude:
                 self._set_phase(ACQUIRE, f"at {pos.z:.2f} m")
             elif t - self.t_phase > c.takeoff_timeout_s:
@@ -640,7 +673,7 @@ class Session:
             if self._pause_reason:
                 self._brake(t)  # back from a pause: stop where it is, do not coast on
             else:
-                self._hover(t, "acquire")
+                self._hold(t, "acquire")
             if not self.des_servo.is_lost(t) and (self.waypoint is None
                                                   or not self.des_wp.is_lost(t)):
                 self._set_phase(TRACK, "UGV in view")
@@ -724,6 +757,23 @@ class Session:
             return
         self._command(t, 0.0, 0.0, None, mode)
 
+    def _hold(self, t: float, mode: str) -> None:
+        """Before the UGV is tracked: hold the reported position of the take-off (the
+        servo law on the offset of that point, and the UAV's reported velocity).  A
+        level attitude is not a hover for a real autopilot: it levels its own estimate,
+        and a tilt bias of half a degree drifts the UAV off by a metre in 5 s."""
+        pos = self.uav.latest_position
+        att = self.uav.latest_attitude
+        if pos is None or att is None or self.cfg.uav_output == "velocity":
+            self._hover(t, mode)  # (a zero velocity target: the autopilot holds)
+            return
+        if self._hold_at is None:
+            self._hold_at = (pos.x, pos.y)
+        ex, ey = world_to_level_xy(self._hold_at[0] - pos.x, self._hold_at[1] - pos.y, att.yaw)
+        vx, vy = world_to_level_xy(pos.vx, pos.vy, att.yaw)
+        roll, pitch = servo_law((ex, ey), (-vx, -vy), self.cfg.gains)
+        self._command(t, roll, pitch, None, mode)
+
     def _brake(self, t: float, mode: str = "lost") -> None:
         """UGV out of sight (or an E-STOP, ``mode="hold"``): stop the UAV where it is
         (the servo law on zero offset and the UAV's own reported velocity) -- a level
@@ -762,6 +812,9 @@ class Session:
             return
         yaw = self._yaw if self._yaw is not None else 0.0
         z = c.hover_altitude if z is None else z
+        # The autopilot levels its own estimate: to get this tilt, ask for it plus the
+        # estimate's bias (zero unless estimate_tilt_bias).
+        roll, pitch = roll + self.tilt_bias[0], pitch + self.tilt_bias[1]
         self.uav.send_attitude_target(t, roll, pitch, yaw, z)
         if self.rec is not None:
             self.rec.write("/uav/command", t, {
@@ -818,15 +871,24 @@ class Session:
         self.frames_detected += 1
         # The attitude and position of the instant the picture was taken (False: the
         # latest report, which is what a loop without timestamps would use).
-        t_att = frame.t if c.attitude_at_capture else self.t
-        att = self.uav.attitude_at(t_att)
+        t_cap = frame.t - self.video_delay
+        t_att = t_cap if c.attitude_at_capture else self.t
+        att = self.uav.attitude_at(t_att, c.attitude_smooth_s)
         pos = self.uav.position_at(t_att)
-        roll, pitch = (att.roll, att.pitch) if c.compensate else (0.0, 0.0)
+        if c.gimbal:
+            tilt = self.uav.gimbal_attitude_at(t_att, c.attitude_smooth_s)
+            roll, pitch = tilt.roll, tilt.pitch
+        else:
+            roll, pitch = att.roll - self.tilt_bias[0], att.pitch - self.tilt_bias[1]
+        if not c.compensate:
+            roll = pitch = 0.0
+        if self.latency is not None:
+            self._estimate_latency(frame, det, pos.z)
         pose = self.estimator.estimate(det, roll, pitch, pos.z if pos.z > 0.05 else None)
         if pose is None:
             return
         self.last_pose = pose
-        self.des_servo.update(frame.t, 0.0, 0.0, pose.rc[0], pose.rc[1])
+        self.des_servo.update(t_cap, 0.0, 0.0, pose.rc[0], pose.rc[1])
         wp = self.waypoint
         if wp is None:
             # No waypoint (an open route waiting for the operator): only the servo.
@@ -835,17 +897,73 @@ class Session:
         wx, wy = wp
         wp_level = world_to_level_xy(wx - pos.x, wy - pos.y, att.yaw)
         alpha, d = alpha_d(pose.rc, pose.rh, wp_level)
-        self.des_wp.update(frame.t, d, alpha, 0.0, 0.0)
+        self.des_wp.update(t_cap, d, alpha, 0.0, 0.0)
         self._fresh = True
         if self.rec is not None:
             self.rec.write("/session/estimate", self.t, {
-                "t": self.t, "t_capture": frame.t, "rc": list(pose.rc), "rh": list(pose.rh),
+                "t": self.t, "t_capture": t_cap, "rc": list(pose.rc), "rh": list(pose.rh),
                 "beta": pose.beta, "z": pose.z, "roll": roll, "pitch": pitch,
                 "wp_level": list(wp_level), "d": d, "alpha": alpha,
                 "compensated": c.compensate})
             ex, ey = level_to_world_xy(pose.rc[0], pose.rc[1], att.yaw)
-            self.rec.pose("/ugv/pose", frame.t, pos.x + ex, pos.y + ey, 0.0, 0.0, 0.0,
+            self.rec.pose("/ugv/pose", t_cap, pos.x + ex, pos.y + ey, 0.0, 0.0, 0.0,
                           pose.beta + att.yaw)
+
+    def _motion_since_frame(self, t: float, ex: float, ey: float, e_dot: tuple[float, float]
+                            ) -> tuple[float, float, tuple[float, float]]:
+        """The servo error carried from the last frame's capture to ``t`` with the UAV's
+        own acceleration in between.
+
+        The DES extrapolates the UGV's offset with its trend, as if the relative
+        velocity had stayed that of the frame; but the UAV has been accelerating since
+        (it is the thing being servoed), and with video 100-200 ms late that missed
+        change of velocity is a phase lag the paper's PD cannot take (at 190 ms the
+        simulated UAV swings by decimetres).  The attitude reports are timely (tens of
+        ms) and, at constant altitude, say the acceleration in the level frame:
+        ``ground.core.tiltbias.tilt_acceleration``.  So, with dv(s) the velocity change since the
+        capture t_c:  e(t) = e_DES(t) - integral dv,  e'(t) = e'_DES - dv(t).
+        (The GPS velocity would do too, but its noise would go straight into the D term.)
+        """
+        t_c = self.des_servo.t_meas
+        times, rolls, pitches = self.uav.attitude_history()
+        i = bisect.bisect_right(times, t_c)
+        if i >= len(times) or not t > t_c:
+            return ex, ey, e_dot
+        dvx = dvy = dx = dy = 0.0
+        t_prev = t_c
+        for k in range(i, len(times) + 1):
+            # Piecewise-constant acceleration of the sample starting each interval.
+            t_next = times[k] if k < len(times) else t
+            if t_next > t:
+                t_next = t
+            a_roll, a_pitch = rolls[k - 1] - self.tilt_bias[0], pitches[k - 1] - self.tilt_bias[1]
+            ax, ay = tilt_acceleration(a_roll, a_pitch)
+            h = t_next - t_prev
+            dx += dvx * h + 0.5 * ax * h * h
+            dy += dvy * h + 0.5 * ay * h * h
+            dvx += ax * h
+            dvy += ay * h
+            t_prev = t_next
+            if t_prev >= t:
+                break
+        return ex - dx, ey - dy, (e_dot[0] - dvx, e_dot[1] - dvy)
+
+    def _estimate_latency(self, frame: Frame, det: Any, z: float) -> None:
+        """Feed the video latency estimator; adopt its estimate once it is trusted."""
+        est = self.latency
+        est.add_frame(frame.t, (det.rc, det.rh), z)
+        if self.frames_detected % 15:
+            return  # twice a second is plenty, and each update scores ~500 delays
+        e = est.update(*self.uav.attitude_history(gimbal=self.cfg.gimbal))
+        if e is None:
+            return
+        if e.trusted:
+            self.video_delay = e.delay_s
+        if self.rec is not None:
+            self.rec.write("/session/latency", self.t, {
+                "t": self.t, "estimate_s": e.delay_s,
+                "std_s": e.std_s if math.isfinite(e.std_s) else None, "trusted": e.trusted,
+                "frames": e.frames, "used_s": self.video_delay})
 
     def _track(self, t: float) -> bool:
         c = self.cfg
@@ -889,14 +1007,17 @@ class Session:
             self._log(f"UGV seen again after {t - self._lost_since:.2f} s")
             self._lost_since = None
         _, _, ex, ey = ps
+        e_dot = self.des_servo.e_dot
+        if c.predict_uav_motion:
+            ex, ey, e_dot = self._motion_since_frame(t, ex, ey, e_dot)
         if c.uav_output == "velocity":
             pos, att = self.uav.latest_position, self.uav.latest_attitude
             v_uav = world_to_level_xy(pos.vx, pos.vy, att.yaw) if pos and att else (0.0, 0.0)
-            vx, vy = velocity_servo((ex, ey), self.des_servo.e_dot, v_uav, c.velocity_gain,
+            vx, vy = velocity_servo((ex, ey), e_dot, v_uav, c.velocity_gain,
                                     c.velocity_max)
             self._command_velocity(t, vx, vy, (ex, ey), "servo")
         else:
-            roll, pitch = servo_law((ex, ey), self.des_servo.e_dot, c.gains)
+            roll, pitch = servo_law((ex, ey), e_dot, c.gains)
             roll, pitch = self._keep_in_view(roll, pitch, ex, ey)
             self._command(t, roll, pitch, (ex, ey), "servo")
         if self.hold is not None or self.waypoint is None:
@@ -958,8 +1079,8 @@ class Session:
         c = self.cfg
         pos = self.uav.latest_position
         pose = self.last_pose
-        if pos is None or pose is None or c.view_margin_px < 0:
-            return roll, pitch
+        if pos is None or pose is None or c.view_margin_px < 0 or c.gimbal:
+            return roll, pitch  # (a gimbal keeps the camera level whatever the tilt)
         cam = c.camera
         z = pos.z if pos.z > 0.05 else pose.z
         hx, hy = pose.rh[0] - pose.rc[0], pose.rh[1] - pose.rc[1]

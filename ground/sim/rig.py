@@ -20,6 +20,12 @@
   vehicle's ``time_boot_ms`` is the simulated time plus its boot time on a slightly
   fast clock, so the link's clock mapping is exercised, and the run stays
   deterministic for a seed (the GCS heartbeat thread's packets change nothing);
+* sensing: the link reports the exact state, or with ``sensing`` (scenario
+  ``[sensing]``) what a real autopilot reports (``ground.sim.sensing``), and then
+  the frames are stamped with their arrival time: the session is not told the video
+  latency and estimates it;
+* on a gimbal (scenario ``camera.gimbal``) the camera stays level but for the
+  gimbal's lag, and the link reports the gimbal's attitude;
 * the video: ``SimVideo``, the renderer's frames at the camera's rate (``sil``), or
   in ``dynamics`` mode the true markers projected through the same camera model
   with the true attitude (``level_to_pixel``) plus pixel noise, as a ready
@@ -145,7 +151,8 @@ class SimRig:
                  uav_link: str = "sim", autopilot: str = "ardupilot", transport: str = "udp",
                  uav_output: str = "attitude", vehicle_options: dict[str, Any] | None = None,
                  link_options: dict[str, Any] | None = None, realtime: bool = False,
-                 fault: Any = None):
+                 fault: Any = None, sensing: bool | None = None):
+        from ground.sim.sensing import Gimbal, UavSensing, sensing_enabled
         from ground.sim.world import World
 
         if mode not in MODES:
@@ -171,8 +178,20 @@ class SimRig:
         self.autopilot = autopilot if uav_link == "mavlink" else None
         self.vehicle = None
         self.uav_link: Any = None
+        # Sensing errors (scenario [sensing]; "auto" is truth in process): then the
+        # video latency is the model's, and the session is not told it -- frames are
+        # stamped with their arrival time, as a live capture without a latency setting.
+        path = "mavlink" if uav_link == "mavlink" else "inprocess"
+        self.sensing = UavSensing(scenario.sensing, seed) \
+            if (sensing if sensing is not None else sensing_enabled(scenario, path)) else None
+        if self.sensing is not None:
+            self.latency = self.sensing.video_latency_s
+        cam_cfg = scenario.camera
+        self.gimbal = Gimbal(cam_cfg.gimbal_lag_s,
+                             cam_cfg.gimbal_noise_deg if self.sensing is not None else 0.0,
+                             seed) if cam_cfg.gimbal else None
         if uav_link == "sim":
-            self.uav_link = SimUavLink(self.world.uav)
+            self.uav_link = SimUavLink(self.world.uav, sensing=self.sensing, gimbal=self.gimbal)
             self.uav_link.sample(0.0)
         self.frame_index = 0
         self._next_frame_t = 0.0
@@ -259,6 +278,9 @@ class SimRig:
         w.step(self.dt)
         # Rounding keeps the step grid exact over long runs (10 ms steps, 30 fps frames).
         w.t = round(w.t, 9)
+        if self.gimbal is not None:
+            roll, pitch, _ = w.uav.attitude
+            self.gimbal.step(self.dt, roll, pitch)
         if veh is None:
             self.uav_link.sample(w.t)
         else:
@@ -272,7 +294,7 @@ class SimRig:
         w = self.world
         t = w.t
         pos = w.uav.position
-        att = w.uav.attitude
+        att = self.camera_attitude()
         cam = self.camera
         (rcx, rcy), (rhx, rhy) = w.ugv.markers()
         yaw = att[2]
@@ -317,6 +339,8 @@ class SimRig:
                 det = _GeometricDetection(None, None, "out of view")
             frame = Frame(t, detection=det, index=self.frame_index)
         if frame is not None:
+            if self.sensing is not None:
+                frame.t = t + self.latency  # stamped on arrival: the latency is not known
             self.video.push(t + self.latency, frame)
         if self.rec is not None:
             offset = None
@@ -327,9 +351,17 @@ class SimRig:
                 except ValueError:
                     offset = None
             self.rec.write("/sim/truth", t, {
-                "t": t, "uav": list(pos), "uav_att": list(att), "ugv": list(w.ugv.pose),
+                "t": t, "uav": list(pos), "uav_att": list(w.uav.attitude), "ugv": list(w.ugv.pose),
                 "in_view": in_view, "offset_m": offset,
                 "offset_nadir_m": math.hypot(rc_l[0], rc_l[1])})
+
+    def camera_attitude(self) -> tuple[float, float, float]:
+        """The camera's true (roll, pitch, yaw): the airframe's, or on a gimbal the
+        camera's own (level but for what the gimbal missed) with the airframe's yaw."""
+        att = self.world.uav.attitude
+        if self.gimbal is None:
+            return att
+        return (*self.gimbal.camera_tilt, att[2])
 
     def _render(self, pos, att, ugv_pose, hide=None):
         t0 = time.perf_counter()
@@ -369,7 +401,15 @@ class SimRig:
             takeoff_timeout_s=max(sc.limits.takeoff_s * 3.0, 10.0),
             duration_s=sc.limits.duration_s, settle_s=sc.limits.settle_s,
             image_hz=2.0 if self.mode == "sil" else 0.0, start_at=0.5,
-            uav_output=self.uav_output)
+            uav_output=self.uav_output,
+            gimbal=self.gimbal is not None,
+            # Not told the video latency, the session estimates it (ground.core.latency);
+            # against a real autopilot's reports it also takes out the tilt bias and
+            # averages the attitude noise around each frame (ground.mission.session).
+            # It starts from a nominal 150 ms (the middle of what digital video links
+            # show), the same whatever the drawn latency, and corrects it once measured.
+            **(dict(estimate_latency=True, video_delay_s=0.15, estimate_tilt_bias=True,
+                    attitude_smooth_s=0.02) if self.sensing is not None else {}))
         kw.update(over)
         return SessionConfig(**kw)
 
@@ -403,6 +443,8 @@ class SimRig:
                 "latency_s": self.latency, "step_s": self.dt, "fps": self.fps,
                 "uav_link": self.uav_link_kind, "autopilot": self.autopilot,
                 "uav_output": self.uav_output,
+                "sensing": self.sensing is not None, "gimbal": self.gimbal is not None,
+                "attitude_bias": list(self.sensing.bias) if self.sensing is not None else None,
                 "scenario_data": scenario_to_dict(sc)}
 
     def close(self) -> None:
@@ -495,7 +537,7 @@ def run_simulation(scenario: Any = "paper", out_dir: str | Path | None = None, *
                    mode: str = "sil", realtime: bool = False, compensate: bool = True,
                    record: bool = True, on_tick: Callable[[Session, float], None] | None = None,
                    duration_s: float | None = None, latency_s: float = 0.05,
-                   rig_options: dict[str, Any] | None = None,
+                   rig_options: dict[str, Any] | None = None, sensing: bool | None = None,
                    attach: Callable[["SimRig", Session], None] | None = None,
                    **session_over: Any) -> SimRun:
     """Run one scenario end to end; write ``record.mcap`` into ``out_dir`` when given.
@@ -515,7 +557,7 @@ def run_simulation(scenario: Any = "paper", out_dir: str | Path | None = None, *
     wall0 = time.perf_counter()
     try:
         rig = SimRig(sc, seed=seed, mode=mode, record=rec, latency_s=latency_s,
-                     **(rig_options or {}))
+                     sensing=sensing, **(rig_options or {}))
     except BaseException:
         if rec is not None:
             rec.close({"reason": "could not start the simulation"})
