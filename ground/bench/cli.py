@@ -16,6 +16,7 @@ BENCHES = {
     "session": "ground.bench.session:bench_session",
     "mavlink": "ground.bench.mavlink:bench_mavlink",
     "hmi": "ground.bench.hmi:bench_hmi",
+    "sensing": "ground.bench.sensing:bench_sensing",
 }
 
 SUMMARIES = {
@@ -28,6 +29,7 @@ SUMMARIES = {
     "session": "agc run's loop: frame to wire, 50 Hz jitter, stream delay (1280x720).",
     "mavlink": "MAVLink link: attitude-target rate and gaps at the vehicle, command RTT.",
     "hmi": "The web HMI in Chromium: click and E-STOP latencies, video fps, loop jitter.",
+    "sensing": "The paper scenario under a real autopilot's sensing errors; latency estimate.",
 }
 
 

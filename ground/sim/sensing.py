@@ -35,8 +35,13 @@ inner loop.
 ``Gimbal(lag_s, noise_deg, seed)``: a two-axis stabilising camera gimbal.  Its joints
 follow the airframe's roll and pitch through a first-order lag of ``lag_s``, so the
 camera stays level except for ``lag_s`` times the body rates; it reports the camera's
-own attitude (as GIMBAL_DEVICE_ATTITUDE_STATUS does, in the earth frame) with white
-noise ``noise_deg``.
+own attitude with white noise ``noise_deg``.  That is what MAVLink's
+GIMBAL_DEVICE_ATTITUDE_STATUS (id 285, common.xml) carries: a quaternion whose roll and
+pitch are relative to the horizon when GIMBAL_DEVICE_FLAGS_ROLL_LOCK / PITCH_LOCK are
+set ("generally the default with a stabilizing gimbal"), its yaw in the vehicle or
+earth frame by GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME / _IN_EARTH_FRAME; the message
+spec suggests a low rate (e.g. 5 Hz).  Older ArduPilot gimbals send MOUNT_ORIENTATION
+(roll, pitch, yaw in degrees, earth frame) instead.
 
 Angles in rad, positions in m (ENU, ``ground.core.frames``), times in s.
 """
