@@ -16,6 +16,14 @@ is one more function and one more entry):
   (``--commands`` of them).  Baseline in the same run: a bare UDP ping-pong between two
   loopback sockets (``udp_rtt_ms_p50``) -> ``link_rtt_ratio_to_udp``.
 
+* ``paper_in_view_fraction_mavlink``, ``paper_image_offset_rms_m_mavlink``,
+  ``paper_waypoints_reached_mavlink``, ``paper_waypoint_error_m_mavlink``,
+  ``latency_estimate_error_ms``, ``offset_ratio_estimated_vs_true_latency``: the paper
+  scenario through MAVLink with the sensing errors of ``ground.sim.sensing`` (the
+  session not told the video latency), beside the truth-fed in-process figures
+  (``truth_*``) -- ``ground.bench.sensing``.  Targets (issue 8): 1.0, <= 0.05 m, all,
+  reported, <= 10 ms, <= 1.2.
+
 Timings depend on the machine's load; nothing here asserts them.  The last line of
 ``--json`` is one JSON object.
 """
@@ -154,9 +162,31 @@ def link_rtt(n: int) -> dict[str, Any]:
 
 
 # name -> function(options) returning a dict of figures; run in this order.
+def paper_with_sensing(scenario: str, seed: int, mode: str) -> dict[str, Any]:
+    """The paper figures flown through MAVLink with the sensing errors (the session not
+    told the video latency), the same told the latency, and the truth-fed in-process
+    reference: ``ground.bench.sensing.sensing_figures`` with the MAVLink runner."""
+    import tempfile
+    from functools import partial
+    from pathlib import Path
+
+    from ground.bench.sensing import sensing_figures
+    from ground.sim.rig import run_simulation
+
+    with tempfile.TemporaryDirectory(prefix="agc-bench-mavlink-paper-") as tmp:
+        out = sensing_figures(scenario, seed, Path(tmp), mode=mode, suffix="mavlink",
+                              runner=partial(run_simulation, rig_options={"uav_link": "mavlink"}))
+    # The issue's names for the two latency figures.
+    out["latency_estimate_error_ms"] = out["latency_estimate_error_ms_mavlink"]
+    out["offset_ratio_estimated_vs_true_latency"] = \
+        out["offset_ratio_estimated_vs_true_latency_mavlink"]
+    return out
+
+
 FIGURES: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "stream": lambda o: attitude_target_stream(o["duration"], o["scenario"], o["seed"]),
     "rtt": lambda o: link_rtt(o["commands"]),
+    "paper": lambda o: paper_with_sensing(o["scenario"], o["seed"], o["mode"]),
 }
 
 
@@ -170,11 +200,16 @@ FIGURES: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the run.")
 @click.option("--only", type=click.Choice(sorted(FIGURES)), multiple=True,
               help="Measure only these groups of figures (repeatable; default: all).")
+@click.option("--mode", type=click.Choice(["sil", "dynamics"]), default="sil", show_default=True,
+              help="Simulation mode of the paper runs: sil (rendered video, marker "
+                   "tracking, firmware in MicroPython) or dynamics (projected markers).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object as the last line.")
 def bench_mavlink(duration: float, commands: int, scenario: str, seed: int, only: tuple[str, ...],
-                  as_json: bool) -> None:
-    """SET_ATTITUDE_TARGET rate and gaps at the vehicle; COMMAND_LONG round trips."""
-    opts = {"duration": duration, "commands": commands, "scenario": scenario, "seed": seed}
+                  mode: str, as_json: bool) -> None:
+    """SET_ATTITUDE_TARGET rate and gaps at the vehicle; COMMAND_LONG round trips; the
+    paper figures through MAVLink under the sensing errors."""
+    opts = {"duration": duration, "commands": commands, "scenario": scenario, "seed": seed,
+            "mode": mode}
     result: dict[str, Any] = {"scenario": scenario}
     for name, fn in FIGURES.items():
         if not only or name in only:

@@ -80,7 +80,9 @@ def sensing_figures(scenario: str, seed: int, out: Path, mode: str = "sil",
          f"{f(err['waypoint_error_m'], '.3f')} m")
     echo(f"latency estimate {f(err['latency_estimate_s'] and err['latency_estimate_s'] * 1e3, '.1f')}"
          f" ms (trusted: {err['latency_trusted']}), error "
-         f"{f(err['latency_estimate_error_ms'], '.2f')} ms")
+         f"{f(err['latency_estimate_error_ms'], '.2f')} ms against the video latency; the UAV "
+         f"link places attitude {f(err['attitude_clock_error_ms'], '.1f')} ms late, against "
+         f"that timeline the error is {f(err['latency_estimate_error_ms_link_timeline'], '.2f')} ms")
     echo(f"told the true latency: {told_reason}; image offset RMS "
          f"{f(told['image_offset_rms_m'], '.4f')} m; ratio estimated / true "
          f"{f(ratio, '.3f')}")
@@ -97,6 +99,8 @@ def sensing_figures(scenario: str, seed: int, out: Path, mode: str = "sil",
         "latency_estimate_ms" + s: (err["latency_estimate_s"] * 1e3
                                     if err["latency_estimate_s"] is not None else None),
         "latency_estimate_error_ms" + s: err["latency_estimate_error_ms"],
+        "attitude_clock_error_ms" + s: err["attitude_clock_error_ms"],
+        "latency_estimate_error_ms_link_timeline" + s: err["latency_estimate_error_ms_link_timeline"],
         "image_offset_rms_m_true_latency" + s: told["image_offset_rms_m"],
         "offset_ratio_estimated_vs_true_latency" + s: ratio,
         "truth_in_view_fraction": ref["in_view_fraction"],

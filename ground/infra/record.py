@@ -119,7 +119,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "agc.SimTruth": _obj({
         "t": _NUM, "uav": {"type": "array"}, "uav_att": {"type": "array"},
         "ugv": {"type": "array"}, "in_view": _BOOL, "offset_m": _NUM_OR_NULL,
-        "offset_nadir_m": _NUM,
+        "offset_nadir_m": _NUM, "clock_error_s": _NUM_OR_NULL,
     }, "agc.SimTruth: simulator ground truth at a camera frame (ENU m, rad)"),
     "agc.Latency": _obj({
         "t": _NUM, "estimate_s": _NUM, "std_s": _NUM_OR_NULL, "trusted": _BOOL, "frames": _INT,
@@ -526,6 +526,13 @@ def record_metrics(data: RecordData) -> dict[str, Any]:
     out["latency_true_s"] = true_lat
     out["latency_estimate_error_ms"] = (abs(out["latency_estimate_s"] - true_lat) * 1e3
                                         if lat and true_lat is not None else None)
+    # Against the delay as the UAV link's timeline has it (the video latency less the
+    # link's clock-mapping error, which the simulator knows): what de-rotation needs.
+    errs_c = sorted(m["clock_error_s"] for m in after if m.get("clock_error_s") is not None)
+    out["attitude_clock_error_ms"] = errs_c[len(errs_c) // 2] * 1e3 if errs_c else None
+    out["latency_estimate_error_ms_link_timeline"] = (
+        abs(out["latency_estimate_s"] - (true_lat - errs_c[len(errs_c) // 2])) * 1e3
+        if lat and true_lat is not None and errs_c else None)
     segs = tau_segments(data)
     out["tau_segments"] = segs
     K = meta.get("K")

@@ -395,7 +395,7 @@ class Session:
         if config.estimate_tilt_bias:
             from ground.core.tiltbias import TiltBiasEstimator
 
-            self._bias_est = TiltBiasEstimator()
+            self._bias_est = TiltBiasEstimator(window_s=10.0)
         self.latency = None
         if config.estimate_latency:
             from ground.core.latency import LatencyEstimator
@@ -631,7 +631,9 @@ class Session:
                             "radio link and the board's power")
         pos = self.uav.latest_position
         att = self.uav.latest_attitude
-        if self._bias_est is not None and pos is not None and att is not None:
+        # (Not while climbing: the tilt-acceleration balance assumes altitude held.)
+        if self._bias_est is not None and pos is not None and att is not None and \
+                self.phase != TAKEOFF:
             vx, vy = world_to_level_xy(pos.vx, pos.vy, att.yaw)
             self._bias_est.add(att.t, att.roll, att.pitch, vx, vy)
             if self._bias_est.bias is not None:

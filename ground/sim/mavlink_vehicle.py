@@ -53,6 +53,7 @@ Lockstep use (``ground.sim.rig``): ``service(t)`` (take in what the GCS sent),
 from __future__ import annotations
 
 import math
+from collections import deque
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -100,7 +101,8 @@ class MavlinkVehicle:
                  battery_pct: float = 100.0, battery_drain_pct_s: float = 0.02,
                  home_lla: tuple[float, float, float] = (43.5600, 1.4700, 150.0),
                  params: dict[str, float] | None = None,
-                 offboard_loss_mode: str = "AUTO.LOITER", record: bool = False):
+                 offboard_loss_mode: str = "AUTO.LOITER", record: bool = False,
+                 sensing: Any = None):
         if autopilot not in (ARDUPILOT, PX4):
             raise LinkError(f"unknown autopilot {autopilot!r}: use ardupilot or px4")
         if not listen.startswith(("udpin:", "tcpin:")):
@@ -108,6 +110,11 @@ class MavlinkVehicle:
                             f"tcpin:HOST:PORT, not {listen!r}")
         self.quad = quad
         self.autopilot = autopilot
+        # ground.sim.sensing.UavSensing (None: report the exact state): its readings
+        # describe the instant attitude_latency_s before they are sent.
+        self.sensing = sensing
+        self._truth: deque[tuple[float, Measurement]] = deque()
+        self._reading: tuple[float, Measurement] | None = None
         self.sysid, self.compid = int(system_id), int(component_id)
         self.boot_s = float(boot_s)
         self.drift = float(clock_drift)
@@ -162,7 +169,37 @@ class MavlinkVehicle:
 
     def _measure(self, t: float) -> Measurement:
         """Everything the vehicle reports about its state at ``t``: the ONE place where
-        measurement errors (noise, bias, barometer drift, GPS walk) belong."""
+        measurement errors (noise, bias, barometer drift, GPS walk) belong.
+
+        With ``sensing`` the reading is that of the true state kept from
+        ``attitude_latency_s`` earlier (the message says so in its time_boot_ms, see
+        ``_message``), with the model's errors; one reading per instant, so ATTITUDE
+        and LOCAL_POSITION_NED sent together agree."""
+        if self.sensing is None:
+            return self._true_state()
+        t_m, true = self._truth[0] if self._truth else (t, self._true_state())
+        for tt, st in self._truth:
+            if tt > t - self.sensing.attitude_latency_s + 1e-9:
+                break
+            t_m, true = tt, st
+        if self._reading is not None and self._reading[0] == t_m:
+            return self._reading[1]
+        sn = self.sensing
+        r, p, y = sn.attitude(t_m, true.roll, true.pitch, true.yaw)
+        pos = sn.position(t_m, (true.x, true.y, true.z), (true.vx, true.vy, true.vz))
+        lat0, lon0, alt0 = self.home_lla
+        m = Measurement(r, p, y, pos.x, pos.y, pos.z, pos.vx, pos.vy, pos.vz,
+                        lat0 + math.degrees(pos.y / EARTH_R),
+                        lon0 + math.degrees(pos.x / (EARTH_R * math.cos(math.radians(lat0)))),
+                        alt0 + pos.z)
+        self._reading = (t_m, m)
+        return m
+
+    def _measured_instant(self, t: float) -> float:
+        """The instant a reading sent at ``t`` describes."""
+        return t - self.sensing.attitude_latency_s if self.sensing is not None else t
+
+    def _true_state(self) -> Measurement:
         q = self.quad
         lat0, lon0, alt0 = self.home_lla
         lat = lat0 + math.degrees(q.y / EARTH_R)
@@ -248,6 +285,9 @@ class MavlinkVehicle:
                             | mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE):
             return  # ArduCopter ignores it without both attitude and thrust
         roll, pitch, yaw = ned_to_enu_euler(*quaternion_to_euler(msg.q))
+        if self.sensing is not None:
+            # The autopilot levels its own (biased) estimate.
+            roll, pitch, yaw, _ = self.sensing.autopilot_target(t, roll, pitch, yaw, 0.0)
         if self.autopilot == ARDUPILOT:
             if self.mode not in ("GUIDED", "GUIDED_NOGPS"):
                 return
@@ -455,6 +495,8 @@ class MavlinkVehicle:
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
                 sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid)
         m = self._measure(t)
+        if self.sensing is not None:
+            ms = self.boot_ms(max(0.0, self._measured_instant(t)))
         if mid == mavlink.MAVLINK_MSG_ID_ATTITUDE:
             r, p, y = enu_to_ned_euler(m.roll, m.pitch, m.yaw)
             pr, qr, rr = self.quad.rates
@@ -500,6 +542,11 @@ class MavlinkVehicle:
     def emit(self, t: float) -> None:
         """Send the heartbeat and every stream due at simulated time ``t``."""
         self.t = t
+        if self.sensing is not None:
+            # The true states the late readings will describe (a second is plenty).
+            self._truth.append((t, self._true_state()))
+            while self._truth and self._truth[0][0] < t - 1.0:
+                self._truth.popleft()
         if not self.heard_gcs and self.kind == "udp":
             return  # a udpin endpoint has nobody to send to yet
         if t >= self._hb_due - 1e-9:

@@ -245,6 +245,8 @@ class SimRig:
         from ground.sim.mavlink_vehicle import MavlinkVehicle
 
         listen = "udpin:127.0.0.1:0" if transport == "udp" else "tcpin:127.0.0.1:0"
+        vehicle_options = dict(vehicle_options)
+        vehicle_options.setdefault("sensing", self.sensing)
         self.vehicle = MavlinkVehicle(self.world.uav, listen, autopilot, **vehicle_options)
         opts = dict(gps_denied=output == "attitude")
         opts.update(link_options)
@@ -353,7 +355,23 @@ class SimRig:
             self.rec.write("/sim/truth", t, {
                 "t": t, "uav": list(pos), "uav_att": list(w.uav.attitude), "ugv": list(w.ugv.pose),
                 "in_view": in_view, "offset_m": offset,
-                "offset_nadir_m": math.hypot(rc_l[0], rc_l[1])})
+                "offset_nadir_m": math.hypot(rc_l[0], rc_l[1]),
+                "clock_error_s": self._attitude_clock_error(t)})
+
+    def _attitude_clock_error(self, t: float) -> float | None:
+        """How much later than the true instant the UAV link places an attitude reading
+        of instant ``t`` (s): zero in process (stamped exactly); through MAVLink the link
+        maps time_boot_ms by the lower envelope of arrival times, so a constant delay
+        of the readings (``attitude_latency_s``) is invisible to it and shifts its
+        whole attitude timeline -- the video delay the session must find is then the
+        video latency less this."""
+        link, veh = self.uav_link, self.vehicle
+        if veh is None:
+            return 0.0
+        cm = getattr(link, "clockmap", None)
+        if cm is None or not cm.ready:
+            return None
+        return cm.to_session(veh.boot_ms(t) / 1000.0) - t
 
     def camera_attitude(self) -> tuple[float, float, float]:
         """The camera's true (roll, pitch, yaw): the airframe's, or on a gimbal the

@@ -92,3 +92,19 @@ def test_on_a_gimbal_the_camera_is_level_and_detections_use_its_attitude(tmp_pat
     used = max(max(abs(m["roll"]), abs(m["pitch"])) for m in est)
     assert uav_tilt > math.radians(1.0)
     assert used < 0.25 * uav_tilt
+
+
+def test_through_mavlink_the_errors_are_on_and_the_latency_is_found_on_the_links_clock(tmp_path):
+    sc = make_scenario("short")
+    sc.sensing.video_latency_s = (0.16, 0.16)
+    run_simulation(sc, tmp_path, seed=2, mode="dynamics", duration_s=30.0,
+                   rig_options={"uav_link": "mavlink"})
+    data = read_record(tmp_path / "record.mcap")
+    m = record_metrics(data)
+    assert data.meta["sensing"] and data.meta["uav_link"] == "mavlink"  # "auto": on
+    # The vehicle sends each reading attitude_latency_s after its instant; the link's
+    # arrival-time clock map cannot see a constant delay and places attitude late.
+    assert 5.0 < m["attitude_clock_error_ms"] < 40.0
+    assert m["latency_trusted"]
+    assert m["latency_estimate_error_ms_link_timeline"] <= 10.0
+    assert m["in_view_fraction"] >= 0.99
