@@ -24,8 +24,10 @@ def fly(event=None, *, autopilot="ardupilot", duration=30.0, vehicle_options=Non
         sc.route.waypoints = waypoints
     log = []
     state = {"fired": None}
+    # Truth-fed: these tests are about the link, the modes and the failsafes; the
+    # sensing errors (on by default through MAVLink) have their own tests.
     rig = SimRig(sc, mode="dynamics", uav_link="mavlink", autopilot=autopilot,
-                 uav_output=uav_output, vehicle_options=vehicle_options or {})
+                 uav_output=uav_output, vehicle_options=vehicle_options or {}, sensing=False)
 
     def on_tick(s, t):
         ugv = rig.world.ugv
