@@ -174,7 +174,16 @@ def test_click_drives_the_ugv_there_two_viewers_reload_and_space_bar_estop(brows
     b.click("#confirm-yes")              # B's first waypoint: B is asked too
     wait_for(b, "window.agcState.route.length === 2 && agcStats.frame.route[1] !== null", 3,
              "second waypoint")
-    # Drag it somewhere else on the video: moved, not added.
+    wait_for(b, "(() => { const u = window.agcState.ugv;"
+                " return Math.abs(u.left) > 0.05 || Math.abs(u.right) > 0.05; })()", 10, "driving")
+    b.keyboard.press("Space")
+    wait_for(b, "window.agcState.hold === 'estop' && window.agcState.ugv.state === 'e-stop'", 3,
+             "E-STOP latched")
+    wait_for(b, "window.agcState.ugv.left === 0 && window.agcState.ugv.right === 0", 3,
+             "wheels at 0")
+    b.screenshot(path=str(SCREENSHOTS / "hmi-estop.png"))
+    let_run(b, 1.0)
+    # Drag it somewhere else on the video (the UAV holds still now): moved, not added.
     before = b.evaluate("[window.agcState.route[1].x, window.agcState.route[1].y]")
     pu, pv = b.evaluate("agcStats.frame.route[1]")
     box = b.locator("#uav").bounding_box()
@@ -187,15 +196,6 @@ def test_click_drives_the_ugv_there_two_viewers_reload_and_space_bar_estop(brows
                 f" return Math.hypot(w.x - {before[0]}, w.y - {before[1]}) > 0.2; }})()", 3,
              "the waypoint moved")
     assert b.evaluate("window.agcState.route.length") == 2
-    wait_for(b, "(() => { const u = window.agcState.ugv;"
-                " return Math.abs(u.left) > 0.05 || Math.abs(u.right) > 0.05; })()", 10, "driving")
-    b.keyboard.press("Space")
-    wait_for(b, "window.agcState.hold === 'estop' && window.agcState.ugv.state === 'e-stop'", 3,
-             "E-STOP latched")
-    wait_for(b, "window.agcState.ugv.left === 0 && window.agcState.ugv.right === 0", 3,
-             "wheels at 0")
-    b.screenshot(path=str(SCREENSHOTS / "hmi-estop.png"))
-    let_run(b, 1.0)
     # Right-click on the (current) waypoint deletes it.
     wait_for(b, "agcStats.frame.route.length === 2 && agcStats.frame.route[1] !== null", 3)
     pu, pv = b.evaluate("agcStats.frame.route[1]")
