@@ -47,6 +47,9 @@ _T_U16 = const(2)
 _T_I16 = const(3)
 _T_U4 = const(5)
 _T_U4H = const(6)
+_HELLO = const(1)
+_SIGNED = const(0x80)
+_SIG_LEN = const(13)
 
 _VER = _m.VERSION_BYTE
 _MAXP = _m.MAX_PAYLOAD
@@ -93,6 +96,7 @@ _BLEN = bytearray(256)
 _EXTRA = bytearray(256)
 _TYPES = [b""] * 256  # unknown ids never reach these two (_PLEN says 255 first)
 _SPEC = [()] * 256
+assert _m.CRC_EXTRA[_m.HELLO] == _m.HELLO_FROZEN_EXTRA  # HELLO is frozen (SPEC section 3)
 for _mid in _m.MESSAGES:
     _fields_def = _m.MESSAGES[_mid][1]
     _PLEN[_mid] = _m.payload_len(_mid)
@@ -182,24 +186,30 @@ def _classify(b, r, w):
     """Look at the frame candidate starting with SYNC at b[r] (bytes up to w buffered).
 
     Returns the frame length when b[r:] holds a valid frame, 0 when more bytes are
-    needed to decide, or -C for a rejection to be counted in counters[C].
+    needed to decide, or -C for a rejection to be counted in counters[C].  A frame of
+    another major is judged like one of ours only when it is a HELLO, whose ID, base
+    layout and CRC_EXTRA are frozen across majors (SPEC section 3): so it is accepted
+    only with its CRC right, never on its header alone.
     """
     if r + 5 > w:
         return 0  # judge only whole headers, so on_reject hooks can read the ID byte
     v = b[r + 1]
     if v != _VER:
-        if (v >> 4) == (~v & 0x0F):  # shaped like a version byte: another major
+        if (v >> 4) != (~v & 0x0F):
+            return -_C_SKIPPED  # that SYNC was just a data byte
+        if b[r + 2] != _HELLO:  # shaped like a version byte: another major's frame
             return -_C_VERSION
-        return -_C_SKIPPED  # that SYNC was just a data byte
-    v = b[r + 2]  # reused: message id
+    v = b[r + 2] & 0x7F  # reused: the message id (ID byte bit 7: signed)
     ln = b[r + 4]
     if _PLEN[v] == 255:
         return -_C_UNKNOWN
     if ln < _BLEN[v] or ln > _MAXP:
         return -_C_LENGTH
+    if b[r + 2] & _SIGNED:
+        ln += _SIG_LEN  # reused: the bytes between the header and the CRC
     if r + 7 + ln > w:
         return 0
-    w = r + 5 + ln  # reused: end of payload = offset of the CRC
+    w = r + 5 + ln  # reused: offset of the CRC
     ln = _crc(b, r + 1, w, _EXTRA[v])  # reused: the expected CRC
     if b[w] != (ln & 0xFF) or b[w + 1] != (ln >> 8):
         return -_C_CRC
@@ -240,6 +250,8 @@ class Encoder:
         """
         if msg_id < 0 or msg_id > 255 or _PLEN[msg_id] == 255:
             return 0
+        if len(values) < len(_SPEC[msg_id]):  # a caller of an older minor: the rest is 0
+            values = list(values) + [0] * (len(_SPEC[msg_id]) - len(values))
         if seq < 0:
             seq = self.seq
             self.seq = (seq + 1) & 0xFF
@@ -254,6 +266,28 @@ class Encoder:
         b[seq] = msg_id & 0xFF
         b[seq + 1] = msg_id >> 8
         return seq + 2
+
+    def sign(self, n, auth, link, ts):
+        """Turn the unsigned frame ``buf[:n]`` into a signed one; return its new length.
+
+        ``auth``: a ``protocol.sign.Auth`` holding the link key; ``link``: link id
+        0..N_LINKS-1; ``ts``: the frame's timestamp (10 us units since 2015-01-01 UTC,
+        an int below 2**48, strictly greater than the last one sent on this link).
+        """
+        b = self.buf
+        b[2] |= _SIGNED
+        p = n - 2  # the trailer replaces the CRC, which moves behind it
+        b[p] = link
+        i = 0
+        while i < 6:
+            b[p + 1 + i] = (ts >> (8 * i)) & 0xFF
+            i += 1
+        auth.tag(b, 1, p + 7, b, p + 7)
+        p += _SIG_LEN
+        i = _crc(b, 1, p, _EXTRA[b[2] & 0x7F])
+        b[p] = i & 0xFF
+        b[p + 1] = i >> 8
+        return p + 2
 
 
 class Decoder:
@@ -271,6 +305,11 @@ class Decoder:
         self._last_seq = -1
         self.base = 0  # stream offset of buf[0] (mod 2**30), for tools that report offsets
         self.on_reject = None  # optional callable(counter_index, buf_offset); the whole header is in buf
+        self.auth = None  # optional protocol.sign.Auth: signed frames are verified, see poll
+        self.major = -1  # protocol major of the last message's VER byte (another one: a frozen HELLO)
+        self.signed = False  # the last message was signed (and verified, when auth is set)
+        self.start = 0  # buf offset of the last message's frame, valid until the next feed
+        self.frame_len = 0
 
     @property
     def nfields(self):
@@ -343,7 +382,14 @@ class Decoder:
             if x < 0:
                 r = self._skip(r, -x)
                 continue
-            self._accept(b, r)
+            if b[r + 2] & _SIGNED and self.auth is not None:
+                c = self.auth.check(b, r, x)  # 0 = authentic and newer, else -C_BADSIG/-C_REPLAY
+                if c < 0:
+                    # A whole frame with a right CRC: drop all of it, not just its SYNC.
+                    self._skip(r, -c)
+                    r += x
+                    continue
+            self._accept(b, r, x)
             self._r = r + x
             return self.msg_id
         if r >= w:
@@ -359,15 +405,26 @@ class Decoder:
             self.on_reject(c, r)
         return r + 1
 
-    def _accept(self, b, r):
-        """Decode the valid frame at b[r] into values, msg_id, seq, length; count it."""
-        self.msg_id = b[r + 2]
+    def _accept(self, b, r, n):
+        """Decode the valid n-byte frame at b[r] into values, msg_id, seq, length; count it.
+
+        A (frozen) HELLO of another major is counted as C_VERSION, not C_OK, and leaves
+        the sequence tracking alone: it comes from another program.
+        """
+        self.start = r
+        self.frame_len = n
+        self.msg_id = b[r + 2] & 0x7F
+        self.signed = (b[r + 2] & _SIGNED) != 0
+        self.major = b[r + 1] & 0x0F
         self.length = b[r + 4]
         if self.length < _PLEN[self.msg_id]:
             self._unpack_short(b, r)
         else:  # equal, or longer from a newer minor: the tail is ignored
-            _unpack(b, r + 5, _TYPES[b[r + 2]], self.values)
+            _unpack(b, r + 5, _TYPES[self.msg_id], self.values)
         self.seq = b[r + 3]
+        if b[r + 1] != _VER:
+            self.counters[_C_VERSION] = (self.counters[_C_VERSION] + 1) & _MASK30
+            return
         if self._last_seq >= 0:
             r = (self.seq - self._last_seq - 1) & 0xFF  # reused: frames missed
             if r != 255:  # 255: the same seq again (a duplicate), not a gap

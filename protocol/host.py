@@ -61,18 +61,18 @@ ENUMS = {
 FLAGS = {
     (m.SETPOINT, "flags"): {m.SP_PREDICTED: "predicted", m.SP_LAST_WP: "last_wp"},
     (m.HELLO, "status"): {m.HS_REFUSING: "refusing", m.HS_ESTOP: "estop",
-                          m.HS_CONFIGURED: "configured"},
+                          m.HS_CONFIGURED: "configured", m.HS_KEYED: "keyed"},
     (m.TELEMETRY, "flags"): {m.TF_MISMATCH: "mismatch", m.TF_TIMEOUT: "timeout",
                              m.TF_SATURATED: "saturated", m.TF_REFUSING: "refusing"},
 }
 
 # Fields that may be left out of encode() and what they default to; the rest are required.
 _TELEM_COUNTERS = ("wp_id", "flags", "rx_ok", "rx_crc", "rx_version", "rx_unknown",
-                   "seq_gaps", "loop", "uptime")
+                   "seq_gaps", "loop", "uptime", "rx_badsig", "rx_replay", "rx_unsigned")
 DEFAULTS = {
     m.HELLO: {"major": m.PROTOCOL_MAJOR, "minor": m.PROTOCOL_MINOR,
               "fingerprint": m.FINGERPRINT, "sw_major": 0, "sw_minor": 0, "sw_patch": 0,
-              "role": m.ROLE_GROUND, "status": 0},
+              "role": m.ROLE_GROUND, "status": 0, "sign_floor_s": 0},
     m.SETPOINT: {"wp_id": 0, "flags": 0},
     m.STOP: {},
     m.CONFIG: {},
@@ -86,6 +86,8 @@ REASONS = {
     m.C_UNKNOWN: "unknown message",
     m.C_LENGTH: "impossible length for this message",
     m.C_SKIPPED: "not a frame",
+    m.C_BADSIG: "bad signature (forged, or signed with another key or link id)",
+    m.C_REPLAY: "replayed or out-of-date signed frame (timestamp not newer than the last)",
 }
 
 
@@ -271,6 +273,11 @@ def format_field(mid, si, wire, unit, exp):
     return f"{wire * 10.0 ** exp:.{digits}f} {unit}"
 
 
+def _extent(header):
+    """Bytes of the frame whose header (5 bytes) this is: signed frames carry SIG_LEN more."""
+    return m.OVERHEAD + header[4] + (m.SIG_LEN if header[2] & m.SIGNED else 0)
+
+
 def _message(dec, offset, raw):
     mid = dec.msg_id
     vals = dec.values[: dec.nfields]
@@ -339,22 +346,24 @@ class StreamDecoder:
                 continue
             raw = self._raw(off, 5)
             reason = REASONS[c]
-            if c in (m.C_CRC, m.C_LENGTH) and len(raw) >= 5:
-                ln = raw[4]
-                raw = self._raw(off, m.OVERHEAD + ln)
-                self._covered = max(self._covered, off + m.OVERHEAD + ln)
+            if c in (m.C_CRC, m.C_LENGTH, m.C_BADSIG, m.C_REPLAY) and len(raw) >= 5:
+                ln = _extent(raw)
+                raw = self._raw(off, ln)
+                self._covered = max(self._covered, off + ln)
                 if c == m.C_CRC:
-                    name = m.NAMES.get(raw[2], "?")
-                    if any(off < fo < off + m.OVERHEAD + ln for fo, _ in frames):
+                    name = m.NAMES.get(raw[2] & 0x7F, "?")
+                    if any(off < fo < off + ln for fo, _ in frames):
                         reason = f"truncated {name} (cut short by the next frame)"
                     else:
                         reason = (f"bad CRC in a {name} frame (corrupted, or the sender's "
                                   f"definition of {name} differs)")
+                elif c == m.C_LENGTH:
+                    reason = f"{reason} {m.NAMES.get(raw[2] & 0x7F, '?')} (payload {raw[4]} bytes)"
                 else:
-                    reason = f"{reason} {m.NAMES.get(raw[2], '?')} (payload {ln} bytes)"
+                    reason = f"{reason}: {m.NAMES.get(raw[2] & 0x7F, '?')}"
             elif c in (m.C_VERSION, m.C_UNKNOWN) and len(raw) >= 5:
                 # Every major keeps the 5-byte header, so the frame's extent is known.
-                raw = self._raw(off, m.OVERHEAD + raw[4])
+                raw = self._raw(off, _extent(raw))
                 self._covered = max(self._covered, off + len(raw))
             if c == m.C_VERSION:
                 v = raw[1] if len(raw) > 1 else 0
@@ -380,7 +389,7 @@ class StreamDecoder:
                 if mid < 0:
                     break
                 got = True
-                ln = m.OVERHEAD + dec.length
+                ln = dec.frame_len
                 off = self._base() + dec._r - ln
                 found.append((off, ln, _message(dec, off, self._raw(off, ln))))
             if pos >= len(view) and not got:
@@ -415,9 +424,9 @@ class StreamDecoder:
                 self._flush_skip()
                 out.extend(self._out)
                 self._out = []
-                if len(rest) >= 5 and rest[2] in m.NAMES:
-                    want = m.OVERHEAD + rest[4]
-                    reason = f"truncated {m.NAMES[rest[2]]} ({len(rest)} of {want} bytes)"
+                if len(rest) >= 5 and rest[2] & 0x7F in m.NAMES:
+                    want = _extent(rest)
+                    reason = f"truncated {m.NAMES[rest[2] & 0x7F]} ({len(rest)} of {want} bytes)"
                 else:
                     reason = f"truncated frame ({len(rest)} bytes)"
                 out.append(Rejected(reason, start, rest))

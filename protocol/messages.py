@@ -27,7 +27,7 @@ except ImportError:
     from protocol.compat import const
 
 PROTOCOL_MAJOR = const(1)
-PROTOCOL_MINOR = const(0)
+PROTOCOL_MINOR = const(1)  # 1.1: signed frames, HELLO.sign_floor_s, TELEMETRY's auth counters
 
 # Frame layout (see SPEC.md): SYNC, VER, ID, SEQ, LEN, payload[LEN], CRC lo, CRC hi.
 SYNC = const(0xA5)
@@ -38,7 +38,24 @@ HEADER_LEN = const(5)
 CRC_LEN = const(2)
 OVERHEAD = const(7)
 MAX_PAYLOAD = const(64)  # longest payload accepted (room for newer minors' appended fields)
-MAX_FRAME = const(71)  # OVERHEAD + MAX_PAYLOAD
+MAX_FRAME = const(84)  # OVERHEAD + MAX_PAYLOAD + SIG_LEN (a signed frame)
+
+# Signed frames (SPEC section 6): bit 7 of the ID byte set, and between the payload and
+# the CRC a 13-byte trailer, as in MAVLink 2: link id (1), timestamp (6, little endian,
+# 10 us units since 2015-01-01 UTC, strictly increasing per link) and the first 6 bytes
+# of HMAC-SHA256(key, VER .. timestamp).  The CRC covers the trailer too.
+SIGNED = const(0x80)
+SIG_LEN = const(13)
+TAG_LEN = const(6)
+N_LINKS = const(8)  # link ids 0..7; each keeps its own timestamp high-water mark
+TS_PER_S = const(100000)  # timestamp units per second (10 us)
+KEY_LEN = const(32)  # bytes of a link key (agc keygen)
+
+# HELLO is frozen across majors (as MAVLink freezes HEARTBEAT): in every major its ID is
+# 1, its base fields are the ones below and its CRC_EXTRA is this, so a receiver proves a
+# HELLO of another major with the full CRC before it acts on it.  A test pins both.
+HELLO_FROZEN_EXTRA = const(0x82)
+HELLO_FROZEN_LEN = const(11)
 
 # Wire types.
 T_U8 = const(0)
@@ -81,6 +98,7 @@ ROLE_UNIX = const(3)
 HS_REFUSING = const(1)  # the board refuses to drive: protocol mismatch with its peer
 HS_ESTOP = const(2)  # the emergency stop is latched
 HS_CONFIGURED = const(4)  # a CONFIG has been applied since boot
+HS_KEYED = const(8)  # a link key is installed: motion and CONFIG only from signed frames
 
 SP_PREDICTED = const(1)  # d, alpha are a prediction (markers not seen in this frame)
 SP_LAST_WP = const(2)  # the waypoint is the last one of the mission
@@ -105,8 +123,11 @@ C_LENGTH = const(4)  # frames whose length is impossible for their message id
 C_SEQ_GAP = const(5)  # frames missing according to the sequence numbers
 C_SKIPPED = const(6)  # bytes dropped while hunting for a frame start
 C_OVERRUN = const(7)  # bytes dropped because feed() found the receive buffer full
-N_COUNTERS = const(8)
-COUNTER_NAMES = ("ok", "crc", "version", "unknown", "length", "seq_gap", "skipped", "overrun")
+C_BADSIG = const(8)  # signed frames whose tag (or link id) is wrong: forged or wrong key
+C_REPLAY = const(9)  # authentic signed frames whose timestamp is not newer: replayed or old
+N_COUNTERS = const(10)
+COUNTER_NAMES = ("ok", "crc", "version", "unknown", "length", "seq_gap", "skipped", "overrun",
+                 "badsig", "replay")
 
 _CONFIG_FIELDS = (
     ("k_e4", T_U16, 0, 65535, SAT, "1/s", -4),
@@ -128,6 +149,8 @@ MESSAGES = {
         ("sw_patch", T_U8, 0, 255, SAT, "", 0),
         ("role", T_U8, 0, 255, SAT, "", 0),
         ("status", T_U8, 0, 255, WRAP, "", 0),
+        # 1.1: the board accepts signed frames only with timestamps after this (s since 2015)
+        ("sign_floor_s", T_U30, 0, 0x3FFFFFFF, SAT, "", 0),
     )),
     SETPOINT: ("SETPOINT", (
         ("d_mm", T_U16, 0, 65535, SAT, "m", -3),
@@ -157,14 +180,18 @@ MESSAGES = {
         ("seq_gaps", T_U16, 0, 65535, WRAP, "", 0),
         ("loop_us", T_U16, 0, 65535, SAT, "s", -6),
         ("uptime_ms", T_U30, 0, 0x3FFFFFFF, WRAP, "s", -3),
+        # 1.1: signed-link counters of the board (all modulo 65536)
+        ("rx_badsig", T_U16, 0, 65535, WRAP, "", 0),
+        ("rx_replay", T_U16, 0, 65535, WRAP, "", 0),
+        ("rx_unsigned", T_U16, 0, 65535, WRAP, "", 0),
     )),
 }
 
 # Fields added by a later minor version are listed here as (msg_id, first extension index);
 # they are appended after the base fields and are not covered by CRC_EXTRA (SPEC.md).
-EXTENSIONS = {}
+EXTENSIONS = {HELLO: 8, TELEMETRY: 12}
 
-MAX_FIELDS = const(12)
+MAX_FIELDS = const(15)
 
 
 def crc16_update(crc, data, start=0, end=-1):

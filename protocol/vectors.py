@@ -21,8 +21,9 @@ SPEC = pathlib.Path(__file__).with_name("SPEC.md")
 
 # (message, seq, wire values sent).  Saturation and wrap cases send out-of-range values.
 VECTORS = [
-    ("HELLO", 0, [1, 0, m.FINGERPRINT, 0, 1, 0, m.ROLE_GROUND, 0]),
-    ("HELLO", 1, [1, 0, m.FINGERPRINT, 1, 2, 3, m.ROLE_PICO, m.HS_REFUSING]),
+    ("HELLO", 0, [1, m.PROTOCOL_MINOR, m.FINGERPRINT, 0, 1, 0, m.ROLE_GROUND, 0, 0]),
+    ("HELLO", 1, [1, m.PROTOCOL_MINOR, m.FINGERPRINT, 1, 2, 3, m.ROLE_PICO,
+                  m.HS_REFUSING | m.HS_KEYED, 376000000]),
     ("SETPOINT", 0, [1500, 3000, 2, 0]),
     ("SETPOINT", 7, [0, -31416, 15, m.SP_PREDICTED | m.SP_LAST_WP]),
     ("SETPOINT", 255, [70000, 40000, 17, 0]),  # saturated d and alpha, wrapped wp_id
@@ -34,9 +35,9 @@ VECTORS = [
     ("CONFIG", 21, [70000, 150, 300, 500, 250, 300]),  # k and telem_hz saturate
     ("ACK", 30, [m.CONFIG, m.ACK_OK, m.ACK_NO_FIELD, 1000, 150, 300, 0, 100, 10]),
     ("ACK", 31, [m.CONFIG, m.ACK_RANGE, 2, 1000, 150, 300, 0, 100, 10]),
-    ("TELEMETRY", 40, [m.ST_DRIVING, 0, 2, 120, 80, 500, 1, 0, 0, 2, 850, 61234]),
+    ("TELEMETRY", 40, [m.ST_DRIVING, 0, 2, 120, 80, 500, 1, 0, 0, 2, 850, 61234, 0, 0, 0]),
     ("TELEMETRY", 41, [m.ST_ESTOP, m.TF_MISMATCH | m.TF_TIMEOUT, 9, -40000, 40000,
-                       65537, 3, 4, 5, 6, 70000, 0x3FFFFFFF + 2]),
+                       65537, 3, 4, 5, 6, 70000, 0x3FFFFFFF + 2, 7, 65536 + 8, 9]),
 ]
 
 
@@ -89,12 +90,64 @@ def reject_vectors():
          "ok=1 crc=1 skipped=4 SETPOINT"),
         ("newer minor: one byte appended", bytes(newer), "ok=1 SETPOINT"),
         ("a sequence gap (seq 5 then 9)", sp + _setpoint(9), "ok=2 seq_gap=3 SETPOINT"),
+        ("HELLO of major 2 (frozen layout, CRC right)", foreign_hello(2), "version=1 HELLO"),
+        ("the same with one CRC bit flipped", foreign_hello(2, 0x0001), "crc=1 skipped=21"),
+        ("noise shaped like a HELLO of major 5", b"\xa5\xa5\x01\x00\x00\x00", "length=1 skipped=5"),
     ]
 
 
-def expect_of(data):
+def foreign_hello(major, crc_flip=0):
+    """A HELLO framed by a sender of another major: HELLO is frozen (SPEC section 3)."""
+    from protocol.codec import _crc
+    enc = Encoder()
+    n = enc.encode(m.HELLO, [major, 0, 0, 0, 0, 0, m.ROLE_GROUND, 0, 0], 0)
+    fr = bytearray(enc.buf[:n])
+    fr[1] = ((~major & 0x0F) << 4) | major
+    c = _crc(fr, 1, n - 2, m.HELLO_FROZEN_EXTRA) ^ crc_flip
+    fr[n - 2], fr[n - 1] = c & 0xFF, c >> 8
+    return bytes(fr)
+
+
+# Signed vectors: this key (never use it on a robot), link 0, these timestamps.
+TEST_KEY = bytes(range(32))
+TS0 = 376000000 * 100000  # 2026-12-01 (s since 2015 x 1e5)
+
+
+def signed(name, seq, values, ts, link=0, key=TEST_KEY):
+    from protocol.sign import Auth
+    enc = Encoder()
+    n = enc.encode(m.IDS[name], values, seq)
+    n = enc.sign(n, Auth(key), link, ts)
+    return bytes(enc.buf[:n])
+
+
+def signed_vectors():
+    """(case, bytes, decoder result with TEST_KEY) for signed frames."""
+    sp = signed("SETPOINT", 5, [1500, 3000, 2, 0], TS0)
+    sp2 = signed("SETPOINT", 6, [1500, 3000, 2, 0], TS0 + 2000)
+    stop = signed("STOP", 7, [m.STOP_ESTOP], TS0 + 4000, link=1)
+    forged = bytearray(sp)
+    forged[-3] ^= 0x01  # last tag byte; CRC made right again, as a forger would
+    from protocol.codec import _crc
+    c = _crc(forged, 1, len(forged) - 2, m.CRC_EXTRA[m.SETPOINT])
+    forged[-2], forged[-1] = c & 0xFF, c >> 8
+    other = signed("SETPOINT", 5, [1500, 3000, 2, 0], TS0, key=bytes(32))
+    return [
+        ("signed SETPOINT", sp, "ok=1 SETPOINT"),
+        ("signed STOP (estop), link 1", stop, "ok=1 STOP"),
+        ("the same SETPOINT twice (replay)", sp + sp, "ok=1 replay=1 SETPOINT"),
+        ("a newer then an older one (reordered)", sp2 + sp, "ok=1 replay=1 SETPOINT"),
+        ("one tag bit flipped, CRC right (forged)", bytes(forged), "badsig=1"),
+        ("signed with another key", other, "badsig=1"),
+    ]
+
+
+def expect_of(data, key=None):
     """The decoder's result for data as `counter=value ... [LAST MESSAGE]`."""
     dec = Decoder()
+    if key is not None:
+        from protocol.sign import Auth
+        dec.auth = Auth(key)
     dec.feed(data)
     last = None
     while True:
@@ -173,7 +226,19 @@ def vectors_section():
     return "\n".join(out)
 
 
-SECTIONS = {"fields": fields_section, "vectors": vectors_section}
+def signed_section():
+    out = [f"Key (hex, a test key: never install it): `{TEST_KEY.hex()}`; timestamps from "
+           f"{TS0} (10 us units since 2015-01-01 UTC).", "",
+           "| signed case | bytes (hex) | decoder result with this key |", "| --- | --- | --- |"]
+    for what, data, expect in signed_vectors():
+        got = expect_of(data, TEST_KEY)
+        if got != expect:
+            raise AssertionError(f"signed vector {what!r}: decoder gives {got!r}, spec says {expect!r}")
+        out.append(f"| {what} | {_hex(data)} | {expect} |")
+    return "\n".join(out)
+
+
+SECTIONS = {"fields": fields_section, "vectors": vectors_section, "signed": signed_section}
 
 
 def render(text):

@@ -5,14 +5,29 @@ object with ``readinto(buf)`` -> n or None and ``write(buf)``; two ``motor.Motor
 optional watchdog with ``feed()``).  Each ``tick``:
 
 1. reads whatever the UART holds into a preallocated buffer and feeds the protocol
-   ``Decoder``; handles every complete message (SETPOINT, STOP, CONFIG, HELLO);
-2. advances the safety state machine (failsafe after ``timeout_ms`` without SETPOINT);
+   ``Decoder``; handles every complete message (SETPOINT, STOP, CONFIG, HELLO) that the
+   signing policy lets through (below);
+2. advances the safety state machine: the failsafe stops the wheels at most
+   ``timeout_ms`` after the last byte of the last SETPOINT was on the wire (a frame read
+   at this tick is taken to have arrived right after the previous read, the earliest it
+   can have, and the failsafe fires one tick plus ``safety.MARGIN_MS`` early);
 3. runs the fixed-point law (``law.Law``) and the slew limit while driving, else stops;
 4. sets both motors (duty = wheel speed / full-duty speed, 1e-4 units);
 5. sends TELEMETRY at ``telem_hz``; HELLO answers a HELLO, ACK answers STOP / CONFIG;
 6. feeds the watchdog only when all of the above completed and the state is not ERROR.
 
-Steady-state ticks allocate nothing (tests/mpy).  Message ids, field order and
+Signing (``auth``, a ``protocol.sign.Auth`` when the board has a link key; SPEC section
+6): the decoder verifies every signed frame (forged -> ``C_BADSIG``, replayed or older
+-> ``C_REPLAY``); SETPOINT, CONFIG, ``STOP_RELEASE`` and a HELLO that would lift the
+refusal to drive are obeyed only signed; unsigned ``STOP_NOW`` / ``STOP_ESTOP`` are
+obeyed (they only ever stop the robot) and every HELLO is answered.  Frames dropped by
+this policy are counted in ``unsigned``.  Without a key, signed frames cannot be proven
+and are dropped (``C_BADSIG``) except HELLO, which is answered.  ``persist(ts)`` is
+called with ``auth.reserved()`` whenever the reserved window moved (about once a minute
+while driven signed).
+
+Steady-state ticks allocate nothing (tests/mpy); a signed frame allocates what
+``hashlib.sha256`` does (``agc bench signing`` measures it).  Message ids, field order and
 enumerations come from ``protocol.messages``; no wire format is restated here.
 """
 
@@ -41,12 +56,13 @@ def hello_values(out, role, status):
     out[5] = version.SW_VERSION[2]
     out[6] = role
     out[7] = status
+    out[8] = 0  # sign_floor_s: set by App.send_hello when the board has a key
 
 
 class App:
     """The firmware's state and its tick (see the module docstring)."""
 
-    def __init__(self, cfg, role, uart, left, right, wdt=None, error=None):
+    def __init__(self, cfg, role, uart, left, right, wdt=None, error=None, auth=None, persist=None):
         self.cfg = cfg
         self.role = role
         self.uart = uart
@@ -55,7 +71,10 @@ class App:
         self.wdt = wdt
         self.rx = bytearray(64)
         self.dec = Decoder()
-        setattr(self.dec, "on_reject", self._rejected)  # decoder hook for rejected frames
+        self.auth = auth
+        setattr(self.dec, "auth", auth)
+        self.persist = persist
+        self.unsigned = 0  # frames dropped by the signing policy (wraps at 2**30)
         self.enc = Encoder()
         mv = memoryview(self.enc.buf)
         self.views = [mv[:n] for n in range(len(self.enc.buf) + 1)]  # write(buf[:n]) w/o alloc
@@ -73,6 +92,8 @@ class App:
         self.loop_us = 0  # set by the runner (0 in lockstep: keeps runs reproducible)
         self.t0_ms = -1
         self.now_ms = 0
+        self.read_ms = 0  # when the UART was last read
+        self.arrived_ms = 0  # the earliest the bytes of this tick's read can have arrived
         self.next_telem_ms = 0
         self.configured = False
         self.seen_version = 0
@@ -90,6 +111,7 @@ class App:
     def _apply(self, cfg):
         self.law.configure(cfg["k_e4"], cfg["l_mm"], cfg["track_mm"], cfg["vmax_mm_s"])
         self.safety.timeout_ms = cfg["timeout_ms"]
+        self.safety.lead_ms = cfg["tick_ms"] + safety.MARGIN_MS
         a = cfg["accel_mm_s2"]
         self.step_mm_s = (a * cfg["tick_ms"] + 999) // 1000 if a else 0
         hz = cfg["telem_hz"]
@@ -102,6 +124,7 @@ class App:
         if self.t0_ms < 0:
             self.t0_ms = now_ms
             self.next_telem_ms = now_ms
+            self.read_ms = now_ms
         self.now_ms = now_ms
         try:
             self._receive()
@@ -122,6 +145,8 @@ class App:
         self.right.stop()
 
     def _receive(self):
+        self.arrived_ms = self.read_ms  # these bytes reached the UART after the last read
+        self.read_ms = self.now_ms
         n = self.uart.readinto(self.rx)
         if n:
             self.dec.feed(self.rx, n)
@@ -129,22 +154,50 @@ class App:
         while mid >= 0:
             self._handle(mid)
             mid = self.dec.poll()
+        a = self.auth
+        if a is not None and a.dirty:
+            a.dirty = False
+            if self.persist is not None:
+                self.persist(a.reserved())
+
+    def _trusted(self):
+        """The last frame may change state: signed (and verified) with a key, unsigned without."""
+        return self.dec.signed == (self.auth is not None)
 
     def _handle(self, mid):
+        if mid == pm.HELLO:
+            self._hello()
+            return
+        if not self._trusted() and (mid != pm.STOP or self.dec.values[0] == pm.STOP_RELEASE):
+            # STOP_NOW / STOP_ESTOP are obeyed from any frame with a right CRC: they only
+            # ever stop the robot.  Everything else needs the policy's trust.
+            if self.auth is None:  # a signed frame this board cannot prove
+                c = self.dec.counters
+                c[pm.C_BADSIG] = (c[pm.C_BADSIG] + 1) & 0x3FFFFFFF
+            else:
+                self.unsigned = (self.unsigned + 1) & 0x3FFFFFFF
+            return
         if mid == pm.SETPOINT:
             self._setpoint()
         elif mid == pm.STOP:
             self._stop()
         elif mid == pm.CONFIG:
             self._config()
-        elif mid == pm.HELLO:
-            v = self.dec.values
-            self.peer_major = v[0]
-            self.safety.hello(v[0])
-            self.send_hello()
+
+    def _hello(self):
+        # Every HELLO is answered.  Its major: the VER byte's, or (ours) the field's.
+        m = self.dec.major
+        if m == pm.PROTOCOL_MAJOR:
+            m = self.dec.values[0]
+        self.peer_major = m
+        if m != pm.PROTOCOL_MAJOR or self._trusted():
+            self.safety.hello(m)  # refusing is safe from any HELLO; lifting it needs trust
+        elif self.auth is not None:
+            self.unsigned = (self.unsigned + 1) & 0x3FFFFFFF
+        self.send_hello()
 
     def _setpoint(self):
-        if self.safety.setpoint(self.now_ms):
+        if self.safety.setpoint(self.arrived_ms):
             v = self.dec.values
             self.d_mm = v[0]
             self.alpha_e4 = v[1]
@@ -158,7 +211,8 @@ class App:
 
     def _config(self):
         v = self.dec.values
-        if self.safety.refusing or self.safety.state == safety.ERROR:
+        s = self.safety.state
+        if self.safety.refusing or s == safety.ERROR or s == safety.ESTOP:
             self._ack(pm.CONFIG, pm.ACK_REFUSED, pm.ACK_NO_FIELD)
             return
         bad = config.check_wire(v)
@@ -169,20 +223,6 @@ class App:
         self._apply(self.cfg)
         self.configured = True
         self._ack(pm.CONFIG, pm.ACK_OK, pm.ACK_NO_FIELD)
-
-    def _rejected(self, counter, offset):
-        # A frame of another major whose id byte says HELLO: a ground station of another
-        # protocol version is talking to us.  Refuse to drive until it speaks ours.  The
-        # decoder judges a frame only once its whole header is buffered, so the id byte
-        # at offset + 2 is always there.
-        if counter == _C_VERSION:
-            b = self.dec.buf
-            if b[offset + 2] == pm.HELLO:
-                self._foreign_hello(b[offset + 1])
-
-    def _foreign_hello(self, ver):
-        self.peer_major = ver & 0x0F
-        self.safety.hello(self.peer_major)
 
     def _halt(self):
         self.slew.reset()
@@ -240,10 +280,14 @@ class App:
             s |= pm.HS_ESTOP
         if self.configured:
             s |= pm.HS_CONFIGURED
+        if self.auth is not None:
+            s |= pm.HS_KEYED
         return s
 
     def send_hello(self):
         hello_values(self.out, self.role, self.status())
+        if self.auth is not None:
+            self.out[8] = self.auth.floor_s()
         self._send(pm.HELLO)
 
     def _report(self):
@@ -285,4 +329,7 @@ class App:
         o[9] = c[_C_SEQ_GAP] & 0xFFFF
         o[10] = self.loop_us
         o[11] = safety.diff(self.now_ms, self.t0_ms) & 0x3FFFFFFF
+        o[12] = c[pm.C_BADSIG] & 0xFFFF
+        o[13] = c[pm.C_REPLAY] & 0xFFFF
+        o[14] = self.unsigned & 0xFFFF
         self._send(pm.TELEMETRY)

@@ -1,7 +1,8 @@
 """Start-up and the real-time loop shared by every board (``main.py``, ``unix_main.py``).
 
 ``start(board, cfg_path, make_hw)`` loads ``config.json`` (a bad file leaves the board in
-ERROR with the defaults, refusing to drive), builds the hardware with
+ERROR with the defaults, refusing to drive) and the link key with its high-water mark
+(``keystore``: ``sign.key``, ``sign.hw``; an unusable one is an ERROR too), builds the hardware with
 ``make_hw(board, cfg) -> (uart, left, right, wdt)`` and returns the ``App`` after sending
 its boot HELLO.  ``run(app, on_output=None)`` ticks every ``tick_ms`` on the board's
 clock forever, measuring each tick into ``app.loop_us``; leaving it (Ctrl-C) stops the
@@ -12,19 +13,23 @@ import time
 
 import app as _app
 import config
+import keystore
 
 
-def start(board, cfg_path, make_hw):
+def start(board, cfg_path, make_hw, key_path=keystore.KEY_FILE, hw_path=keystore.HW_FILE):
     error = None
     try:
         cfg = config.load(cfg_path)
     except ValueError as exc:
         cfg = config.merged()
         error = str(exc)
+    auth, why = keystore.load(key_path, hw_path)
+    if why is not None and error is None:
+        error = why
     if error is not None:
         cfg["wdt_ms"] = 0  # a bad config must not become a reset loop
     uart, left, right, wdt = make_hw(board, cfg)
-    a = _app.App(cfg, board.ROLE, uart, left, right, wdt, error)
+    a = _app.App(cfg, board.ROLE, uart, left, right, wdt, error, auth, keystore.saver(hw_path))
     a.send_hello()
     return a
 

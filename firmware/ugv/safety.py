@@ -27,6 +27,7 @@ except ImportError:
 from protocol import messages as _pm
 
 _PERIOD_MASK = const(0x3FFFFFFF)
+MARGIN_MS = const(2)  # time from a tick's clock reading to its motor outputs, with room
 _HALF_PERIOD = const(0x20000000)
 
 IDLE = _pm.ST_IDLE
@@ -44,8 +45,13 @@ def diff(a, b):
 class Safety:
     """See the module docstring; ``drive_ok`` says whether the wheels may turn now."""
 
-    def __init__(self, timeout_ms=100):
+    def __init__(self, timeout_ms=100, lead_ms=0):
         self.timeout_ms = timeout_ms
+        # The failsafe fires lead_ms early: the app sets one tick (the next check comes a
+        # tick later) plus MARGIN_MS (the rest of the tick until the motors are set), so
+        # the wheels stop within timeout_ms of the SETPOINT's arrival time in the worst
+        # case, and no sooner than timeout_ms - 2 ticks - MARGIN_MS after its last byte.
+        self.lead_ms = lead_ms
         self.state = IDLE
         self.refusing = False
         self.last_sp_ms = 0
@@ -88,8 +94,8 @@ class Safety:
         self.state = ERROR
 
     def tick(self, now_ms):
-        """Advance time; fires the failsafe after timeout_ms without a SETPOINT."""
-        if self.state == DRIVING and diff(now_ms, self.last_sp_ms) >= self.timeout_ms:
+        """Advance time; fires the failsafe lead_ms before timeout_ms without a SETPOINT."""
+        if self.state == DRIVING and diff(now_ms, self.last_sp_ms) >= self.timeout_ms - self.lead_ms:
             self.state = FAILSAFE
             self.timeouts = (self.timeouts + 1) & _PERIOD_MASK
         return self.state

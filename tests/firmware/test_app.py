@@ -9,6 +9,7 @@ import config
 import law
 from protocol import host
 from protocol import messages as pm
+from protocol.codec import crc16
 
 from . import fakes  # noqa: F401  (importlib mode: relative import of the sibling)
 
@@ -137,11 +138,16 @@ def test_garbage_and_corrupted_frames_never_move_the_motors():
     assert a.dec.counters[pm.C_CRC] > 100
 
 
-def foreign_hello(major):
-    """A HELLO framed by a ground station of another protocol major (its version byte)."""
+def foreign_hello(major, crc_ok=True):
+    """A HELLO framed by a ground station of another protocol major, built from SPEC.md:
+    its own VER byte, HELLO's frozen id, base layout and CRC_EXTRA (section 3)."""
     ver = ((~major & 0x0F) << 4) | (major & 0x0F)
-    payload = bytes([major, 0]) + bytes(10)
-    return bytes([pm.SYNC, ver, pm.HELLO, 0, len(payload)]) + payload + b"\x00\x00"
+    payload = bytes([major, 0]) + bytes(10)  # 11 base bytes + one appended by that major
+    body = bytes([ver, pm.HELLO, 0, len(payload)]) + payload
+    c = crc16(body + bytes([pm.HELLO_FROZEN_EXTRA]))
+    if not crc_ok:
+        c ^= 0x0100
+    return bytes([pm.SYNC]) + body + bytes([c & 0xFF, c >> 8])
 
 
 @pytest.mark.parametrize("how", ["framed", "field"])

@@ -19,7 +19,7 @@ import law  # noqa: E402
 import unixhw  # noqa: E402
 from boards import unix as board  # noqa: E402
 from protocol import messages as pm  # noqa: E402
-from protocol.codec import Decoder, Encoder  # noqa: E402
+from protocol.codec import Decoder, Encoder, crc16  # noqa: E402
 
 
 class QueueUart:
@@ -94,7 +94,34 @@ def test_drives_with_the_law():
     assert a.left_mm_s > a.right_mm_s  # waypoint to the right: turn clockwise
 
 
-def test_failsafe_within_timeout_plus_one_tick_and_fresh_setpoint_resumes():
+def test_failsafe_stops_within_timeout_of_the_last_byte_whatever_the_tick_phase():
+    # The bytes of the last SETPOINT reach the UART at `arrive` ms, anywhere between two
+    # ticks (10 ms apart); the wheels must be at duty 0 no later than timeout (100 ms)
+    # after that, minus the board's own processing margin, and not much sooner.
+    import safety
+
+    worst = 0
+    best = 1000
+    for phase in range(1, 11):  # the last byte came `phase` ms before the reading tick
+        a = make()
+        a.tick(0)
+        a.tick(10)
+        arrive = 20 - phase
+        a.uart.push(sp(1000))
+        a.tick(20)
+        assert a.safety.state == pm.ST_DRIVING
+        t = 30
+        while not stopped(a) and t < 1000:
+            a.tick(t)
+            t += 10
+        assert a.safety.state == pm.ST_FAILSAFE
+        worst = max(worst, t - 10 - arrive)
+        best = min(best, t - 10 - arrive)
+    assert worst <= 100 - safety.MARGIN_MS, worst
+    assert best >= 100 - 2 * 10 - safety.MARGIN_MS, best
+
+
+def test_a_fresh_setpoint_resumes_after_the_failsafe():
     a = make()
     a.uart.push(sp(1000))
     a.tick(0)
@@ -102,12 +129,30 @@ def test_failsafe_within_timeout_plus_one_tick_and_fresh_setpoint_resumes():
     while a.safety.state == pm.ST_DRIVING and t < 1000:
         a.tick(t)
         t += 10
-    assert a.safety.state == pm.ST_FAILSAFE and t - 10 <= 110 and stopped(a)
+    assert a.safety.state == pm.ST_FAILSAFE and stopped(a)
     a.tick(t)
     assert a.safety.state == pm.ST_FAILSAFE
     a.uart.push(sp(1000))
     a.tick(t + 10)
     assert a.safety.state == pm.ST_DRIVING and a.left_mm_s > 0
+
+
+def test_config_is_refused_while_the_estop_is_latched():
+    a = make()
+    a.uart.push(frame(pm.STOP, [pm.STOP_ESTOP]))
+    a.tick(0)
+    replies(a)
+    before = a.cfg["vmax_mm_s"]
+    a.uart.push(frame(pm.CONFIG, [1000, 150, before + 100, 0, 100, 10]))
+    a.tick(10)
+    acks = [v for m, v in replies(a) if m == pm.ACK]
+    assert acks[-1][:3] == [pm.CONFIG, pm.ACK_REFUSED, pm.ACK_NO_FIELD]
+    assert acks[-1][5] == before and a.cfg["vmax_mm_s"] == before
+    a.uart.push(frame(pm.STOP, [pm.STOP_RELEASE]))
+    a.uart.push(frame(pm.CONFIG, [1000, 150, before + 100, 0, 100, 10]))
+    a.tick(20)
+    acks = [v for m, v in replies(a) if m == pm.ACK]
+    assert acks[-1][:2] == [pm.CONFIG, pm.ACK_OK] and a.cfg["vmax_mm_s"] == before + 100
 
 
 def test_stop_and_latching_estop():
@@ -154,10 +199,18 @@ def test_garbage_and_corrupted_frames_never_move_the_motors():
     assert a.dec.counters[pm.C_CRC] > 50
 
 
+def frozen_hello(major, crc_flip=0):
+    """A HELLO as a ground station of another major frames it (SPEC section 3: HELLO's id,
+    base layout and CRC_EXTRA are frozen across majors)."""
+    ver = ((~major & 0x0F) << 4) | (major & 0x0F)
+    body = bytes([ver, pm.HELLO, 0, 12, major, 0]) + bytes(10)
+    c = crc16(body + bytes([pm.HELLO_FROZEN_EXTRA])) ^ crc_flip
+    return bytes([pm.SYNC]) + body + bytes([c & 0xFF, c >> 8])
+
+
 def test_another_protocol_major_refuses_to_drive():
     a = make()
-    ver = ((~2 & 0x0F) << 4) | 2  # the version byte a major-2 station frames with
-    a.uart.push(bytes([pm.SYNC, ver, pm.HELLO, 0, 12]) + bytes(14))
+    a.uart.push(frozen_hello(2))
     a.tick(0)
     a.uart.push(sp(1000))
     a.tick(10)
@@ -213,3 +266,37 @@ def test_config_range_checks_apply_nothing_on_error():
     a.tick(10)
     mid, v = [r for r in replies(a) if r[0] == pm.ACK][-1]
     assert v[1] == pm.ACK_OK and a.cfg["k_e4"] == 2000 and a.law.k == 2000
+
+
+def test_a_foreign_hello_is_answered_with_ours():
+    a = make()
+    a.uart.push(frozen_hello(3))
+    a.tick(0)
+    r = replies(a)
+    hellos = [v for m, v in r if m == pm.HELLO]
+    assert len(hellos) == 1 and hellos[0][0] == pm.PROTOCOL_MAJOR and hellos[0][7] & pm.HS_REFUSING
+
+
+def _drive_then(a, junk):
+    a.uart.push(sp(1000))
+    a.tick(0)
+    assert a.safety.state == pm.ST_DRIVING
+    a.uart.push(junk)
+    a.tick(10)
+    a.uart.push(sp(1000))
+    a.tick(20)
+    return a.safety.state == pm.ST_DRIVING and not a.safety.refusing and a.left_mm_s > 0
+
+
+def test_unproven_foreign_hellos_never_latch():
+    # The issue's triggers: noise a5 a5 01 ..., a SETPOINT with one CRC bit flipped whose
+    # bytes hold "a5 0f 01", a frozen HELLO with a wrong CRC, our HELLO with 2 bits of
+    # its version byte flipped.
+    sp_bad = bytes([0xA5, 0xE1, 0x02, 0xC8, 0x05, 0xDC, 0x05, 0xA5, 0x0F, 0x01, 0xED, 0x9B])
+    n = _enc.encode(pm.HELLO, [pm.PROTOCOL_MAJOR, pm.PROTOCOL_MINOR, pm.FINGERPRINT, 0, 0, 0, 0, 0, 0])
+    ours = bytearray(_enc.buf[:n])
+    ours[1] ^= 0x33  # 0xe1 -> 0xd2: shaped like major 2
+    for junk in (bytes([0xA5, 0xA5, 0x01, 0, 0, 0]), sp_bad, frozen_hello(2, 0x0001), bytes(ours)):
+        a = make()
+        assert _drive_then(a, junk), junk
+        assert not (a.status() & pm.HS_REFUSING)

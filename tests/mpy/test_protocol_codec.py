@@ -95,7 +95,7 @@ def test_zero_alloc_steady_state():
     enc = Encoder()
     dec = Decoder()
     vals = [1500, 3000, 2, 1]
-    tele = [1, 0, 2, -300, 300, 1, 2, 3, 4, 5, 900, 123456]
+    tele = [1, 0, 2, -300, 300, 1, 2, 3, 4, 5, 900, 123456, 0, 0, 0]
     chunk = bytearray(8)
     # Warm up (first calls may intern or grow nothing, but be safe).
     n = enc.encode(m.SETPOINT, vals)
@@ -176,8 +176,8 @@ def test_no_heap_frames_on_the_hot_path():
     dec.buf = _ProbeBuf(256)
     cases = [
         (m.SETPOINT, [1500, -3000, 2, 1]),
-        (m.TELEMETRY, [1, 0, 2, -300, 300, 1, 2, 3, 4, 5, 900, 123456]),
-        (m.HELLO, [1, 0, m.FINGERPRINT, 0, 0, 0, 0, 0]),
+        (m.TELEMETRY, [1, 0, 2, -300, 300, 1, 2, 3, 4, 5, 900, 123456, 7, 8, 9]),
+        (m.HELLO, [1, 0, m.FINGERPRINT, 0, 0, 0, 0, 0, 77]),
         (m.CONFIG, [1000, 150, 300, 0, 100, 10]),
     ]
     for mid, vals in cases:
@@ -259,7 +259,7 @@ def test_codec_constants_agree_with_messages():
         if hasattr(codec, "_" + name):  # MicroPython folds _-prefixed consts away
             assert getattr(codec, "_" + name) == getattr(m, name), name
     assert m.MAX_FIELDS == max([len(f) for _, f in m.MESSAGES.values()])
-    assert m.MAX_FRAME == m.OVERHEAD + m.MAX_PAYLOAD
+    assert m.MAX_FRAME == m.OVERHEAD + m.MAX_PAYLOAD + m.SIG_LEN
     assert m.OVERHEAD == m.HEADER_LEN + m.CRC_LEN
     assert m.VERSION_BYTE & 0x0F == m.PROTOCOL_MAJOR
     assert m.N_COUNTERS == len(m.COUNTER_NAMES)
@@ -267,9 +267,9 @@ def test_codec_constants_agree_with_messages():
 
 def test_on_reject_sees_the_whole_header_byte_by_byte():
     enc = Encoder()
-    n = enc.encode(m.HELLO, [2, 0, 0, 0, 0, 0, 0, 0])
+    n = enc.encode(m.STOP, [0])
     frame = bytearray(enc.buf[:n])
-    frame[1] = ((~2 & 0x0F) << 4) | 2  # a HELLO of major 2
+    frame[1] = ((~2 & 0x0F) << 4) | 2  # a STOP of major 2 (only HELLO is judged across majors)
     dec = Decoder()
     seen = []
 
@@ -283,4 +283,4 @@ def test_on_reject_sees_the_whole_header_byte_by_byte():
         one[0] = frame[i]
         dec.feed(one)
         assert dec.poll() == -1
-    assert seen == [(2, m.HELLO)]
+    assert seen == [(2, m.STOP)]
