@@ -18,7 +18,6 @@ Figures (the last line is one JSON object with ``--json``):
 from __future__ import annotations
 
 import json
-import shutil
 import statistics
 import subprocess
 import tempfile
@@ -28,7 +27,7 @@ from pathlib import Path
 import click
 
 from ground.errors import AgcError
-from ground.infra.firmware_files import board_files, firmware_dir, load_firmware_module, repo_root
+from ground.infra.firmware_files import board_files, firmware_dir, load_firmware_module, repo_root, tool_command
 from ground.infra.sil import FirmwareProcess, micropython_command
 
 CONFIGS = {
@@ -77,7 +76,7 @@ def tick_bench(ticks: int) -> dict[str, float]:
 
 
 def mpy_sizes() -> dict[str, int]:
-    exe = shutil.which("mpy-cross")
+    exe = tool_command("mpy-cross", "mpy_cross")
     if exe is None:
         return {}
     sizes = {}

@@ -27,7 +27,7 @@ import click
 
 from ground import __version__
 from ground.errors import AgcError, ConfigError, LinkError, ProtocolMismatch
-from ground.infra.firmware_files import board_files, load_firmware_module
+from ground.infra.firmware_files import board_files, load_firmware_module, tool_command
 
 BOARDS = {
     # board -> (sys.platform on the board, mpy-cross architecture)
@@ -112,7 +112,7 @@ def stage(dest: Path, arch: str | None, config: dict) -> list[str]:
     """Write the board's file tree into dest (compiled for arch when given); the board paths."""
     exe = None
     if arch is not None:
-        exe = shutil.which("mpy-cross")
+        exe = tool_command("mpy-cross", "mpy_cross")
         if exe is None:
             raise AgcError("--mpy needs the mpy-cross command: pip install mpy-cross")
     written = []

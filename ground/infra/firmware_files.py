@@ -10,6 +10,7 @@ implementation of it.  ``protocol_dir()`` is the protocol package copied to the 
 from __future__ import annotations
 
 import importlib
+import shutil
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -44,7 +45,9 @@ def firmware_files() -> list[Path]:
     return [src for src, _ in board_files()] + [firmware_dir() / name for name in HOST_ONLY]
 
 
-HOST_ONLY = ("unix_main.py",)  # the unix board's entry point: never copied to a board
+# Host-only firmware files, never copied to a board: the unix board's entry point and
+# its pty UART and recording fakes (a real board has machine.UART / PWM / Pin).
+HOST_ONLY = ("unix_main.py", "unixhw.py")
 PROTOCOL_HOST_ONLY = ("host.py", "vectors.py")  # CPython-side helpers of the protocol package
 
 
@@ -93,3 +96,25 @@ def load_firmware_module(name: str) -> ModuleType:
 
 def _firmware_names(fw: Path) -> list[str]:
     return [p.stem for p in fw.glob("*.py")] + [p.name for p in fw.iterdir() if (p / "__init__.py").is_file()]
+
+
+def tool_command(name: str, module: str | None = None) -> str | None:
+    """The path of a command-line tool installed with agc (``micropython``, ``mpy-cross``).
+
+    Looked up first next to this interpreter (``sys.executable``'s bin folder: the
+    virtual environment agc runs from, activated or not), then, for ``module``, inside
+    that Python package (``mpy_cross`` ships its binary there), then on PATH.  None
+    when none of them has it.
+    """
+    here = Path(sys.executable).parent / name
+    if here.is_file():
+        return str(here)
+    if module is not None:
+        try:
+            mod = importlib.import_module(module)
+        except ImportError:
+            mod = None
+        exe = getattr(mod, name.replace("-", "_"), None) if mod is not None else None
+        if isinstance(exe, str) and Path(exe).is_file():
+            return exe
+    return shutil.which(name)
