@@ -1,7 +1,8 @@
 """Print this board's HELLO frame over the REPL: how ``agc flash`` checks a fresh copy.
 
 ``identify.main()`` imports the firmware and protocol exactly as the boot does, encodes
-the HELLO the board sends on its link at boot, and prints one line
+the HELLO the board sends on its link at boot (with ``HS_KEYED`` when its link key loads), and
+prints one line
 ``AGC-HELLO <hex of the frame> <sys.platform> <MicroPython version>``; the ground side
 decodes it with its own protocol and compares the versions.
 """
@@ -9,6 +10,7 @@ decodes it with its own protocol and compares the versions.
 import sys
 
 import app
+import keystore
 from protocol import messages as pm
 from protocol.codec import Encoder
 
@@ -23,7 +25,10 @@ def role():
 
 def main():
     out = [0] * pm.MAX_FIELDS
-    app.hello_values(out, role(), 0)
+    auth, why = keystore.load()
+    app.hello_values(out, role(), pm.HS_KEYED if auth is not None else 0)
+    if auth is not None:
+        out[8] = auth.floor_s()
     enc = Encoder()
     n = enc.encode(pm.HELLO, out)
     hexs = "".join("%02x" % b for b in enc.buf[:n])

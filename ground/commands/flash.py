@@ -108,8 +108,10 @@ def load_config_file(path: Path | None) -> dict:
     return data
 
 
-def stage(dest: Path, arch: str | None, config: dict) -> list[str]:
-    """Write the board's file tree into dest (compiled for arch when given); the board paths."""
+def stage(dest: Path, arch: str | None, config: dict, key: bytes | None = None) -> list[str]:
+    """Write the board's file tree into dest (compiled for arch when given); the board paths.
+
+    ``key``: the link key, written as the board's ``sign.key`` (64 hex digits)."""
     exe = None
     if arch is not None:
         exe = tool_command("mpy-cross", "mpy_cross")
@@ -129,6 +131,9 @@ def stage(dest: Path, arch: str | None, config: dict) -> list[str]:
         written.append(out.relative_to(dest).as_posix())
     (dest / "config.json").write_text(json.dumps(config, indent=1, sort_keys=True) + "\n")
     written.append("config.json")
+    if key is not None:
+        (dest / "sign.key").write_text(key.hex() + "\n")
+        written.append("sign.key")
     return written
 
 
@@ -193,11 +198,16 @@ def identify_with_retries(port: str, attempts: int) -> dict:
     raise AssertionError("unreachable")
 
 
-def run_flash(port: str, board: str | None, mpy: bool, config_path: Path | None, echo=click.echo) -> dict:
+def run_flash(port: str, board: str | None, mpy: bool, config_path: Path | None, echo=click.echo,
+              key_path: Path | None = None) -> dict:
+    from ground.infra.keys import key_id, read_key
     from protocol import messages as pm
 
     version = load_firmware_module("version")
     config = load_config_file(config_path)
+    key = read_key(key_path) if key_path is not None else None
+    if key is not None and "baud" not in config:
+        config["baud"] = 19200  # a signed SETPOINT stream does not fit 9600 Bd at 50 Hz (SPEC 5)
     if not _is_url(port) and not os.path.exists(port):
         raise LinkError(f"serial port {port} does not exist: plug the board in and pass its port "
                         "(e.g. /dev/ttyACM0; `mpremote devs` lists them)")
@@ -220,8 +230,9 @@ def run_flash(port: str, board: str | None, mpy: bool, config_path: Path | None,
                        "flash without --mpy, or update MicroPython on the board")
     echo(f"board on {port}: {board}, MicroPython {_vtext(mp_version)}")
     with tempfile.TemporaryDirectory(prefix="agc-flash-") as tmp:
-        written = stage(Path(tmp), arch, config)
-        echo(f"copying {len(written)} files" + (f" (compiled for {arch})" if arch else ""))
+        written = stage(Path(tmp), arch, config, key)
+        echo(f"copying {len(written)} files" + (f" (compiled for {arch})" if arch else "")
+             + (f", link key {key_id(key)}, UART at {config['baud']} Bd" if key is not None else ""))
         mpremote(port, "fs", "cp", "-r", tmp + "/.", ":.")
     out = mpremote(port, "exec", cleanup_script(written), timeout=30.0)
     if "AGC-CLEAN" not in out:
@@ -243,6 +254,9 @@ def run_flash(port: str, board: str | None, mpy: bool, config_path: Path | None,
          f"(fingerprint {int(h['fingerprint'])}), MicroPython {info['micropython']} on {info['platform']}")
     echo(f"ground: agc {__version__}, protocol {pm.PROTOCOL_MAJOR}.{pm.PROTOCOL_MINOR} "
          f"(fingerprint {pm.FINGERPRINT})")
+    if key is not None and not int(h["status"]) & pm.HS_KEYED:
+        raise AgcError(f"the board on {port} did not load its link key (its HELLO says no key): "
+                       "flash again; if it persists, its flash may be full")
     return {"board": board, "files": written, "firmware_version": fw_version, "hello": h}
 
 
@@ -257,6 +271,9 @@ def run_flash(port: str, board: str | None, mpy: bool, config_path: Path | None,
 @click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="JSON object of firmware settings (keys of firmware/ugv/config.py) written to the "
               "board's config.json; without it the board uses the defaults.")
-def flash(port: str, board: str | None, mpy: bool, config_path: Path | None) -> None:
+@click.option("--key", "key_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Link key file (from `agc keygen`) to install as the board's sign.key: the board "
+              "then obeys motion only from frames signed with it; its UART defaults to 19200 Bd.")
+def flash(port: str, board: str | None, mpy: bool, config_path: Path | None, key_path: Path | None) -> None:
     """Copy the UGV firmware to a MicroPython board over mpremote and check it answers."""
-    run_flash(port, board, mpy, config_path)
+    run_flash(port, board, mpy, config_path, key_path=key_path)

@@ -113,9 +113,13 @@ def _list_scenarios(ctx: click.Context, _param, value: bool) -> None:
 @click.option("--no-route", "no_route", is_flag=True,
               help="Start with an empty route: the UGV waits for the waypoints the operator "
                    "clicks in the HMI (needs --hmi).")
+@click.option("--key", "key_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Link key file (from `agc keygen`): the simulated board gets it as its sign.key "
+                   "and every UGV frame is signed (the record names the key by its id only).")
 def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool, no_comp: bool,
         mode: str, duration: float | None, uav_link: str, autopilot: str, uav_output: str,
-        transport: str, hmi: tuple[str, int] | None, no_route: bool) -> None:
+        transport: str, hmi: tuple[str, int] | None, no_route: bool,
+        key_path: Path | None) -> None:
     """Run SCENARIO (a built-in name such as `paper` or `short`, or a .toml file) end to end.
 
     Prints a summary and writes the session record (MCAP) and the figures
@@ -138,6 +142,11 @@ def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool,
     if hmi is not None and mode != "sil":
         raise AgcError("--hmi needs --mode sil: the dynamics-only mode draws no video to show")
     sc = load_scenario(scenario)
+    key = None
+    if key_path is not None:
+        from ground.infra.keys import read_key
+
+        key = read_key(key_path)
     out_dir = out if out is not None else _default_out()
     limit = duration if duration is not None else sc.limits.duration_s
     session_over: dict = {}
@@ -184,7 +193,7 @@ def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool,
         run = run_simulation(sc, out_dir, seed=seed, mode=mode, realtime=realtime,
                              compensate=not no_comp, on_tick=on_tick, duration_s=duration,
                              rig_options=dict(uav_link=uav_link, autopilot=autopilot,
-                                              transport=transport, uav_output=uav_output),
+                                              transport=transport, uav_output=uav_output, key=key),
                              attach=attach, **session_over)
     except KeyboardInterrupt:
         interrupted = True

@@ -10,7 +10,9 @@ the board's UART and the firmware's config overrides (wire units, keys of
 * ``.step(t_s)`` (lockstep only): advance the firmware's clock to t_s seconds, running
   every tick due (each drains the UART first), and return the ``WheelOutput`` --
   deterministic: the same bytes and times give the same outputs;
-* ``.close()``; a context manager.
+* ``.close()``; a context manager.  ``key``: a link key the firmware loads as its
+``sign.key`` (in the process's working folder, with its ``sign.hw``), so it obeys only
+signed frames.
 
 Without lockstep the firmware runs in real time, ``.output`` holds the last reported
 ``WheelOutput`` and ``.history`` all of them in order.  ``python -m ground.infra.sil`` starts one in real time and prints its port.
@@ -64,7 +66,8 @@ def micropython_command() -> str:
 class FirmwareProcess:
     """See the module docstring."""
 
-    def __init__(self, config: dict | None = None, lockstep: bool = True, startup_timeout_s: float = 20.0):
+    def __init__(self, config: dict | None = None, lockstep: bool = True, startup_timeout_s: float = 20.0,
+                 key: bytes | None = None):
         cfg_mod = load_firmware_module("config")
         try:
             self.config = cfg_mod.merged(config or {})
@@ -77,6 +80,10 @@ class FirmwareProcess:
         cfg_path = os.path.join(self._tmp.name, "config.json")
         with open(cfg_path, "w") as f:
             json.dump(config or {}, f)
+        if key is not None:  # the board's link key, where a flashed board keeps it (keystore.py)
+            with open(os.path.join(self._tmp.name, "sign.key"), "w") as f:
+                f.write(key.hex() + "\n")
+        self.key = key
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         attrs = termios.tcgetattr(self._slave)

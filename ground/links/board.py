@@ -51,7 +51,7 @@ class InProcessBoard:
     telem_hz, track_mm, ...); a bad one is a ``ConfigError``.
     """
 
-    def __init__(self, config: dict | None = None):
+    def __init__(self, config: dict | None = None, key: bytes | None = None):
         cfg_mod = load_firmware_module("config")
         app_mod = load_firmware_module("app")
         hw = load_firmware_module("hw")
@@ -64,7 +64,14 @@ class InProcessBoard:
         self.config = cfg
         self.uart = _QueueUart()
         left, right = hw.motors(board, cfg, unixhw.SimPWM, unixhw.SimPin)
-        self.app = app_mod.App(cfg, board.ROLE, self.uart, left, right)
+        auth = None
+        self.persisted: list[int] = []  # the reserves the board would have written to sign.hw
+        if key is not None:
+            from protocol.sign import Auth
+
+            auth = Auth(key)
+        self.app = app_mod.App(cfg, board.ROLE, self.uart, left, right, auth=auth,
+                               persist=self.persisted.append)
         self.app.send_hello()  # as runner.start does at boot
         self._tick_ms = int(cfg["tick_ms"])
         self._next_ms = 0

@@ -27,6 +27,13 @@ callable that advances the simulated world and returns the simulated time.
 
 ``tap``: an optional ``callable(direction, data)`` seeing every byte string written
 ("tx", one frame) and read ("rx", as received): the session records it.
+
+Signing (protocol/SPEC.md section 7): ``use_key(key, link=0)`` makes every frame sent
+signed (a truncated HMAC-SHA256 tag and a strictly increasing timestamp, as MAVLink 2
+signs).  The handshake then insists on a board that has a key (``HS_KEYED``) and,
+without a key, on one that has none; every HELLO of the board moves the timestamp past
+its ``sign_floor_s``, so a board that reset is not locked out.  ``key_id`` (8 hex digits
+of the key's SHA-256) names the key in records; the key itself is never recorded.
 """
 
 from __future__ import annotations
@@ -40,6 +47,7 @@ from ground.errors import LinkError, ProtocolMismatch
 from protocol import messages as pm
 from protocol.codec import Decoder, Encoder
 from protocol.host import SI_FIELDS
+from protocol.sign import Signer
 
 Pump = Callable[[], float]
 
@@ -102,6 +110,12 @@ class PeerInfo:
     software: tuple[int, int, int]
     role: int
     status: int
+    sign_floor_s: int = 0
+
+    @property
+    def keyed(self) -> bool:
+        """The board has a link key: it obeys motion only from signed frames."""
+        return bool(self.status & pm.HS_KEYED)
 
     @property
     def role_name(self) -> str:
@@ -161,6 +175,15 @@ class UgvLink(ABC):
         self.last_telemetry: UgvMessage | None = None
         self.last_ack: UgvMessage | None = None
         self.closed = False
+        self.signer: Signer | None = None
+        self.key_id: str | None = None
+
+    def use_key(self, key: bytes, link: int = 0) -> None:
+        """Sign every frame from now on with this 32-byte link key (see the module docstring)."""
+        import hashlib
+
+        self.signer = Signer(key, link)
+        self.key_id = hashlib.sha256(key).hexdigest()[:8]
 
     # -- a backend implements these ----------------------------------------------------
     @abstractmethod
@@ -185,6 +208,9 @@ class UgvLink(ABC):
         n = self._enc.encode(msg_id, values)
         if n == 0:
             raise ValueError(f"unknown message id {msg_id}")
+        sg = self.signer
+        if sg is not None:
+            n = self._enc.sign(n, sg.auth, sg.link, sg.next_ts())
         data = bytes(self._enc.buf[:n])
         self._write(data)
         self.bytes_tx += n
@@ -215,7 +241,7 @@ class UgvLink(ABC):
         """HELLO as the ground station."""
         return self.send(pm.HELLO, (pm.PROTOCOL_MAJOR, pm.PROTOCOL_MINOR, pm.FINGERPRINT,
                                     SOFTWARE_VERSION[0], SOFTWARE_VERSION[1],
-                                    SOFTWARE_VERSION[2], pm.ROLE_GROUND, 0))
+                                    SOFTWARE_VERSION[2], pm.ROLE_GROUND, 0, 0))
 
     # -- receiving ---------------------------------------------------------------------
     def poll(self) -> list[UgvMessage]:
@@ -248,10 +274,18 @@ class UgvLink(ABC):
         c.update({f"dec_{k}": v for k, v in self._rx.counters.items()})
         return c
 
+    def board_rejections(self) -> dict[str, int]:
+        """The board's own signed-link counters from its last TELEMETRY (mod 65536)."""
+        t = self.last_telemetry
+        if t is None or len(t.values) < 15:
+            return {}
+        return {"forged": t.values[12], "replayed": t.values[13], "unsigned": t.values[14]}
+
     # -- handshake and configuration -----------------------------------------------------
     def _check_hello(self, msg: UgvMessage) -> None:
         v = msg.values
-        info = PeerInfo(v[0], v[1], v[2], (v[3], v[4], v[5]), v[6], v[7])
+        info = PeerInfo(v[0], v[1], v[2], (v[3], v[4], v[5]), v[6], v[7],
+                        v[8] if len(v) > 8 else 0)
         if info.role == pm.ROLE_GROUND:
             raise LinkError(
                 f"{self.describe()} echoes our own frames back (a loopback such as loop:// "
@@ -262,6 +296,16 @@ class UgvLink(ABC):
                 f"(message set {info.fingerprint:#010x}); this ground station speaks "
                 f"{pm.PROTOCOL_MAJOR}.{pm.PROTOCOL_MINOR} ({pm.FINGERPRINT:#010x}): reflash the "
                 f"board with `agc flash` so both sides run the same protocol")
+        if self.signer is not None and not info.keyed:
+            raise LinkError(
+                f"the UGV board on {self.describe()} has no link key, so it cannot check signed "
+                "frames: install this key on it with `agc flash --key FILE`, or run without --key")
+        if self.signer is None and info.keyed:
+            raise LinkError(
+                f"the UGV board on {self.describe()} has a link key and obeys only signed frames: "
+                "give its key file with --key (made by `agc keygen`)")
+        if self.signer is not None:
+            self.signer.jump(info.sign_floor_s)
         if info.status & pm.HS_REFUSING:
             raise ProtocolMismatch(
                 f"the UGV board on {self.describe()} refuses to drive (it saw frames of another "

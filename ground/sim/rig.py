@@ -151,7 +151,8 @@ class SimRig:
                  uav_link: str = "sim", autopilot: str = "ardupilot", transport: str = "udp",
                  uav_output: str = "attitude", vehicle_options: dict[str, Any] | None = None,
                  link_options: dict[str, Any] | None = None, realtime: bool = False,
-                 fault: Any = None, sensing: bool | None = None):
+                 fault: Any = None, sensing: bool | None = None,
+                 key: bytes | None = None):
         from ground.sim.sensing import Gimbal, UavSensing, sensing_enabled
         from ground.sim.world import World
 
@@ -210,16 +211,19 @@ class SimRig:
             except ImportError as exc:
                 raise AgcError(f"the firmware-in-the-loop runner is not available ({exc}); "
                                "run with the dynamics-only mode") from exc
-            self.fw = FirmwareProcess(config=self.firmware_config, lockstep=True)
+            self.fw = FirmwareProcess(config=self.firmware_config, lockstep=True, key=key)
             self.board = self.fw
             try:
-                self.ugv_link: UgvLink = _SilUgvLink(self.fw, 9600)
+                # a signed link runs at 19200 Bd: signed SETPOINTs overfill 9600 at 50 Hz
+                self.ugv_link: UgvLink = _SilUgvLink(self.fw, 19200 if key is not None else 9600)
             except BaseException:
                 self.fw.close()  # no rig to close yet: do not leave the interpreter running
                 raise
         else:
-            self.board = InProcessBoard(self.firmware_config)
+            self.board = InProcessBoard(self.firmware_config, key=key)
             self.ugv_link = InProcessUgvLink(self.board)
+        if key is not None:
+            self.ugv_link.use_key(key)
         self.clock = SimClock(self, realtime=realtime)
         # A fault campaign's run (ground.sim.faults): the radio between the link and the
         # board, the judge of the board's wheel outputs, the video faults at capture.
@@ -463,6 +467,8 @@ class SimRig:
                 "uav_output": self.uav_output,
                 "sensing": self.sensing is not None, "gimbal": self.gimbal is not None,
                 "attitude_bias": list(self.sensing.bias) if self.sensing is not None else None,
+                # the link key is never recorded, only its id
+                "ugv_link_key_id": self.ugv_link.key_id,
                 "scenario_data": scenario_to_dict(sc)}
 
     def close(self) -> None:

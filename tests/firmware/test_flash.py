@@ -135,3 +135,28 @@ def test_wrong_board_kind_and_bad_config_are_refused_before_copying(board, tmp_p
     with pytest.raises(ConfigError, match="not UTF-8"):
         fl.run_flash(board.port, "unix", False, bad, echo=lambda *_: None)
     assert not (board.fs / "app.py").exists()
+
+
+def test_flash_key_installs_the_link_key_and_the_board_says_it_has_one(board, tmp_path):
+    key_file = tmp_path / "robot.key"
+    r = CliRunner().invoke(cli, ["keygen", str(key_file)])
+    assert r.exit_code == 0, r.output
+    r = flash("--port", board.port, "--board", "unix", "--key", str(key_file))
+    assert r.exit_code == 0, r.output
+    assert (board.fs / "sign.key").read_text() == key_file.read_text()
+    assert json.loads((board.fs / "config.json").read_text())["baud"] == 19200
+    assert key_file.read_text().strip() not in r.output  # the key is named by its id only
+    from ground.infra.keys import key_id, read_key
+
+    assert key_id(read_key(key_file)) in r.output
+
+
+def test_flash_with_a_bad_key_file_is_one_clear_error_before_copying(board, tmp_path):
+    bad = tmp_path / "bad.key"
+    bad.write_text("not a key\n")
+    r = flash("--port", board.port, "--board", "unix", "--key", str(bad))
+    from ground.errors import ConfigError
+
+    assert isinstance(r.exception, ConfigError)
+    assert "64 hex digits" in str(r.exception) and "agc keygen" in str(r.exception)
+    assert not (board.fs / "app.py").exists()
