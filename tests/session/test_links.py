@@ -185,10 +185,15 @@ def test_frames_of_another_major_version_over_a_port_are_a_mismatch():
         # A board of protocol major 2 answers with frames whose version byte differs.
         from protocol.codec import Encoder
 
+        from protocol.codec import _crc
+
         enc = Encoder()
         n = enc.encode(pm.HELLO, [2, 0, 1, 0, 0, 0, pm.ROLE_PICO, 0])
         frame = bytearray(enc.buf[:n])
         frame[1] = ((~2 & 0x0F) << 4) | 2
+        # HELLO is frozen across majors (SPEC section 3): major 2 frames it with the same CRC_EXTRA
+        c = _crc(frame, 1, n - 2, pm.HELLO_FROZEN_EXTRA)
+        frame[n - 2], frame[n - 1] = c & 0xFF, c >> 8
         t = [0.0]
 
         def pump():
@@ -196,7 +201,7 @@ def test_frames_of_another_major_version_over_a_port_are_a_mismatch():
             os.write(master, bytes(frame))
             return t[0]
 
-        with pytest.raises(ProtocolMismatch, match="another protocol major version"):
+        with pytest.raises(ProtocolMismatch, match="speaks protocol 2.0.*reflash"):
             link.handshake(timeout=0.5, pump=pump)
     finally:
         link.close()
