@@ -17,6 +17,8 @@ BENCHES = {
     "mavlink": "ground.bench.mavlink:bench_mavlink",
     "hmi": "ground.bench.hmi:bench_hmi",
     "sensing": "ground.bench.sensing:bench_sensing",
+    "failsafe": "ground.bench.radio:bench_failsafe",
+    "signing": "ground.bench.radio:bench_signing",
 }
 
 SUMMARIES = {
@@ -30,6 +32,8 @@ SUMMARIES = {
     "mavlink": "MAVLink link: attitude-target rate and gaps at the vehicle, command RTT.",
     "hmi": "The web HMI in Chromium: click and E-STOP latencies, video fps, loop jitter.",
     "sensing": "The paper scenario under a real autopilot's sensing errors; latency estimate.",
+    "failsafe": "Link timeout and e-stop from the wire to the PWM duty; latches from noise.",
+    "signing": "Forged and replayed frames rejected; signing cost on MicroPython; link budget.",
 }
 
 

@@ -46,7 +46,7 @@ SETPOINT_HZ = 50
 TELEMETRY_HZ = 10
 
 SETPOINT_VALUES = [1500, 3000, 2, m.SP_PREDICTED]
-TELEMETRY_VALUES = [m.ST_DRIVING, 0, 2, 120, 80, 500, 1, 0, 0, 2, 850, 61234]
+TELEMETRY_VALUES = [m.ST_DRIVING, 0, 2, 120, 80, 500, 1, 0, 0, 2, 850, 61234, 0, 0, 0]
 
 # Runs inside micropython.  argv: root, iterations, repeats.
 MPY_SCRIPT = r"""

@@ -1,0 +1,191 @@
+"""Signed-link benchmark that runs on any MicroPython (the unix port for ``agc bench signing``,
+or a board: ``mpremote exec "import benchsign; benchsign.main(500)"``).
+
+``main(ticks=2000, attempts=10000)`` prints ``BENCH <key> <value>`` lines:
+
+* ``verify_us``: one ``Auth.check`` of a signed SETPOINT (HMAC-SHA256 over hashlib's
+  sha256, the tag compared, the timestamp advanced), and ``verify_alloc_bytes`` per call;
+* ``signed_tick_us_median`` / ``signed_tick_alloc_bytes``: the real ``App.tick`` of a
+  keyed board with one fresh signed SETPOINT per tick, against the baseline in the same
+  run: ``unsigned_tick_us_median`` / ``unsigned_tick_alloc_bytes`` (a board without a
+  key, unsigned frames) and ``keyed_idle_tick_alloc_bytes`` (a keyed board, no frame);
+* ``forged_accepted`` / ``replayed_accepted`` of ``attempts`` forged frames (random tags,
+  CRC right) and replays of authentic ones fed to a keyed ``Decoder``.
+
+Allocation is ``gc.mem_alloc()`` growth with the collector off (``micropython.mem_total``
+where the build has it), divided by the calls.  The frames are signed before the timed
+loop (signing allocates too), so the tick figures are the board's own.
+"""
+
+import gc
+import time
+from array import array
+
+import micropython
+
+import app as app_mod
+import config
+import hw
+import unixhw
+from boards import unix as board
+from protocol import messages as pm
+from protocol.codec import Decoder, Encoder, crc16
+from protocol.sign import Auth
+
+KEY = bytes([(37 * i + 11) & 0xFF for i in range(32)])
+TS0 = 376000000 * 100000
+
+
+class _ListUart:
+    def __init__(self, frames):
+        self.frames = frames
+        self.i = 0
+
+    def readinto(self, buf):
+        if self.i >= len(self.frames):
+            return None
+        f = self.frames[self.i]
+        self.i += 1
+        n = len(f)
+        buf[0:n] = f
+        return n
+
+    def write(self, buf):
+        return len(buf)
+
+
+def _allocated():
+    if hasattr(micropython, "mem_total"):
+        return getattr(micropython, "mem_total")()
+    return gc.mem_alloc()
+
+
+def _gc_off():
+    gc.collect()
+    if not hasattr(micropython, "mem_total"):
+        gc.disable()
+
+
+def _frames(n, signed, ts0=TS0):
+    enc = Encoder()
+    auth = Auth(KEY)
+    out = []
+    for i in range(n):
+        k = enc.encode(pm.SETPOINT, [1500 + (7 * i) % 5000, -20000 + (157 * i) % 40000, i & 15, 0])
+        if signed:
+            k = enc.sign(k, auth, 0, ts0 + 2000 * (i + 1))
+        out.append(bytes(enc.buf[:k]))
+    return out
+
+
+def _ticks(a, n, t):
+    times = array("I", bytes(4 * n))
+    _gc_off()
+    a0 = _allocated()
+    i = 0
+    while i < n:
+        t0 = time.ticks_us()
+        a.tick(t)
+        times[i] = time.ticks_diff(time.ticks_us(), t0)
+        t += 20
+        i += 1
+    used = _allocated() - a0
+    gc.enable()
+    s = sorted(times)
+    return s[n // 2], used / n, t
+
+
+def _board(frames, auth):
+    cfg = config.merged({"tick_ms": 20})
+    left, right = hw.motors(board, cfg, unixhw.SimPWM, unixhw.SimPin)
+    return app_mod.App(cfg, pm.ROLE_UNIX, _ListUart(frames), left, right, unixhw.SimWDT(), None, auth,
+                       lambda ts: None)
+
+
+def _fix_crc(f):
+    c = crc16(f, 1, len(f) - 2)
+    c = crc16(bytes([pm.CRC_EXTRA[f[2] & 0x7F]]), 0, 1, c)
+    f[len(f) - 2] = c & 0xFF
+    f[len(f) - 1] = c >> 8
+
+
+def main(ticks=2000, attempts=10000, warmup=50):
+    # one Auth.check
+    fr = bytearray(_frames(1, True)[0])
+    auth = Auth(KEY)
+    n = min(attempts, 1000)
+    best = None
+    for _ in range(5):  # best of 5: the machine is shared
+        _gc_off()
+        a0 = _allocated()
+        t0 = time.ticks_us()
+        i = 0
+        while i < n:
+            auth.last_lo[0] = 0  # the same frame must stay "newer" for the timing loop
+            auth.last_hi[0] = 0
+            auth.check(fr, 0, len(fr))
+            i += 1
+        us = time.ticks_diff(time.ticks_us(), t0)
+        used = _allocated() - a0
+        gc.enable()
+        if best is None or us < best:
+            best = us
+    print("BENCH verify_us %.1f" % (best / n))
+    print("BENCH verify_alloc_bytes %.1f" % (used / n))
+    # ticks: keyed board with fresh signed SETPOINTs; baselines unkeyed/unsigned and keyed idle
+    a = _board(_frames(warmup + ticks, True), Auth(KEY))
+    t = 0
+    for _ in range(warmup):
+        a.tick(t)
+        t += 20
+    med, per, t = _ticks(a, ticks, t)
+    ok = a.safety.state == pm.ST_DRIVING and a.dec.counters[pm.C_OK] == warmup + ticks
+    print("BENCH signed_tick_us_median %d" % med)
+    print("BENCH signed_tick_alloc_bytes %.1f" % per)
+    print("BENCH signed_frames_ok %d" % a.dec.counters[pm.C_OK])
+    print("BENCH signed_healthy %d" % (1 if ok else 0))
+    a.uart.frames = []
+    a.uart.i = 0
+    med, per, t = _ticks(a, min(ticks, 500), t)
+    print("BENCH keyed_idle_tick_alloc_bytes %.1f" % per)
+    b = _board(_frames(warmup + ticks, False), None)
+    t = 0
+    for _ in range(warmup):
+        b.tick(t)
+        t += 20
+    med, per, t = _ticks(b, ticks, t)
+    print("BENCH unsigned_tick_us_median %d" % med)
+    print("BENCH unsigned_tick_alloc_bytes %.1f" % per)
+    # forgeries and replays against a keyed decoder
+    dec = Decoder()
+    dec.auth = Auth(KEY)
+    good = _frames(64, True)
+    for f in good:
+        dec.feed(f)
+        dec.poll()
+    accepted = 0
+    import os
+
+    for i in range(attempts):
+        f = bytearray(good[i & 63])
+        r = os.urandom(6)
+        k = 0
+        while k < 6:
+            f[len(f) - 8 + k] = r[k]
+            k += 1
+        f[len(f) - 9] = 0x7F  # timestamp far ahead: only the tag stands in the way
+        _fix_crc(f)
+        dec.feed(f)
+        if dec.poll() >= 0:
+            accepted += 1
+    print("BENCH mpy_forged_attempts %d" % attempts)
+    print("BENCH mpy_forged_accepted %d" % accepted)
+    accepted = 0
+    for i in range(attempts):
+        dec.feed(good[(i * 7) & 63])
+        if dec.poll() >= 0:
+            accepted += 1
+    print("BENCH mpy_replayed_attempts %d" % attempts)
+    print("BENCH mpy_replayed_accepted %d" % accepted)
+    print("BENCH mpy_badsig %d" % dec.counters[pm.C_BADSIG])
+    print("BENCH mpy_replay %d" % dec.counters[pm.C_REPLAY])
