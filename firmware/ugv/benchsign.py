@@ -114,7 +114,8 @@ def main(ticks=2000, attempts=10000, warmup=50):
     fr = bytearray(_frames(1, True)[0])
     auth = Auth(KEY)
     n = min(attempts, 1000)
-    best = None
+    best = 1 << 29
+    used = 0
     for _ in range(5):  # best of 5: the machine is shared
         _gc_off()
         a0 = _allocated()
@@ -128,7 +129,7 @@ def main(ticks=2000, attempts=10000, warmup=50):
         us = time.ticks_diff(time.ticks_us(), t0)
         used = _allocated() - a0
         gc.enable()
-        if best is None or us < best:
+        if us < best:
             best = us
     print("BENCH verify_us %.1f" % (best / n))
     print("BENCH verify_alloc_bytes %.1f" % (used / n))
@@ -158,7 +159,7 @@ def main(ticks=2000, attempts=10000, warmup=50):
     print("BENCH unsigned_tick_alloc_bytes %.1f" % per)
     # forgeries and replays against a keyed decoder
     dec = Decoder()
-    dec.auth = Auth(KEY)
+    setattr(dec, "auth", Auth(KEY))  # the decoder's optional key (None by default)
     good = _frames(64, True)
     for f in good:
         dec.feed(f)

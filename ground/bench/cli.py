@@ -19,6 +19,7 @@ BENCHES = {
     "sensing": "ground.bench.sensing:bench_sensing",
     "failsafe": "ground.bench.radio:bench_failsafe",
     "signing": "ground.bench.radio:bench_signing",
+    "fuzz": "ground.bench.fuzz:bench_fuzz",
 }
 
 SUMMARIES = {
@@ -34,6 +35,7 @@ SUMMARIES = {
     "sensing": "The paper scenario under a real autopilot's sensing errors; latency estimate.",
     "failsafe": "Link timeout and e-stop from the wire to the PWM duty; latches from noise.",
     "signing": "Forged and replayed frames rejected; signing cost on MicroPython; link budget.",
+    "fuzz": "Millions of hostile byte streams into every frame decoder: 0 crashes.",
 }
 
 

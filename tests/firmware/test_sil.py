@@ -52,7 +52,9 @@ def test_lockstep_runs_the_law_then_fails_safe_and_is_deterministic():
     assert 0 < a[0].left_duty < a[0].right_duty <= 1.0  # left turn: right wheel faster
     last_sp = 98 * 0.01
     fs = next(i for i, o in enumerate(a) if o.state == pm.ST_FAILSAFE) * 0.01
-    assert last_sp < fs <= last_sp + 0.100 + 0.010 + 1e-9  # link timeout plus one tick
+    # the wheels stop within the link timeout of the last SETPOINT's bytes reaching the pty
+    # (written just before the step at last_sp, so on the wire after the step before it)
+    assert last_sp < fs <= last_sp + 0.100 + 1e-9
     assert a[-1].left_mm_s == a[-1].right_mm_s == 0 and a[-1].state == pm.ST_FAILSAFE
     tel = [m for m in host.decode(rx) if getattr(m, "name", "") == "TELEMETRY"]
     assert 13 <= len(tel) <= 16  # 10 Hz over 1.5 s
