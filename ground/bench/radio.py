@@ -11,6 +11,11 @@
   waits a random 0-10 ms before the last frame, so the tick phase is sampled.
   Target: ``failsafe_ms_max`` <= 100 (the configured ``timeout_ms``).
 * ``estop_ms_*``: the same from a STOP_ESTOP frame to both duties 0 (target <= 20).
+* ``failsafe_board_ms_*`` / ``estop_board_ms_*``: from the same host time to the board's
+  own ``ticks_ms`` of the tick that set duty 0 (the unix port's ticks are
+  CLOCK_MONOTONIC, as this process's clock): the same event without the stdout pipe, to
+  tell the board's lateness from the measurement's.  ``stalled_trials``: trials where
+  the board had already failed safe before the last frame because the feed stalled.
 * ``start_ms_*``, the baseline of this run: a SETPOINT written to an idle board until its
   wheels turn, i.e. the measurement's own latency (pty, tick phase, stdout).
 * ``noise_latch_events``: ``--hours`` (default 1) of radio traffic simulated much faster
@@ -74,22 +79,27 @@ class _Watch:
 
     def __init__(self, fw: FirmwareProcess):
         self.cv = threading.Condition()
-        self.events: list[tuple[float, object]] = []
+        self.events: list[tuple[float, object, int]] = []
         fw.on_output = self._on
 
-    def _on(self, t: float, out) -> None:
+    def _on(self, t: float, out, board_ms: int) -> None:
         with self.cv:
-            self.events.append((t, out))
+            self.events.append((t, out, board_ms))
             self.cv.notify_all()
 
-    def wait(self, since: float, pred, timeout: float = 2.0) -> float | None:
-        """Arrival time of the first output after `since` satisfying pred, or None."""
+    def last_before(self, t0: float):
+        with self.cv:
+            prior = [o for t, o, _ in self.events if t < t0]
+        return prior[-1] if prior else None
+
+    def wait(self, since: float, pred, timeout: float = 2.0) -> tuple[float, int] | None:
+        """(arrival time, board ticks_ms) of the first output after `since` satisfying pred."""
         deadline = time.monotonic() + timeout
         with self.cv:
             while True:
-                for t, o in self.events:
+                for t, o, b in self.events:
                     if t >= since and pred(o):
-                        return t
+                        return t, b
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return None
@@ -134,7 +144,8 @@ def failsafe_trials(trials: int, seed: int = 1) -> dict[str, list[float]]:
         n = enc.encode(mid, values)
         return bytes(enc.buf[:n])
 
-    out: dict[str, list[float]] = {"failsafe": [], "estop": [], "start": []}
+    out: dict[str, list[float]] = {"failsafe": [], "estop": [], "start": [], "failsafe_board": [],
+                                   "estop_board": [], "stalled": []}
     with FirmwareProcess(lockstep=False) as fw:
         watch = _Watch(fw)
         fd = os.open(fw.port, os.O_RDWR | os.O_NOCTTY)  # the ground's end of the pty
@@ -154,7 +165,7 @@ def failsafe_trials(trials: int, seed: int = 1) -> dict[str, list[float]]:
                     moving = watch.wait(t0, lambda o: o.left_mm_s > 0)
                     if moving is None:
                         raise AgcError("the real-time firmware did not start its wheels within 2 s")
-                    out["start"].append((moving - t0) * 1000.0)
+                    out["start"].append((moving[0] - t0) * 1000.0)
                     drive(0.3)
                     time.sleep(rng.uniform(0.0, 0.01))  # sample the tick phase
                     if kind == "failsafe":
@@ -162,10 +173,23 @@ def failsafe_trials(trials: int, seed: int = 1) -> dict[str, list[float]]:
                     else:
                         os.write(fd, frame(pm.STOP, [pm.STOP_ESTOP]))
                     t_last = time.monotonic()  # the last byte is written
-                    t_stop = watch.wait(t_last, _stopped)
-                    if t_stop is None:
+                    before = watch.last_before(t_last)
+                    stop = watch.wait(t_last, _stopped)
+                    if stop is None:
                         raise AgcError(f"the real-time firmware did not stop its wheels ({kind}) within 2 s")
-                    out[kind].append((t_stop - t_last) * 1000.0)
+                    if before is None or _stopped(before):
+                        # the feed itself stalled (the machine's load) and the board had
+                        # already failed safe before the last frame: no trial of the last
+                        # byte; counted, not timed
+                        out["stalled"].append(1.0)
+                        time.sleep(0.2)
+                        if kind == "estop":
+                            os.write(fd, frame(pm.STOP, [pm.STOP_RELEASE]))
+                        continue
+                    out[kind].append((stop[0] - t_last) * 1000.0)
+                    # the board's own clock is CLOCK_MONOTONIC too: ms of the tick that set duty 0
+                    host_ms = int(t_last * 1000.0) & 0x3FFFFFFF
+                    out[kind + "_board"].append(float(((stop[1] - host_ms + (1 << 29)) & 0x3FFFFFFF) - (1 << 29)))
                     if kind == "estop":
                         os.write(fd, frame(pm.STOP, [pm.STOP_RELEASE]))
         finally:
@@ -284,15 +308,19 @@ def bench_failsafe(trials: int, hours: float, ber: float, crc3: bool, rt_priorit
     with _RealTime(rt_priority) as rt:
         tr = failsafe_trials(trials)
     res["scheduling"] = rt.policy
-    for k in ("failsafe", "estop", "start"):
+    for k in ("failsafe", "estop", "start", "failsafe_board", "estop_board"):
         res.update(_stats(k, tr[k]))
+    res["stalled_trials"] = len(tr["stalled"])
     res["failsafe_over_timeout"] = round(res["failsafe_ms_max"] / 100.0, 3)
     click.echo(f"link timeout, last byte written -> both duties 0 ({trials} trials, real time, "
                f"{rt.policy}): "
                f"max {res['failsafe_ms_max']} ms, mean {res['failsafe_ms_mean']}, min "
                f"{res['failsafe_ms_min']} (target max <= 100)")
+    click.echo(f"  the same to the board's tick that set duty 0 (its CLOCK_MONOTONIC, without the stdout "
+               f"pipe): max {res['failsafe_board_ms_max']} ms, mean {res['failsafe_board_ms_mean']}; "
+               f"{res['stalled_trials']} trials where the feed itself stalled")
     click.echo(f"e-stop, STOP_ESTOP written -> both duties 0: max {res['estop_ms_max']} ms, mean "
-               f"{res['estop_ms_mean']} (target max <= 20)")
+               f"{res['estop_ms_mean']} (target max <= 20); board tick max {res['estop_board_ms_max']} ms")
     click.echo(f"baseline, SETPOINT written -> wheels turning (the measurement's own latency): "
                f"max {res['start_ms_max']} ms, mean {res['start_ms_mean']}")
     if crc3:

@@ -104,8 +104,9 @@ class FirmwareProcess:
         self.output = WheelOutput(0, 0, 0.0, 0.0, 0)
         # Real time: every output the firmware reported, in order (bounded).
         self.history: deque[WheelOutput] = deque(maxlen=100_000)
-        # real time only: called (time.monotonic() when the line was read, output) from the
-        # reader thread for every output change the firmware reports (agc bench failsafe)
+        # real time only: called (time.monotonic() when the line was read, output, the
+        # board's ticks_ms of that tick) from the reader thread for every output change
+        # the firmware reports (agc bench failsafe)
         self.on_output = None
         self._closed = False
         ready = self._readline(startup_timeout_s)
@@ -188,7 +189,7 @@ class FirmwareProcess:
                 out = self._parse(line)
                 self.history.append(out)
                 if self.on_output is not None:
-                    self.on_output(seen, out)
+                    self.on_output(seen, out, int(line.split()[1]))
 
     # -- public API ---------------------------------------------------------------------
     def input_waiting(self) -> int:
