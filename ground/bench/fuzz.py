@@ -16,8 +16,10 @@ id, older and newer minors' lengths -- spliced with random bytes and mutated by 
 flips, byte replacements, insertions, deletions, truncations, LEN/ID/VER rewrites and
 duplications; every input is also cut into random chunks.  Oracles: nothing raises;
 each ``Rejected`` carries a reason and raw bytes that are exactly the input's bytes at
-its offset; each decoded message's values lie within its fields' wire ranges; the App's
-wheel commands are always within the speed limit and it never leaves a sane state.
+its offset; each decoded message's values lie within their wire types (a frame whose CRC
+is right may carry a value outside its field's range -- the receiver takes it as sent,
+SPEC section 4); the App's wheel commands are always within the speed limit and it never
+falls into ERROR.
 ``fuzz_crashes`` is the count of inputs that broke an oracle (target 0); the first few
 are printed as hex so they can join the regression corpus (``tests/protocol/corpus``).
 """
@@ -136,9 +138,16 @@ def chunks(rng: random.Random, data: bytes) -> list[bytes]:
     return out
 
 
+_TYPE_RANGE = {pm.T_U8: (0, 255), pm.T_I8: (-128, 127), pm.T_U16: (0, 65535), pm.T_I16: (-32768, 32767),
+               pm.T_U30: (0, 0x3FFFFFFF), pm.T_U4: (0, 15), pm.T_U4H: (0, 15)}
+
+
 def _in_range(mid: int, values) -> bool:
+    """Every value within its wire type.  Not within the field's range: a receiver takes
+    the integer as sent (SPEC section 4), which is why the App's outputs are checked too."""
     for f, v in zip(pm.MESSAGES[mid][1], values):
-        if not f[2] <= v <= f[3]:
+        lo, hi = _TYPE_RANGE[f[1]]
+        if not lo <= v <= hi:
             return False
     return True
 
