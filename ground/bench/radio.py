@@ -87,23 +87,30 @@ class _Watch:
             self.events.append((t, out, board_ms))
             self.cv.notify_all()
 
-    def last_before(self, t0: float):
-        with self.cv:
-            prior = [o for t, o, _ in self.events if t < t0]
-        return prior[-1] if prior else None
-
     def wait(self, since: float, pred, timeout: float = 2.0) -> tuple[float, int] | None:
-        """(arrival time, board ticks_ms) of the first output after `since` satisfying pred."""
+        """(arrival time, board ticks_ms) of the first output the board made at or after
+        host time `since` (by its own clock: a line read late is still judged by when the
+        board made it) satisfying pred."""
         deadline = time.monotonic() + timeout
+        since_ms = _ms(since)
         with self.cv:
             while True:
                 for t, o, b in self.events:
-                    if t >= since and pred(o):
+                    if _diff(b, since_ms) >= 0 and pred(o):
                         return t, b
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return None
                 self.cv.wait(left)
+
+
+def _ms(t: float) -> int:
+    """A time.monotonic() time as the unix board's ticks_ms (CLOCK_MONOTONIC ms, 30 bits)."""
+    return int(t * 1000.0) & 0x3FFFFFFF
+
+
+def _diff(a: int, b: int) -> int:
+    return ((a - b + (1 << 29)) & 0x3FFFFFFF) - (1 << 29)
 
 
 def _stopped(o) -> bool:
@@ -166,6 +173,7 @@ def failsafe_trials(trials: int, seed: int = 1) -> dict[str, list[float]]:
                     if moving is None:
                         raise AgcError("the real-time firmware did not start its wheels within 2 s")
                     out["start"].append((moving[0] - t0) * 1000.0)
+                    t_drive = time.monotonic()
                     drive(0.3)
                     time.sleep(rng.uniform(0.0, 0.01))  # sample the tick phase
                     if kind == "failsafe":
@@ -173,11 +181,11 @@ def failsafe_trials(trials: int, seed: int = 1) -> dict[str, list[float]]:
                     else:
                         os.write(fd, frame(pm.STOP, [pm.STOP_ESTOP]))
                     t_last = time.monotonic()  # the last byte is written
-                    before = watch.last_before(t_last)
                     stop = watch.wait(t_last, _stopped)
                     if stop is None:
                         raise AgcError(f"the real-time firmware did not stop its wheels ({kind}) within 2 s")
-                    if before is None or _stopped(before):
+                    early = watch.wait(t_drive, _stopped, timeout=0.0)
+                    if early is not None and _diff(early[1], _ms(t_last)) < 0:
                         # the feed itself stalled (the machine's load) and the board had
                         # already failed safe before the last frame: no trial of the last
                         # byte; counted, not timed
@@ -188,8 +196,7 @@ def failsafe_trials(trials: int, seed: int = 1) -> dict[str, list[float]]:
                         continue
                     out[kind].append((stop[0] - t_last) * 1000.0)
                     # the board's own clock is CLOCK_MONOTONIC too: ms of the tick that set duty 0
-                    host_ms = int(t_last * 1000.0) & 0x3FFFFFFF
-                    out[kind + "_board"].append(float(((stop[1] - host_ms + (1 << 29)) & 0x3FFFFFFF) - (1 << 29)))
+                    out[kind + "_board"].append(float(_diff(stop[1], _ms(t_last))))
                     if kind == "estop":
                         os.write(fd, frame(pm.STOP, [pm.STOP_RELEASE]))
         finally:
