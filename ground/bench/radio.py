@@ -87,6 +87,27 @@ class _Watch:
             self.events.append((t, out, board_ms))
             self.cv.notify_all()
 
+    def stop_after(self, t_last: float, timeout: float = 2.0) -> tuple[float, int] | None:
+        """(arrival time, board ticks_ms) of the first stopped output after the board's last
+        moving output made before host time t_last (by the board's own clock, so a line
+        read late is judged by when the board made it), or None."""
+        ms = _ms(t_last)
+        deadline = time.monotonic() + timeout
+        with self.cv:
+            while True:
+                ev = self.events
+                last = -1
+                for i, (t, o, b) in enumerate(ev):
+                    if not _stopped(o) and _diff(b, ms) <= 1:
+                        last = i
+                for t, o, b in ev[last + 1:]:
+                    if _stopped(o):
+                        return t, b
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self.cv.wait(left)
+
     def wait(self, since: float, pred, timeout: float = 2.0) -> tuple[float, int] | None:
         """(arrival time, board ticks_ms) of the first output the board made at or after
         host time `since` (by its own clock: a line read late is still judged by when the
@@ -173,7 +194,6 @@ def failsafe_trials(trials: int, seed: int = 1) -> dict[str, list[float]]:
                     if moving is None:
                         raise AgcError("the real-time firmware did not start its wheels within 2 s")
                     out["start"].append((moving[0] - t0) * 1000.0)
-                    t_drive = time.monotonic()
                     drive(0.3)
                     time.sleep(rng.uniform(0.0, 0.01))  # sample the tick phase
                     if kind == "failsafe":
@@ -181,11 +201,10 @@ def failsafe_trials(trials: int, seed: int = 1) -> dict[str, list[float]]:
                     else:
                         os.write(fd, frame(pm.STOP, [pm.STOP_ESTOP]))
                     t_last = time.monotonic()  # the last byte is written
-                    stop = watch.wait(t_last, _stopped)
+                    stop = watch.stop_after(t_last)
                     if stop is None:
                         raise AgcError(f"the real-time firmware did not stop its wheels ({kind}) within 2 s")
-                    early = watch.wait(t_drive, _stopped, timeout=0.0)
-                    if early is not None and _diff(early[1], _ms(t_last)) < 0:
+                    if _diff(stop[1], _ms(t_last)) < -10:  # stopped a tick or more before the last byte
                         # the feed itself stalled (the machine's load) and the board had
                         # already failed safe before the last frame: no trial of the last
                         # byte; counted, not timed
