@@ -64,9 +64,12 @@ def _status_line(every_s: float = 2.0):
 @click.option("--check", "check_only", is_flag=True,
               help="Run the pre-flight checklist only, then exit (0 when every item passed).")
 @click.option("--quiet", is_flag=True, help="No status line during the session.")
+@click.option("--key", "key_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Link key file (from `agc keygen`, installed on the board with `agc flash "
+                   "--key`): every UGV frame is signed; the radio runs at 19200 Bd or faster.")
 @hmi_option
 def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, out, check_only,
-        quiet, hmi):
+        quiet, key_path, hmi):
     """Run a real session: track the UGV in SRC and drive it over PORT along the route.
 
     Prints a pre-flight checklist first (video, calibration, colours, UGV HELLO, UAV)
@@ -89,8 +92,14 @@ def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, 
                                "UGV's start, QGC WPL 110 or a QGroundControl .plan), or "
                                "--hmi to click the waypoints on the video")
 
+    key = None
+    if key_path is not None:
+        from ground.infra.keys import read_key
+
+        key = read_key(key_path)
     with RealRun(video, ugv, uav, route=route, camera_path=camera_path,
-                 colors_path=colors_path, config_path=config_path, echo=click.echo) as rr:
+                 colors_path=colors_path, config_path=config_path, echo=click.echo,
+                 key=key) as rr:
         if check_only:
             cl = rr.check(need_route=False)
             if not cl.ok:

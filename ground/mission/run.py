@@ -58,12 +58,16 @@ class RunResult:
     record_path: Path
 
 
+SIGNED_MIN_BAUD = 19200  # the slowest radio a signed 50 Hz SETPOINT stream fits
+
+
 class RealRun:
     """See the module docstring.  A context manager; ``close()`` releases every edge."""
 
     def __init__(self, video: str, ugv: str, uav: str = NO_UAV, *, route: Any = None,
                  camera_path: str | None = None, colors_path: str | None = None,
-                 config_path: str | None = None, echo: Callable[[str], None] = print):
+                 config_path: str | None = None, echo: Callable[[str], None] = print,
+                 key: bytes | None = None):
         from ground.links.ugv import open_ugv_link
         from ground.mission.session import CaptureVideo, WallClock
 
@@ -80,8 +84,16 @@ class RealRun:
         self.link_errors: dict[str, AgcError] = {}
         try:
             self.video = CaptureVideo(video, self.clock, self.settings.video.latency_s)
+            baud = self.settings.ugv.baud
+            if key is not None and baud < SIGNED_MIN_BAUD:
+                # Signed SETPOINTs at 50 Hz fill 130 % of a 9600 Bd line (SPEC section 5):
+                # a signed link never runs below 19200, which `agc flash --key` also sets.
+                echo(f"signed link: the UGV radio at {SIGNED_MIN_BAUD} Bd, not {baud}")
+                baud = SIGNED_MIN_BAUD
             try:
-                self.ugv = open_ugv_link(ugv, self.settings.ugv.baud)
+                self.ugv = open_ugv_link(ugv, baud)
+                if key is not None:
+                    self.ugv.use_key(key)
             except AgcError as exc:
                 self.link_errors["UGV"] = exc
             try:

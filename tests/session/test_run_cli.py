@@ -271,3 +271,30 @@ def test_a_board_that_goes_silent_ends_the_run_in_order_with_one_error(scene, tm
     data = read_record(tmp_path / "out" / "record.mcap")
     assert data.summary["reason"].startswith("error: ")
     assert [m["phase"] for _, m in data.messages("/session/phase")][-1] == "stop"
+
+
+def test_agc_run_with_the_boards_key_drives_it_and_without_the_key_is_refused(scene, tmp_path):
+    from ground.infra.sil import FirmwareProcess
+
+    key = bytes(range(32))
+    key_file = tmp_path / "link.key"
+    key_file.write_text(key.hex() + "\n")
+    key_file.chmod(0o600)
+    with FirmwareProcess(lockstep=False, key=key) as fw:
+        res = CliRunner().invoke(cli, ["run", "--check", "--video", str(scene / "uav.mp4"),
+                                       "--ugv", fw.port, "--uav", "none", "--camera",
+                                       str(scene / "camera.toml"), "--config",
+                                       str(scene / "session.toml")])
+        assert res.exit_code != 0 and "[FAIL] UGV" in res.output, res.output
+        res = run_agc("run", "--video", str(scene / "uav.mp4"), "--ugv", fw.port, "--uav", "none",
+                      "--camera", str(scene / "camera.toml"), "--config",
+                      str(scene / "session.toml"), "--waypoints", str(scene / "route.csv"),
+                      "--key", str(key_file), "--out", str(tmp_path / "out"))
+        outputs = list(fw.history)
+    assert res.exit_code == 0, res.output
+    assert "signed link: the UGV radio at 19200 Bd" in res.output
+    # The board obeys motion only from signed frames: it drove, then idled on the STOP.
+    assert any(o.state == pm.ST_DRIVING for o in outputs)
+    assert outputs[-1].state == pm.ST_IDLE
+    raw = (tmp_path / "out" / "record.mcap").read_bytes()
+    assert key not in raw and key.hex().encode() not in raw
