@@ -141,7 +141,17 @@ def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool,
         raise AgcError("--no-route needs --hmi: without the HMI nobody can give the UGV a waypoint")
     if hmi is not None and mode != "sil":
         raise AgcError("--hmi needs --mode sil: the dynamics-only mode draws no video to show")
-    sc = load_scenario(scenario)
+    import warnings
+
+    from ground.sim.scenario import RouteFileWarning
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RouteFileWarning)
+        sc = load_scenario(scenario)
+    for w in caught:
+        if issubclass(w.category, RouteFileWarning):
+            click.echo(f"agc: warning: {w.message}", err=True)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     key = None
     if key_path is not None:
         from ground.infra.keys import read_key

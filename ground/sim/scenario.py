@@ -244,9 +244,15 @@ class SensingConfig:
 @dataclass
 class RouteConfig:
     """Waypoints (ENU, m) given to the UGV one by one; the next is sent when d drops
-    below ``reach_distance`` (m; it must exceed the control offset L, since d -> L)."""
+    below ``reach_distance`` (m; it must exceed the control offset L, since d -> L).
+
+    ``waypoints_file``: a waypoint file in place of ``waypoints`` (CSV in metres, QGC WPL
+    110 or a QGroundControl .plan; ``ground.mission.waypoints``), its path relative to
+    the scenario file.  Its points are metres east/north of the UGV's start (a mission's
+    home is taken as the UGV's start), so each becomes ``ugv.start + point``."""
 
     waypoints: list[tuple[float, float]] = field(default_factory=list)
+    waypoints_file: str = ""
     reach_distance: float = _f(0.25, lo=0.0, lo_open=True)
 
 
@@ -513,6 +519,7 @@ def _merge(base: dict, over: dict) -> dict:
 def _read(path: Path, seen: tuple = ()) -> tuple[dict, _Src]:
     raw, text = read_toml(path, "scenario", "give a built-in name (" + ", ".join(builtin_scenarios()) + ") or an existing .toml file")
     src = _Src(path, text)
+    _resolve_route_file(raw, path, src)
     parent = raw.pop("extends", None)
     if parent is not None:
         if not isinstance(parent, str):
@@ -526,8 +533,58 @@ def _read(path: Path, seen: tuple = ()) -> tuple[dict, _Src]:
         # Check this file's own keys first, so an error points into this file.
         _build(Scenario, raw, (), src)
         base, _ = _read(ppath, seen + (path.resolve(),))
+        # A route given here, inline or as a file, replaces the inherited one of either kind.
+        mine, theirs = raw.get("route"), base.get("route")
+        if isinstance(mine, dict) and isinstance(theirs, dict):
+            if "waypoints" in mine:
+                theirs.pop("waypoints_file", None)
+            if "waypoints_file" in mine:
+                theirs.pop("waypoints", None)
         raw = _merge(base, raw)
     return raw, src
+
+
+def _resolve_route_file(raw: dict, path: Path, src: _Src) -> None:
+    """Make this file's ``route.waypoints_file`` absolute (relative to ``path``) and
+    refuse it next to an inline ``route.waypoints``."""
+    route = raw.get("route")
+    if not isinstance(route, dict) or "waypoints_file" not in route:
+        return
+    if "waypoints" in route:
+        raise src.error(("route", "waypoints_file"), "and route.waypoints are both given: keep one")
+    f = route["waypoints_file"]
+    if not isinstance(f, str) or not f:
+        raise src.error(("route", "waypoints_file"), f"must be a path to a waypoint file, got {f!r}")
+    p = Path(f).expanduser()
+    route["waypoints_file"] = str(p if p.is_absolute() else path.parent / p)
+
+
+def _load_route_file(sc: Scenario) -> None:
+    """Fill ``sc.route.waypoints`` from ``sc.route.waypoints_file`` (world = ugv.start +
+    file point); each skipped mission item becomes a ``RouteFileWarning``."""
+    import warnings
+
+    from ground.errors import WaypointFileError
+    from ground.mission.waypoints import load_route
+    route = load_route(sc.route.waypoints_file, max_radius_m=math.inf)
+    x0, y0, x1, y1 = sc.world.extent
+    sx, sy = sc.ugv.start
+    pts = []
+    for i, w in enumerate(route.waypoints, 1):
+        p = (sx + w.east, sy + w.north)
+        if not (x0 <= p[0] <= x1 and y0 <= p[1] <= y1):
+            raise WaypointFileError(
+                f"{w.where}: waypoint {i} lands at ({p[0]:.2f}, {p[1]:.2f}) m in the world of scenario "
+                f"{sc.name}, outside world.extent {list(sc.world.extent)}; its points are metres "
+                f"from ugv.start {list(sc.ugv.start)}")
+        pts.append(p)
+    sc.route.waypoints = pts
+    for text in route.warnings:
+        warnings.warn(text, RouteFileWarning, stacklevel=3)
+
+
+class RouteFileWarning(UserWarning):
+    """A scenario's waypoint file had items that are not waypoints (they were skipped)."""
 
 
 def _check(sc: Scenario, src: _Src) -> None:
@@ -654,6 +711,8 @@ def load_scenario(name_or_path: str | Path = "paper") -> Scenario:
     if not sc.name or sc.name == "unnamed":
         sc.name = path.stem
     sc.source = str(path)
+    if sc.route.waypoints_file:
+        _load_route_file(sc)
     _check(sc, src)
     return sc
 

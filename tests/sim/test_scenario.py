@@ -2,6 +2,7 @@
 ConfigError naming the key and its line for every kind of defect."""
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -166,3 +167,55 @@ def test_agc_sim_list_names_every_builtin_scenario_and_flies_nothing(tmp_path, m
     assert load_scenario("paper").description in paper and "4 waypoints" in paper
     assert list(tmp_path.iterdir()) == []  # no agc-runs/ folder: nothing was flown
     assert "--list" in CliRunner().invoke(cli, ["sim", "--help"]).output
+
+
+WAYPOINT_FILES = Path(__file__).resolve().parents[1] / "waypoints" / "files"
+
+
+def test_route_from_a_waypoint_file(tmp_path):
+    """route.waypoints_file: CSV metres and mission files, points relative to ugv.start."""
+    import shutil
+    import warnings
+    from ground.sim.scenario import RouteFileWarning
+    shutil.copy(WAYPOINT_FILES / "route_no_header.csv", tmp_path / "yard.csv")
+    p = tmp_path / "csv.toml"
+    p.write_text('extends = "paper"\n[route]\nwaypoints_file = "yard.csv"\n')
+    sc = load_scenario(p)
+    sx, sy = sc.ugv.start
+    assert sc.route.waypoints == [(sx + 1.25, sy - 0.5), (sx + 3.0, sy - 0.5), (sx + 3.0, sy + 2.0)]
+    # A mission file (home = the UGV's start); its skipped items become warnings.
+    shutil.copy(WAYPOINT_FILES / "edited_spaces.waypoints", tmp_path / "m.waypoints")
+    (tmp_path / "small.toml").write_text(
+        '[world]\nextent = [-20.0, -20.0, 20.0, 20.0]\n[route]\nwaypoints_file = "m.waypoints"\n')
+    sc = load_scenario(tmp_path / "small.toml")
+    assert [(round(x), round(y)) for x, y in sc.route.waypoints] == [(0, 10), (10, 10)]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        (tmp_path / "mp.toml").write_text(
+            f'[world]\nextent = [-20.0, -20.0, 20.0, 20.0]\n[route]\n'
+            f'waypoints_file = "{WAYPOINT_FILES / "mission_planner_square.waypoints"}"\n')
+        sc = load_scenario(tmp_path / "mp.toml")
+    assert len(sc.route.waypoints) == 3
+    assert [str(w.message).split(": ", 1)[1].split(" (")[0] for w in caught
+            if issubclass(w.category, RouteFileWarning)] == [
+        "skipped MAV_CMD_NAV_TAKEOFF", "skipped MAV_CMD_DO_CHANGE_SPEED", "skipped MAV_CMD_NAV_RETURN_TO_LAUNCH"]
+    # A child's inline route replaces the parent's file, and the other way round.
+    (tmp_path / "child.toml").write_text('extends = "csv.toml"\n[route]\nwaypoints = [[-7.0, -8.0]]\n')
+    assert load_scenario(tmp_path / "child.toml").route.waypoints == [(-7.0, -8.0)]
+
+
+def test_route_file_errors(tmp_path):
+    from ground.errors import WaypointFileError
+    msg = _err(tmp_path, 'extends = "paper"\n[route]\nwaypoints = [[1.0, 1.0]]\nwaypoints_file = "a.csv"\n')
+    assert "'route.waypoints_file' and route.waypoints are both given" in msg and "line 4" in msg
+    (tmp_path / "bad.csv").write_text("x,y\n1,2\n1,zz\n")
+    (tmp_path / "s.toml").write_text('extends = "paper"\n[route]\nwaypoints_file = "bad.csv"\n')
+    with pytest.raises(WaypointFileError, match=r"bad\.csv:3: y \(north\) 'zz' is not a number"):
+        load_scenario(tmp_path / "s.toml")
+    (tmp_path / "far.csv").write_text("x,y\n1,0\n30,0\n")  # 30 m east of (-8, -8): outside
+    (tmp_path / "s.toml").write_text('extends = "paper"\n[route]\nwaypoints_file = "far.csv"\n')
+    with pytest.raises(WaypointFileError, match=r"far\.csv:3: waypoint 2 lands at \(22\.00, -8\.00\) m"):
+        load_scenario(tmp_path / "s.toml")
+    (tmp_path / "s.toml").write_text('extends = "paper"\n[route]\nwaypoints_file = "none.csv"\n')
+    with pytest.raises(WaypointFileError, match="no such waypoint file"):
+        load_scenario(tmp_path / "s.toml")
