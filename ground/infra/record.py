@@ -5,35 +5,60 @@ Everything a session sees and sends goes into the record, so that the figures
 (``message_encoding = "json"``) with a JSON Schema per channel; the well-known
 channels use Foxglove's schema names, so the file opens in Foxglove Studio:
 
-=======================  =========================  ==========================================
-topic                    schema                     content
-=======================  =========================  ==========================================
-``/uav/pose``            foxglove.PoseInFrame       UAV position (ENU, m) and attitude, as the
-                                                    UAV link reported it
-``/ugv/pose``            foxglove.PoseInFrame       UGV pose estimated from the video (ENU)
-``/uav/camera``          foxglove.CompressedImage   UAV camera frames, JPEG, reduced rate
-``/log``                 foxglove.Log               session events (waypoints, stops, errors)
-``/vision/detection``    agc.Detection              marker pixels per processed frame
-``/session/estimate``    agc.Estimate               level-frame pose, d, alpha (raw, smoothed)
-``/ugv/setpoint``        agc.Setpoint               d (m), alpha (rad), e_X, waypoint id
-``/uav/command``         agc.AttitudeCommand        desired roll, pitch, yaw (rad), z (m)
-``/ugv/wire``            agc.WireFrame              every frame on the UGV link, hex
-``/ugv/telemetry``       agc.Telemetry              decoded TELEMETRY/ACK/HELLO (SI units)
-``/session/waypoint``    agc.Waypoint               each waypoint made current / reached (ENU)
-``/session/phase``       agc.Phase                  takeoff, acquire, track, stop (and why)
-``/sim/truth``           agc.SimTruth               simulator ground truth (poses, in view,
-                                                    image offset on the ground)
-``/session/latency``     agc.Latency                the video latency the session estimated
-``/session/meta``        agc.SessionMeta            scenario, gains, options (JSON), once
-=======================  =========================  ==========================================
+========================  =========================  ==========================================
+topic                     schema                     content
+========================  =========================  ==========================================
+``/uav/pose``             foxglove.PoseInFrame       UAV position (ENU, m) and attitude, as the
+                                                     UAV link *reported* them (25 Hz)
+``/ugv/pose_estimate``    foxglove.PoseInFrame       UGV pose estimated from the video (ENU),
+                                                     one per frame with both markers
+``/truth/uav/pose``       foxglove.PoseInFrame       simulation only: the quadcopter's true
+                                                     pose at each camera frame
+``/truth/ugv/pose``       foxglove.PoseInFrame       simulation only: the UGV's true pose
+                                                     (R_c, heading) at each camera frame
+``/uav/camera``           foxglove.CompressedImage   UAV camera frames, JPEG, reduced rate
+``/log``                  foxglove.Log               session events (waypoints, stops, errors)
+``/vision/detection``     agc.Detection              marker pixels per processed frame
+``/session/estimate``     agc.Estimate               level-frame pose, d, alpha (raw, smoothed)
+``/ugv/setpoint``         agc.Setpoint               d (m), alpha (rad), e_X, waypoint id
+``/uav/command``          agc.AttitudeCommand        desired roll, pitch, yaw (rad), z (m)
+``/ugv/wire``             agc.WireFrame              every frame on the UGV link, hex
+``/ugv/telemetry``        agc.Telemetry              decoded TELEMETRY/ACK/HELLO (SI units)
+``/session/waypoint``     agc.Waypoint               each waypoint made current / reached (ENU)
+``/session/phase``        agc.Phase                  takeoff, acquire, track, stop (and why)
+``/sim/truth``            agc.SimTruth               simulation only: ground truth at a camera
+                                                     frame (poses, in view, image offset on
+                                                     the ground)
+``/session/latency``      agc.Latency                the video latency the session estimated
+``/session/meta``         agc.SessionMeta            scenario, gains, options (JSON), once
+========================  =========================  ==========================================
+
+What a link reported and what the simulator knows are kept apart: ``/uav/pose`` is
+what the ground station was told (a real run has nothing else), ``/truth/...`` and
+``/sim/truth`` exist only in a simulation; the UGV has no reported pose at all, only
+the estimate from the video.
+
+The schemas are hand-written JSON Schemas under Foxglove's names (``foxglove.PoseInFrame``
+and so on, field for field as Foxglove's published JSON schemas), not taken from the
+``foxglove-sdk`` package: that package (0.30) ships its well-known messages as
+protobuf only (``PoseInFrame.get_schema().encoding == "protobuf"``) inside a 54 MB
+native extension, so adopting it would turn the record into protobuf that nothing
+but the SDK can decode, for three small schemas.
 
 Times: ``log_time`` is the session clock in nanoseconds (simulated seconds in a
 simulation, Unix time in a real run); the ``timestamp`` fields carry the same time.
 A run's summary is stored as MCAP metadata ``summary`` when the record is closed.
 
-The writer flushes a chunk every ``flush_interval_s`` seconds of wall time, so a run
-that dies abruptly loses at most that much; ``close()`` (also on errors, via the
-session's ``finally``) writes the summary and the index.
+Crash safety: ``Recorder.write`` only encodes the message and queues it; a writer
+thread adds it to the MCAP file and ends the chunk (writes it and its message index
+to the file, then fsyncs) at least every ``flush_interval_s`` (0.5 s) while there is
+anything unwritten.  So a process killed with ``kill -9`` leaves a file that any MCAP
+stream reader reads up to the last chunk, i.e. everything written until at most
+``flush_interval_s`` (plus the time to write one chunk) before the kill; the control
+loop never waits on the disk.  ``close()`` (also on errors, via the session's
+``finally``) writes the summary and the index.  ``read_record`` reads a record cut
+short too, and says so (``RecordData.truncated``): the figures and the replay of such
+a record are marked TRUNCATED with what was recovered.
 """
 
 from __future__ import annotations
@@ -41,6 +66,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -130,7 +156,9 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 
 TOPICS: dict[str, str] = {
     "/uav/pose": "foxglove.PoseInFrame",
-    "/ugv/pose": "foxglove.PoseInFrame",
+    "/ugv/pose_estimate": "foxglove.PoseInFrame",
+    "/truth/uav/pose": "foxglove.PoseInFrame",
+    "/truth/ugv/pose": "foxglove.PoseInFrame",
     "/uav/camera": "foxglove.CompressedImage",
     "/log": "foxglove.Log",
     "/vision/detection": "agc.Detection",
@@ -183,21 +211,39 @@ def _default(o: Any) -> Any:
     raise TypeError(f"cannot record {type(o).__name__}")
 
 
+def existing_record_error(path: Path) -> AgcError:
+    """The error for a record that would be replaced without being asked to."""
+    return AgcError(f"{path} already holds a session record: choose another --out folder "
+                    "(or pass --overwrite to replace it)")
+
+
 class Recorder:
     """Writes one session record (MCAP) at ``path``; use as a context manager.
 
     ``write(topic, t, payload)`` takes a JSON-able dict for one of ``TOPICS``;
-    the helpers ``pose``, ``image`` and ``log`` build the Foxglove messages.
+    the helpers ``pose``, ``image`` and ``log`` build the Foxglove messages.  The
+    MCAP writing happens on a thread of its own (see the module docstring): ``write``
+    encodes and queues, the thread writes and ends a chunk at least every
+    ``flush_interval_s`` seconds (wall time) while anything is unwritten, and fsyncs
+    it (``fsync=False`` skips that; a killed process loses nothing the kernel has,
+    only a power cut needs it).  ``overwrite=False`` refuses an existing file (one
+    AgcError) instead of replacing a record.  A failure of the disk is raised by the
+    next ``write`` or by ``close`` as an AgcError.
     """
 
-    def __init__(self, path: str | Path, flush_interval_s: float = 2.0,
-                 chunk_size: int = 256 * 1024):
+    def __init__(self, path: str | Path, flush_interval_s: float = 0.5,
+                 chunk_size: int = 256 * 1024, fsync: bool = True, overwrite: bool = True):
+        import queue
+        import threading
+
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._fh = open(self.path, "wb")
+            self._fh = open(self.path, "wb" if overwrite else "xb")
+        except FileExistsError:
+            raise existing_record_error(self.path) from None
         except OSError as exc:
             raise AgcError(f"cannot write the session record {self.path}: {exc.strerror}; "
                            "choose another --out folder") from exc
@@ -207,20 +253,64 @@ class Recorder:
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._seq = 0
-        self._flush_interval = flush_interval_s
-        self._last_flush = time.monotonic()
+        self._flush_interval = float(flush_interval_s)
+        self._fsync = fsync
         self.closed = False
         self.counts: dict[str, int] = {}
+        self.flushes = 0
+        self._error: BaseException | None = None
         self._dumps = json.JSONEncoder(separators=(",", ":"), default=_default,
                                        allow_nan=False).encode
+        # Unbounded on purpose: a record message is never dropped, and the writer
+        # thread keeps up with a session by orders of magnitude (bench session).
+        self._queue: queue.SimpleQueue[tuple[str, int, bytes, int] | None] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name="agc-record", daemon=True)
+        self._thread.start()
+
+    # -- the writer thread ----------------------------------------------------------------
+    def _run(self) -> None:
+        import queue
+
+        dirty = False
+        last_flush = time.monotonic()
+        try:
+            while True:
+                timeout = None
+                if dirty:
+                    timeout = max(0.0, last_flush + self._flush_interval - time.monotonic())
+                try:
+                    item = self._queue.get(timeout=timeout)
+                except queue.Empty:
+                    item = ()
+                if item is None:
+                    return  # close(): the rest is written by close itself
+                if item:
+                    topic, ns, data, seq = item
+                    self._writer.add_message(self._channel(topic), log_time=ns, data=data,
+                                             publish_time=ns, sequence=seq)
+                    dirty = True
+                if dirty and time.monotonic() - last_flush >= self._flush_interval:
+                    self._flush()
+                    dirty = False
+                    last_flush = time.monotonic()
+                elif not dirty:
+                    last_flush = time.monotonic()
+        except BaseException as exc:  # noqa: BLE001 - handed to the session's thread
+            self._error = exc
+
+    def _flush(self) -> None:
+        self._writer.flush()  # ends the chunk, writes it and its index, flushes the file
+        if self._fsync:
+            import os
+
+            os.fsync(self._fh.fileno())
+        self.flushes += 1
 
     def _channel(self, topic: str) -> int:
         ch = self._channels.get(topic)
         if ch is not None:
             return ch
-        schema_name = TOPICS.get(topic)
-        if schema_name is None:
-            raise ValueError(f"unknown record topic {topic!r}")
+        schema_name = TOPICS[topic]
         sid = self._schemas.get(schema_name)
         if sid is None:
             sid = self._writer.register_schema(
@@ -231,10 +321,20 @@ class Recorder:
         self._channels[topic] = ch
         return ch
 
+    def _failed(self) -> AgcError:
+        exc = self._error
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        return AgcError(f"the session record {self.path} could not be written ({why}); "
+                        "what was written before is readable with `agc plot`")
+
     def write(self, topic: str, t: float, payload: dict[str, Any]) -> None:
         """Record one message on ``topic`` at session time ``t`` (s)."""
         if self.closed:
             return
+        if self._error is not None:
+            raise self._failed()
+        if topic not in TOPICS:
+            raise ValueError(f"unknown record topic {topic!r}")
         ns = int(round(t * 1e9))
         try:
             data = self._dumps(payload).encode()
@@ -243,13 +343,8 @@ class Recorder:
             data = json.dumps(_nan_to_none(payload), separators=(",", ":"),
                               default=_default).encode()
         self._seq += 1
-        self._writer.add_message(self._channel(topic), log_time=ns, data=data,
-                                 publish_time=ns, sequence=self._seq)
+        self._queue.put((topic, ns, data, self._seq))
         self.counts[topic] = self.counts.get(topic, 0) + 1
-        now = time.monotonic()
-        if now - self._last_flush > self._flush_interval:
-            self._writer.flush()
-            self._last_flush = now
 
     def pose(self, topic: str, t: float, x: float, y: float, z: float,
              roll: float, pitch: float, yaw: float, frame_id: str = "world") -> None:
@@ -271,16 +366,33 @@ class Recorder:
                                "message": message, "name": name, "file": "", "line": 0})
 
     def close(self, summary: dict[str, Any] | None = None) -> None:
-        """Write the summary (as MCAP metadata) and the index; idempotent."""
+        """Write what is queued, the summary (as MCAP metadata) and the index; idempotent."""
         if self.closed:
             return
         self.closed = True
+        self._queue.put(None)
+        self._thread.join()
         try:
+            if self._error is not None:
+                raise self._failed()
+            while True:
+                # Messages queued after the sentinel (none in one thread; cheap to check).
+                try:
+                    item = self._queue.get_nowait()
+                except Exception:  # noqa: BLE001 - queue.Empty
+                    break
+                if item:
+                    topic, ns, data, seq = item
+                    self._writer.add_message(self._channel(topic), log_time=ns, data=data,
+                                             publish_time=ns, sequence=seq)
             if summary is not None:
                 self._writer.add_metadata(
                     "summary", {k: json.dumps(_nan_to_none(v), default=_default)
                                 for k, v in summary.items()})
             self._writer.finish()
+        except OSError as exc:
+            self._error = exc
+            raise self._failed() from exc
         finally:
             self._fh.close()
 
@@ -303,11 +415,17 @@ def _nan_to_none(v: Any) -> Any:
 
 @dataclass
 class RecordData:
-    """A record read back: per topic a list of (t, message dict), plus metadata."""
+    """A record read back: per topic a list of (t, message dict), plus metadata.
+
+    ``truncated``: the file ends without MCAP's footer (the writing process died, or
+    the file was cut); everything up to its last whole chunk was still read, and
+    ``recovered()`` says how much.  A truncated record has no summary.
+    """
 
     path: Path
     topics: dict[str, list[tuple[float, dict[str, Any]]]] = field(default_factory=dict)
     metadata: dict[str, dict[str, Any]] = field(default_factory=dict)
+    truncated: bool = False
 
     def messages(self, topic: str) -> list[tuple[float, dict[str, Any]]]:
         return self.topics.get(topic, [])
@@ -321,11 +439,32 @@ class RecordData:
     def summary(self) -> dict[str, Any]:
         return self.metadata.get("summary", {})
 
+    def time_span(self) -> tuple[float, float] | None:
+        """(first, last) message time (s, session clock), or None without messages."""
+        firsts = [m[0][0] for m in self.topics.values() if m]
+        lasts = [m[-1][0] for m in self.topics.values() if m]
+        return (min(firsts), max(lasts)) if firsts else None
+
+    def recovered(self) -> str:
+        """One line: how many messages over which span were read (for a truncated record)."""
+        n = sum(len(m) for m in self.topics.values())
+        span = self.time_span()
+        if span is None:
+            return "0 messages"
+        return (f"{n} messages from t = {span[0]:.2f} s to {span[1]:.2f} s "
+                f"({span[1] - span[0]:.2f} s)")
+
+
+_READ_ERRORS: tuple[type[BaseException], ...] = (EOFError, ValueError, KeyError, struct.error)
+
 
 def read_record(path: str | Path, topics: Iterable[str] | None = None) -> RecordData:
     """Read a session record written by ``Recorder`` (also one cut short by a crash).
 
-    Raises ``AgcError`` when the file is missing or is not an MCAP record.
+    A complete record is read through its index; one without a footer (the process
+    was killed) is read as a stream up to its last whole record, and comes back with
+    ``truncated = True``.  Raises ``AgcError`` when the file is missing or is not an
+    MCAP record.
     """
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
@@ -339,20 +478,20 @@ def read_record(path: str | Path, topics: Iterable[str] | None = None) -> Record
         with open(p, "rb") as fh:
             try:
                 reader = make_reader(fh)
+                reader.get_summary()  # the footer: missing when the writer died
                 for _schema, channel, message in reader.iter_messages(
                         topics=wanted, log_time_order=False):
                     out.topics.setdefault(channel.topic, []).append(
                         (message.log_time * 1e-9, json.loads(message.data)))
-            except (McapError, EOFError, json.JSONDecodeError, ValueError, KeyError) as exc:
-                # A record cut short (no footer/index): read it as a stream instead.
-                if not out.topics:
-                    _read_stream(p, out, wanted, exc)
-            try:
                 fh.seek(0)
                 for md in make_reader(fh).iter_metadata():
                     out.metadata[md.name] = {k: json.loads(v) for k, v in md.metadata.items()}
-            except (McapError, EOFError, ValueError, KeyError):
-                pass
+            except (McapError, OSError, *_READ_ERRORS) as exc:
+                # A record cut short (no footer/index; seeking to the footer may fail
+                # with EINVAL): read it as a stream instead.
+                out.topics.clear()
+                out.metadata.clear()
+                _read_stream(p, out, wanted, exc)
     except OSError as exc:
         raise AgcError(f"cannot read {p}: {exc.strerror}") from exc
     for msgs in out.topics.values():
@@ -362,13 +501,16 @@ def read_record(path: str | Path, topics: Iterable[str] | None = None) -> Record
 
 def _read_stream(p: Path, out: RecordData, wanted: set[str] | None, first: Exception) -> None:
     from mcap.exceptions import McapError
-    from mcap.records import Channel, Message
+    from mcap.records import Channel, Footer, Message, Metadata
     from mcap.stream_reader import StreamReader
 
     channels: dict[int, str] = {}
+    footer = False
+    n = 0
     try:
         with open(p, "rb") as fh:
             for rec in StreamReader(fh, skip_magic=False).records:
+                n += 1
                 if isinstance(rec, Channel):
                     channels[rec.id] = rec.topic
                 elif isinstance(rec, Message):
@@ -376,11 +518,15 @@ def _read_stream(p: Path, out: RecordData, wanted: set[str] | None, first: Excep
                     if topic is not None and (wanted is None or topic in wanted):
                         out.topics.setdefault(topic, []).append(
                             (rec.log_time * 1e-9, json.loads(rec.data)))
-    except (McapError, EOFError, ValueError, KeyError, json.JSONDecodeError) as exc:
-        if not out.topics:
+                elif isinstance(rec, Metadata):
+                    out.metadata[rec.name] = {k: json.loads(v) for k, v in rec.metadata.items()}
+                elif isinstance(rec, Footer):
+                    footer = True
+    except (McapError, *_READ_ERRORS) as exc:
+        if not n:
             raise AgcError(f"{p} is not a readable agc session record ({first or exc}); "
                            "give the record.mcap written by `agc sim`") from exc
-
+    out.truncated = not footer
 
 # ---------------------------------------------------------------------------------------
 # Figures of merit, computed from a record alone (``agc sim`` summary, ``agc plot``,
@@ -459,6 +605,10 @@ def tau_segments(data: RecordData, floor_m: float = 0.02, min_span_s: float = 3.
     return out
 
 
+def _rms(xs: list[float]) -> float | None:
+    return math.sqrt(sum(x * x for x in xs) / len(xs)) if xs else None
+
+
 def record_metrics(data: RecordData) -> dict[str, Any]:
     """Waypoints, duration, in-view share, image offset RMS and tau fit of a record."""
     meta = data.meta
@@ -481,6 +631,8 @@ def record_metrics(data: RecordData) -> dict[str, Any]:
         "waypoints_total": int(meta.get("waypoints_total", len(meta.get("waypoints", [])))),
         "waypoints_reached": len(reached),
         "duration_s": (max(times) - min(firsts)) if times else 0.0,
+        "truncated": (f"the writing process stopped without closing it; recovered "
+                      f"{data.recovered()}") if data.truncated else None,
     }
     truth = data.messages("/sim/truth")
     after = [m for t, m in truth if t_acquire is not None and t >= t_acquire]
@@ -490,22 +642,32 @@ def record_metrics(data: RecordData) -> dict[str, Any]:
             if t_acquire is not None and t >= t_acquire]
     out["detected_fraction"] = (sum(1 for m in dets if m["found"]) / len(dets)
                                 if dets else None)
+    # Two offset figures: "settled" leaves out the first convergence (initial_settle_s
+    # after tracking began) and the settle_s after each new waypoint, where the UAV is
+    # expected to lag; "after acquisition" takes every frame from tracking on.
     settled = [m for t, m in truth if is_settled(t)]
+    tracked = [m for t, m in truth if t_track is not None and t >= t_track]
+    out["settled_window"] = {"t_from": (t_track + settle0) if t_track is not None else None,
+                             "initial_settle_s": settle0, "settle_s": settle,
+                             "frames": len(settled), "frames_tracked": len(tracked),
+                             "t_track": t_track}
     offs = [m["offset_m"] for m in settled if m.get("offset_m") is not None]
-    out["image_offset_rms_m"] = (math.sqrt(sum(o * o for o in offs) / len(offs))
-                                 if offs else None)
-    nad = [m["offset_nadir_m"] for m in settled]
-    out["nadir_offset_rms_m"] = (math.sqrt(sum(o * o for o in nad) / len(nad))
-                                 if nad else None)
+    out["image_offset_rms_m"] = _rms(offs)
+    out["image_offset_rms_after_acquire_m"] = _rms(
+        [m["offset_m"] for m in tracked if m.get("offset_m") is not None])
+    out["nadir_offset_rms_m"] = _rms([m["offset_nadir_m"] for m in settled])
     out["offset_source"] = "truth"
     if not truth:
         # A real run has no ground truth: the offset the session itself measured (of
         # R_c from the nadir, in the level frame).
         out["offset_source"] = "estimate"
-        est = [m for t, m in data.messages("/session/estimate") if is_settled(t)]
-        if est:
-            out["image_offset_rms_m"] = math.sqrt(
-                sum(m["rc"][0] ** 2 + m["rc"][1] ** 2 for m in est) / len(est))
+        est = data.messages("/session/estimate")
+        settled_est = [m for t, m in est if is_settled(t)]
+        tracked_est = [m for t, m in est if t_track is not None and t >= t_track]
+        out["settled_window"].update(frames=len(settled_est), frames_tracked=len(tracked_est))
+        out["image_offset_rms_m"] = _rms([math.hypot(m["rc"][0], m["rc"][1]) for m in settled_est])
+        out["image_offset_rms_after_acquire_m"] = _rms(
+            [math.hypot(m["rc"][0], m["rc"][1]) for m in tracked_est])
     # Where the UGV really was (its axle point, R_c) when each waypoint was declared
     # reached: the session decides from its own estimate, which GPS errors shift.
     errs = []

@@ -908,7 +908,7 @@ class Session:
                 "wp_level": list(wp_level), "d": d, "alpha": alpha,
                 "compensated": c.compensate})
             ex, ey = level_to_world_xy(pose.rc[0], pose.rc[1], att.yaw)
-            self.rec.pose("/ugv/pose", t_cap, pos.x + ex, pos.y + ey, 0.0, 0.0, 0.0,
+            self.rec.pose("/ugv/pose_estimate", t_cap, pos.x + ex, pos.y + ey, 0.0, 0.0, 0.0,
                           pose.beta + att.yaw)
 
     def _motion_since_frame(self, t: float, ex: float, ey: float, e_dot: tuple[float, float]

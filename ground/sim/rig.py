@@ -40,9 +40,10 @@
   a seed and as fast as the host allows; ``realtime=True`` paces it to the wall
   clock.
 
-At every captured frame the rig records the simulator's truth (``/sim/truth``): both
-poses, whether both markers are inside the image, and the UGV's offset on the
-ground from the point the image centre sees (and from the UAV's nadir).
+At every captured frame the rig records the simulator's truth (``/truth/uav/pose``,
+``/truth/ugv/pose`` and ``/sim/truth``): both poses, whether both markers are inside
+the image, and the UGV's offset on the ground from the point the image centre sees
+(and from the UAV's nadir).
 
 ``run_simulation(...)`` puts it all together for ``agc sim`` and the benchmark.
 """
@@ -356,6 +357,11 @@ class SimRig:
                     offset = math.hypot(rc_l[0] - cx, rc_l[1] - cy)
                 except ValueError:
                     offset = None
+            # Truth under Foxglove's pose schema, apart from what the links reported
+            # (/uav/pose) and what the video estimated (/ugv/pose_estimate).
+            self.rec.pose("/truth/uav/pose", t, pos[0], pos[1], pos[2], att[0], att[1], att[2])
+            ux, uy, uyaw = w.ugv.pose
+            self.rec.pose("/truth/ugv/pose", t, ux, uy, 0.0, 0.0, 0.0, uyaw)
             self.rec.write("/sim/truth", t, {
                 "t": t, "uav": list(pos), "uav_att": list(w.uav.attitude), "ugv": list(w.ugv.pose),
                 "in_view": in_view, "offset_m": offset,
@@ -563,8 +569,9 @@ def run_simulation(scenario: Any = "paper", out_dir: str | Path | None = None, *
                    duration_s: float | None = None, latency_s: float = 0.05,
                    rig_options: dict[str, Any] | None = None, sensing: bool | None = None,
                    attach: Callable[["SimRig", Session], None] | None = None,
-                   **session_over: Any) -> SimRun:
-    """Run one scenario end to end; write ``record.mcap`` into ``out_dir`` when given.
+                   overwrite: bool = True, **session_over: Any) -> SimRun:
+    """Run one scenario end to end; write ``record.mcap`` into ``out_dir`` when given
+    (``overwrite=False``: an AgcError, before anything runs, if one is already there).
 
     ``attach(rig, session)``, when given, is called once both exist and before the
     session starts (the HMI hooks itself in there)."""
@@ -577,7 +584,7 @@ def run_simulation(scenario: Any = "paper", out_dir: str | Path | None = None, *
     rec_path = None
     if record and out_dir is not None:
         rec_path = Path(out_dir) / "record.mcap"
-        rec = Recorder(rec_path)
+        rec = Recorder(rec_path, overwrite=overwrite)
     wall0 = time.perf_counter()
     try:
         rig = SimRig(sc, seed=seed, mode=mode, record=rec, latency_s=latency_s,

@@ -40,18 +40,40 @@ def test_round_trip_schemas_and_summary(tmp_path):
     assert d.summary == {"reason": "done", "n": [1, 2]}
 
 
-def test_a_record_cut_short_is_still_readable(tmp_path):
+def test_kill_9_loses_at_most_the_last_second(tmp_path):
+    """A real writer process killed with SIGKILL mid-run; the file read back by the plain
+    mcap library in another process holds every message written up to 1 s before."""
+    from ground.bench.record_kill import kill_trial
+
+    p = tmp_path / "killed.mcap"
+    r = kill_trial(p, after_s=3.5, images=False)
+    assert r["returncode"] == -9
+    assert r["written_before_margin"] > 200  # the writer really ran (50 Hz, 5+ msgs/tick)
+    assert r["recovered_before_margin"] == r["written_before_margin"], r
+    # agc's reader sees the same messages and says the record is cut short.
+    d = read_record(p)
+    assert d.truncated and d.summary == {}
+    assert sum(len(m) for m in d.topics.values()) == r["recovered_total"]
+    assert "messages from t = 0.02 s" in d.recovered()
+
+
+def test_a_closed_record_is_not_truncated(tmp_path):
     p = tmp_path / "r.mcap"
-    rec = Recorder(p, flush_interval_s=0.0)
-    for k in range(50):
-        rec.log(k * 0.1, f"line {k}")
-    rec._writer.flush()
-    rec._fh.flush()
-    cut = tmp_path / "cut.mcap"
-    shutil.copy(p, cut)  # as if the process had died here: no footer, no index
-    rec.close()
-    d = read_record(cut)
-    assert len(d.messages("/log")) == 50
+    with Recorder(p) as rec:
+        for k in range(50):
+            rec.log(k * 0.1, f"line {k}")
+    d = read_record(p)
+    assert not d.truncated and len(d.messages("/log")) == 50
+    assert d.time_span() == pytest.approx((0.0, 4.9))
+
+
+def test_an_existing_record_is_not_overwritten_unless_asked(tmp_path):
+    p = tmp_path / "r.mcap"
+    with Recorder(p) as rec:
+        rec.log(0.0, "first run")
+    with pytest.raises(AgcError, match="already holds a session record"):
+        Recorder(p, overwrite=False)
+    assert read_record(p).messages("/log")[0][1]["message"] == "first run"
 
 
 def test_not_a_record_is_one_clear_error(tmp_path):

@@ -29,10 +29,16 @@ def test_agc_sim_short_with_the_firmware_in_micropython(tmp_path):
 
     data = read_record(out / "record.mcap")
     assert data.meta["mode"] == "sil" and data.summary["reason"] == "route complete"
-    for topic in ("/uav/pose", "/ugv/pose", "/uav/camera", "/log", "/vision/detection",
-                  "/session/estimate", "/ugv/setpoint", "/uav/command", "/ugv/wire",
+    for topic in ("/uav/pose", "/ugv/pose_estimate", "/truth/uav/pose", "/truth/ugv/pose",
+                  "/uav/camera", "/log", "/vision/detection", "/session/estimate", "/ugv/setpoint", "/uav/command", "/ugv/wire",
                   "/ugv/telemetry", "/session/waypoint", "/sim/truth", "/session/phase"):
         assert data.messages(topic), topic
+    # Estimate and truth apart, under the same Foxglove schema: the video's UGV pose
+    # lands within a few cm of the true one at the same capture time.
+    truth = {round(t, 6): m["pose"]["position"] for t, m in data.messages("/truth/ugv/pose")}
+    est = [(round(t, 6), m["pose"]["position"]) for t, m in data.messages("/ugv/pose_estimate")]
+    errs = [math.hypot(p["x"] - truth[t]["x"], p["y"] - truth[t]["y"]) for t, p in est if t in truth]
+    assert len(errs) > 0.9 * len(est) and sorted(errs)[len(errs) // 2] < 0.05
     # The firmware answered over the pty: its HELLO (unix board), ACK and TELEMETRY.
     rx = b"".join(bytes.fromhex(m["hex"]) for _, m in data.messages("/ugv/wire") if m["dir"] == "rx")
     msgs = [m for m in decode(rx) if hasattr(m, "fields")]
