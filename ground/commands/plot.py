@@ -20,6 +20,9 @@ def plot(record: Path, out: Path | None) -> None:
     if record.is_dir():
         record = record / "record.mcap"
     data = read_record(record)
+    if data.truncated:
+        click.echo(f"agc: warning: {record} is TRUNCATED (the run did not close it): "
+                   f"recovered {data.recovered()}; the figures say so", err=True)
     out_dir = out if out is not None else record.parent
     metrics = dict(record_metrics(data), K=data.meta.get("K"))
     figures = make_figures(data, out_dir)

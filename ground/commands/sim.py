@@ -36,7 +36,10 @@ def _fmt(v, fmt: str, unit: str = "") -> str:
 def print_summary(metrics: dict, run=None, figures=(), record_path=None) -> None:
     """The run's figures of merit, one per line (stdout)."""
     m = metrics
-    lines = [
+    lines = []
+    if m.get("truncated"):
+        lines.append(f"TRUNCATED record       {m['truncated']}")
+    lines += [
         f"waypoints reached      {m.get('waypoints_reached')}/{m.get('waypoints_total')}",
         f"duration               {_fmt(m.get('duration_s'), '.1f', ' s')}",
     ]
@@ -46,7 +49,20 @@ def print_summary(metrics: dict, run=None, figures=(), record_path=None) -> None
         lines.append(f"UGV detected           {100 * m['detected_fraction']:.1f} % of frames after take-off")
     where = ("from the image centre, on the ground" if m.get("offset_source", "truth") == "truth"
              else "measured: R_c from the nadir, level frame")
-    lines.append(f"UGV image offset RMS   {_fmt(m.get('image_offset_rms_m'), '.3f', ' m')} ({where}, after settling)")
+    w = m.get("settled_window") or {}
+    if w.get("t_from") is not None:
+        covers = (f"{w['frames']} of the {w['frames_tracked']} frames after acquisition: from "
+                  f"t = {w['t_from']:.1f} s ({w['initial_settle_s']:g} s after tracking began), "
+                  f"without the {w['settle_s']:g} s after each new waypoint")
+    else:
+        covers = "no settled frames: the UGV was never tracked"
+    lines.append(f"UGV image offset RMS   {_fmt(m.get('image_offset_rms_m'), '.3f', ' m')} settled "
+                 f"({where})")
+    lines.append(f"                       over {covers}")
+    if w.get("t_track") is not None:
+        lines.append(f"UGV image offset RMS   {_fmt(m.get('image_offset_rms_after_acquire_m'), '.3f', ' m')}"
+                     f" over all {w['frames_tracked']} frames after acquisition "
+                     f"(t >= {w['t_track']:.1f} s)")
     if m.get("tau_fit_s"):
         taus = ", ".join(f"{t:.2f}" for t in m["tau_fit_s"])
         lines.append(f"e_X time constant      {taus} s (1/K = {1 / m['K']:.2f} s; worst error "
@@ -81,6 +97,8 @@ def _list_scenarios(ctx: click.Context, _param, value: bool) -> None:
 @click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Folder for record.mcap and the PNG figures (default: a new folder "
                    "agc-runs/<timestamp>/ under the current directory).")
+@click.option("--overwrite", is_flag=True,
+              help="Replace a record.mcap already in --out (default: refuse, keep it).")
 @click.option("--realtime", is_flag=True,
               help="Pace the simulation to the wall clock (default: as fast as possible).")
 @click.option("--seed", type=int, default=0, show_default=True,
@@ -116,7 +134,7 @@ def _list_scenarios(ctx: click.Context, _param, value: bool) -> None:
 @click.option("--key", "key_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Link key file (from `agc keygen`): the simulated board gets it as its sign.key "
                    "and every UGV frame is signed (the record names the key by its id only).")
-def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool, no_comp: bool,
+def sim(scenario: str, out: Path | None, overwrite: bool, realtime: bool, seed: int, quiet: bool, no_comp: bool,
         mode: str, duration: float | None, uav_link: str, autopilot: str, uav_output: str,
         transport: str, hmi: tuple[str, int] | None, no_route: bool,
         key_path: Path | None) -> None:
@@ -132,7 +150,8 @@ def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool,
     """
     from ground.sim.rig import run_simulation
     from ground.mission.plots import make_figures
-    from ground.infra.record import read_record, record_metrics
+    from ground.infra.record import existing_record_error, read_record, record_metrics
+    from ground.errors import AgcError
     from ground.sim.scenario import load_scenario
 
     from ground.errors import AgcError
@@ -158,6 +177,9 @@ def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool,
 
         key = read_key(key_path)
     out_dir = out if out is not None else _default_out()
+    if not overwrite and (out_dir / "record.mcap").exists():
+        # Before the progress bar and the firmware start: nothing of the old run is touched.
+        raise existing_record_error(out_dir / "record.mcap")
     limit = duration if duration is not None else sc.limits.duration_s
     session_over: dict = {}
     server = bridge = None
@@ -204,7 +226,7 @@ def sim(scenario: str, out: Path | None, realtime: bool, seed: int, quiet: bool,
                              compensate=not no_comp, on_tick=on_tick, duration_s=duration,
                              rig_options=dict(uav_link=uav_link, autopilot=autopilot,
                                               transport=transport, uav_output=uav_output, key=key),
-                             attach=attach, **session_over)
+                             attach=attach, overwrite=overwrite, **session_over)
     except KeyboardInterrupt:
         interrupted = True
     except AgcError as exc:
