@@ -1,7 +1,9 @@
-"""Where the UGV firmware lives in the repository, and importing its pure modules on CPython.
+"""Where the UGV firmware lives (checkout or installed package), and importing its pure
+modules on CPython.
 
-``firmware_dir()`` is ``firmware/ugv`` of this checkout (an AgcError if it is missing,
-e.g. an installed wheel without the firmware); ``load_firmware_module("law")`` imports a
+``firmware_dir()`` is ``firmware/ugv`` of this checkout, or, in an installed agc (``pip
+install .``, ``pipx install .``: no checkout), the copy that ``setup.py`` ships inside
+the package as ``ground/_firmware/ugv``; ``load_firmware_module("law")`` imports a
 firmware module with the board's flat layout (``import law``) -- the simulator's
 dynamics-only mode uses the firmware's own fixed-point law this way, so there is one
 implementation of it.  ``protocol_dir()`` is the protocol package copied to the board.
@@ -18,19 +20,23 @@ from types import ModuleType
 from ground.errors import AgcError
 
 _ROOT = Path(__file__).resolve().parents[2]
+# Where setup.py puts the firmware in a wheel (ground/_firmware/ugv).
+_PACKAGED = Path(__file__).resolve().parents[1] / "_firmware" / "ugv"
 
 
 def repo_root() -> Path:
+    """The folder holding ``protocol/`` (the checkout, or site-packages when installed)."""
     return _ROOT
 
 
 def firmware_dir() -> Path:
-    """The firmware folder ``firmware/ugv`` (its files go to the board's root)."""
-    d = _ROOT / "firmware" / "ugv"
-    if not (d / "app.py").is_file():
-        raise AgcError(f"the UGV firmware folder {d} is missing: run agc from a checkout of the "
-                       "repository (pip install -e .)")
-    return d
+    """The firmware folder (its files go to the board's root): the checkout's
+    ``firmware/ugv`` when agc runs from one, else the copy shipped in the package."""
+    for d in (_ROOT / "firmware" / "ugv", _PACKAGED):
+        if (d / "app.py").is_file():
+            return d
+    raise AgcError(f"the UGV firmware is missing (neither {_ROOT / 'firmware' / 'ugv'} nor "
+                   f"{_PACKAGED}): reinstall agc (pip install .) or run it from a checkout")
 
 
 def protocol_dir() -> Path:

@@ -36,7 +36,7 @@ import tty
 from typing import NamedTuple
 
 from ground.errors import AgcError, ConfigError
-from ground.infra.firmware_files import firmware_dir, load_firmware_module, tool_command
+from ground.infra.firmware_files import firmware_dir, load_firmware_module, protocol_dir, tool_command
 
 STATE_NAMES = ("IDLE", "DRIVING", "FAILSAFE", "ESTOP", "ERROR")
 
@@ -96,9 +96,12 @@ class FirmwareProcess:
                 "--config", cfg_path]
         if lockstep:
             argv.append("--lockstep")
+        # unix_main finds the protocol package two levels up from itself in a checkout;
+        # installed, it sits elsewhere (site-packages), so say where on MicroPython's path.
+        env = dict(os.environ, MICROPYPATH=os.pathsep.join((".frozen", str(protocol_dir().parent))))
         self._proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                       stderr=self._stderr, pass_fds=[self._master], cwd=self._tmp.name,
-                                      bufsize=0)
+                                      bufsize=0, env=env)
         self._out = self._proc.stdout
         self._buf = b""
         self.output = WheelOutput(0, 0, 0.0, 0.0, 0)
