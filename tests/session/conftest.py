@@ -30,3 +30,16 @@ def make_scenario(base: str = "short", *, ugv_start=None, ugv_yaw_deg=None, uav_
 @pytest.fixture
 def scenario_factory():
     return make_scenario
+
+
+@pytest.fixture(scope="session")
+def simulated_record(tmp_path_factory):
+    """``simulated_record(scenario, mode, duration_s=None)``: the record.mcap of one
+    simulated run in a fresh temporary folder."""
+    from ground.sim.rig import run_simulation
+
+    def make(scenario: str, mode: str, duration_s: float | None = None):
+        out = tmp_path_factory.mktemp(f"{scenario}-{mode}")
+        run_simulation(scenario, out, mode=mode, duration_s=duration_s)
+        return out / "record.mcap"
+    return make

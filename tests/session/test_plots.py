@@ -12,14 +12,11 @@ from click.testing import CliRunner
 from ground.cli import cli, main
 from ground.infra.record import read_record, record_metrics
 from ground.mission import plots
-from ground.sim.rig import run_simulation
 
 
 @pytest.fixture(scope="module")
-def paper_record(tmp_path_factory):
-    out = tmp_path_factory.mktemp("paper")
-    run_simulation("paper", out, mode="dynamics")
-    return out / "record.mcap"
+def paper_record(simulated_record):
+    return simulated_record("paper", "dynamics")
 
 
 @pytest.fixture(scope="module")
@@ -28,10 +25,8 @@ def paper_data(paper_record):
 
 
 @pytest.fixture(scope="module")
-def short_record(tmp_path_factory):
-    out = tmp_path_factory.mktemp("short")
-    run_simulation("short", out, mode="dynamics", duration_s=20.0)
-    return out / "record.mcap"
+def short_record(simulated_record):
+    return simulated_record("short", "dynamics", 20.0)
 
 
 def _agc(args):
