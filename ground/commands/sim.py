@@ -179,7 +179,7 @@ def sim(scenario: str, out: Path | None, overwrite: bool, realtime: bool, seed: 
     out_dir = out if out is not None else _default_out()
     if not overwrite and (out_dir / "record.mcap").exists():
         # Before the progress bar and the firmware start: nothing of the old run is touched.
-        raise existing_record_error(out_dir / "record.mcap")
+        raise existing_record_error(out_dir / "record.mcap", "pass --overwrite")
     limit = duration if duration is not None else sc.limits.duration_s
     session_over: dict = {}
     server = bridge = None

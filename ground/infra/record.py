@@ -211,10 +211,10 @@ def _default(o: Any) -> Any:
     raise TypeError(f"cannot record {type(o).__name__}")
 
 
-def existing_record_error(path: Path) -> AgcError:
+def existing_record_error(path: Path, replace_hint: str = "remove it first") -> AgcError:
     """The error for a record that would be replaced without being asked to."""
     return AgcError(f"{path} already holds a session record: choose another --out folder "
-                    "(or pass --overwrite to replace it)")
+                    f"(or {replace_hint} to replace it)")
 
 
 class Recorder:

@@ -159,7 +159,7 @@ class RealRun:
         except OSError as exc:
             raise ConfigError(f"cannot create the output folder {out}: {exc.strerror}") from None
         path = out / "record.mcap"
-        rec = record if record is not None else Recorder(path)
+        rec = record if record is not None else Recorder(path, overwrite=False)
         meta = {"mode": "real", "video": self.video_source, "ugv": self.ugv_url,
                 "uav": self.uav_conn, "settings": self.settings.source or None,
                 "checklist": cl.as_dict(), "fps": cl.fps}
