@@ -9,7 +9,8 @@ fed the traffic of a session (``--no-images``: without the camera frames; a SETP
 number arrived, kills it with SIGKILL after ``after_s`` seconds, then reads the file
 in *another* process with the ``mcap`` library's stream reader alone (no agc code), and
 returns how many of the messages written up to 1 s before the kill were recovered.
-The test (tests/session/test_record.py) and ``agc bench session`` both use it.
+The test (tests/session/test_record.py) and ``agc bench session``
+(``record_kill_figures``) both use it.
 """
 
 from __future__ import annotations
@@ -125,6 +126,22 @@ def kill_trial(path: str | Path, after_s: float = 3.0, margin_s: float = 1.0,
             "recovered_total": len(got["sequences"]), "recovered_before_margin": recovered,
             "fraction": recovered / written if written else 0.0, "reader_error": got["error"],
             "returncode": proc.returncode}
+
+
+def record_kill_figures(work: Path, kills_after_s: tuple[float, ...] = (2.3, 3.1, 4.4)) -> dict:
+    """``agc bench session``: kill -9 a session-like writer (camera frames included) at
+    several moments; ``record_recovered_fraction_after_kill`` is the worst share of the
+    messages written up to 1 s before the kill that the mcap reader got back (target
+    >= 0.99).  Baseline in the same run: ``record_recovered_fraction_of_all``, the share
+    of *everything* written that came back (the last second may be lost)."""
+    trials = [kill_trial(Path(work) / f"kill-{i}.mcap", after_s=a) for i, a in enumerate(kills_after_s)]
+    return {
+        "record_recovered_fraction_after_kill": min(t["fraction"] for t in trials),
+        "record_recovered_fraction_of_all": min(t["recovered_total"] / t["written_total"]
+                                                for t in trials if t["written_total"]),
+        "record_kill_trials": len(trials),
+        "record_messages_written_before_margin": sum(t["written_before_margin"] for t in trials),
+    }
 
 
 if __name__ == "__main__":
