@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from ground.bench.install import build_and_install
+from ground.bench.install import build_and_install, sim_short
 
 pytestmark = pytest.mark.skipif(shutil.which("micropython") is None,
                                 reason="needs the micropython unix port")
@@ -40,9 +40,9 @@ def test_the_wheel_carries_the_firmware_and_the_install_uses_it(installed):
 
 def test_agc_sim_short_runs_from_the_installed_wheel(installed):
     out = installed.cwd / "run"
-    r = installed.run(str(installed.agc), "sim", "short", "--quiet", "--out", str(out))
+    ok, r = sim_short(installed, out)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "waypoints reached      2/2" in r.stdout
+    assert ok and "waypoints reached      2/2" in r.stdout
     assert (out / "record.mcap").stat().st_size > 10_000
 
 

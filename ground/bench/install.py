@@ -103,6 +103,12 @@ def build_and_install(work: Path) -> Installed:
     return Installed(venv, wheel, cwd, env)
 
 
+def sim_short(inst: Installed, out: Path) -> tuple[bool, subprocess.CompletedProcess]:
+    """`agc sim short --out OUT` from the installed wheel: did it run the whole route?"""
+    r = inst.run(str(inst.agc), "sim", "short", "--quiet", "--out", str(out))
+    return r.returncode == 0 and "waypoints reached      2/2" in r.stdout, r
+
+
 def wheel_install_figures(work: Path) -> dict[str, Any]:
     """``wheel_install_sim_ok``: `agc sim short` from a freshly installed wheel works."""
     t0 = time.perf_counter()
@@ -111,8 +117,7 @@ def wheel_install_figures(work: Path) -> dict[str, Any]:
     except AgcError as exc:
         return {"wheel_install_sim_ok": False, "wheel_install_error": str(exc)}
     t1 = time.perf_counter()
-    r = inst.run(str(inst.agc), "sim", "short", "--quiet", "--out", str(inst.cwd / "run"))
-    ok = r.returncode == 0 and "waypoints reached      2/2" in r.stdout
+    ok, r = sim_short(inst, inst.cwd / "run")
     out: dict[str, Any] = {"wheel_install_sim_ok": ok, "wheel_build_install_s": t1 - t0,
                            "wheel_sim_short_s": time.perf_counter() - t1}
     if not ok:
