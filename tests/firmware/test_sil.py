@@ -36,7 +36,16 @@ def scenario(fw):
         if i < 100 and i % 2 == 0:
             send(fw, port, host.encode("SETPOINT", d=2.0 - i * 0.01, alpha=0.5 - i * 0.004, wp_id=3))
         outs.append(fw.step(t))
-    rx = port.read(65536)
+    # The pty hands the firmware's bytes over asynchronously (a kernel worker moves
+    # them): on a loaded machine the last TELEMETRY frames are still in transit here,
+    # so read until the line has been quiet for 0.3 s.
+    port.timeout = 0.3
+    rx = b""
+    while True:
+        chunk = port.read(65536)
+        if not chunk:
+            break
+        rx += chunk
     port.close()
     return outs, rx
 
