@@ -25,6 +25,19 @@ one JSON object.  Nothing here asserts a timing.
   ``stream_delay_ms_p50`` / ``_p99`` = frame handed to the caller minus frame handed to
   the encoder (encode + UDP + demux + buffering + decode), with the low-latency FFmpeg
   options; baseline ``stream_delay_default_ms_*`` with FFmpeg's defaults, and the ratio.
+
+* ``record_kill_figures`` (``ground.bench.record_kill``): a session-like record writer
+  killed with SIGKILL at three moments, its file read back by the plain ``mcap``
+  library in another process: ``record_recovered_fraction_after_kill`` = the worst
+  share of the messages written up to 1 s before the kill that came back (target
+  >= 0.99); baseline ``record_recovered_fraction_of_all`` (of everything written).
+
+* ``wheel_install_figures`` (``ground.bench.install``): the wheel built from this
+  checkout, installed into a fresh venv outside it; ``wheel_install_sim_ok`` = `agc sim
+  short` run from there reached both waypoints (target true).
+
+``--only NAME`` (repeatable) runs some of them: ``session_loop``, ``stream``,
+``record_kill``, ``wheel_install``.
 """
 
 from __future__ import annotations
@@ -39,6 +52,9 @@ from typing import Any, Callable
 
 import click
 import numpy as np
+
+from ground.bench.install import wheel_install_figures
+from ground.bench.record_kill import record_kill_figures
 
 CAM_AT = (-6.0, -7.0)
 UGV = (-6.3, -7.2, 0.4)
@@ -214,7 +230,12 @@ def stream_figures(work: Path, seconds: float = 4.0) -> dict[str, Any]:
             "stream_delay_over_default_p50": _ratio(p50, d50)}
 
 
-FIGURES: list[Callable[..., dict[str, Any]]] = [session_loop_figures, stream_figures]
+FIGURES: list[Callable[..., dict[str, Any]]] = [session_loop_figures, stream_figures,
+                                                record_kill_figures, wheel_install_figures]
+
+
+def _short(fn: Callable[..., Any]) -> str:
+    return fn.__name__.removesuffix("_figures")
 
 
 def _fmt(v: Any) -> str:
@@ -230,8 +251,11 @@ def _fmt(v: Any) -> str:
               help="Length (s) of the rendered video the session loop runs on.")
 @click.option("--stream-seconds", type=click.FloatRange(min=1.0), default=4.0, show_default=True,
               help="Seconds of the UDP stream timed, per FFmpeg option set.")
+@click.option("--only", multiple=True, type=click.Choice([_short(f) for f in FIGURES]),
+              help="Run only these figures (repeatable; default: all).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object as the last line.")
-def bench_session(out: Path | None, seconds: float, stream_seconds: float, as_json: bool) -> None:
+def bench_session(out: Path | None, seconds: float, stream_seconds: float,
+                  only: tuple[str, ...], as_json: bool) -> None:
     """agc run's loop at 1280x720 (frame to wire, 50 Hz jitter) and the stream delay."""
     tmp = None
     if out is None:
@@ -241,6 +265,8 @@ def bench_session(out: Path | None, seconds: float, stream_seconds: float, as_js
     try:
         lengths = {session_loop_figures: seconds, stream_figures: stream_seconds}
         for fn in FIGURES:
+            if only and _short(fn) not in only:
+                continue
             work = out / fn.__name__
             work.mkdir(parents=True, exist_ok=True)
             got = fn(work, lengths[fn]) if fn in lengths else fn(work)
