@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from ground.errors import AgcError
-from ground.infra.firmware_files import installed_command, repo_root
+from ground.infra.firmware_files import repo_root, tool_command
 
 
 @dataclass
@@ -92,7 +92,7 @@ def build_and_install(work: Path) -> Installed:
     site = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                           capture_output=True, text=True, check=True).stdout.strip()
     Path(site, "agc-bench-deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
-    mp = installed_command("micropython")
+    mp = tool_command("micropython")
     if mp is not None:
         os.symlink(mp, venv / "bin" / "micropython")
     shutil.rmtree(src)  # nothing of the sources is left to fall back on
