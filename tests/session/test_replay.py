@@ -120,7 +120,9 @@ def test_replay_of_a_truncated_record_says_so_and_how_much(sil_record, tmp_path)
     cut = tmp_path / "cut.mcap"
     raw = sil_record.read_bytes()
     cut.write_bytes(raw[: len(raw) * 2 // 3])
-    data = read_record(cut)
+    from ground.mission.replay import REPLAY_TOPICS
+
+    data = read_record(cut, topics=REPLAY_TOPICS)  # what replay reads (no wire dump)
     res = CliRunner().invoke(cli, ["replay", str(cut), "--fast"])
     assert res.exit_code == 0, res.output
     assert "TRUNCATED record (the run did not close it): recovered" in res.output
