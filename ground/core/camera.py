@@ -126,6 +126,23 @@ class CameraModel:
         s = z / -ray[2]
         return float(s * ray[0]), float(s * ray[1])
 
+    def pixels_to_level(self, uv: np.ndarray, z: float, roll: float = 0.0,
+                        pitch: float = 0.0) -> np.ndarray:
+        """``pixel_to_level`` for many pixels at once: ``uv`` (N, 2) pixels -> (N, 2) m.
+
+        Same ray, same de-rotation (one matrix product for all points); rows whose ray
+        does not reach the ground are NaN instead of raising.  Used where hundreds of
+        image features are taken to the ground every frame (``ground.core.groundframe``).
+        """
+        uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+        xn, yn = self.undistort(uv[:, 0], uv[:, 1])
+        rays = np.stack([xn, yn, np.ones_like(xn)], axis=1) @ \
+            (body_to_level(roll, pitch) @ R_BODY_CAM).T
+        down = rays[:, 2] < -1e-9
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.where(down, z / -rays[:, 2], np.nan)
+        return rays[:, :2] * s[:, None]
+
     def level_to_pixel(self, x: float, y: float, z: float,
                        roll: float = 0.0, pitch: float = 0.0) -> tuple[float, float]:
         """Pixel (u, v) at which the ground point (x, y) of the level frame appears.
