@@ -1,0 +1,630 @@
+"""A visual ground frame: the UAV's pose over the ground, measured from its own video.
+
+Waypoints belong on the ground, not in the image and not in a GPS frame that wanders
+by metres.  This module keeps a 2-D frame fixed to the ground ("G": metres, x and y
+horizontal, angles CCW-positive in (-pi, pi], as in ``ground.core.frames``) and
+estimates, frame by frame, the UAV's pose in it: the nadir position (x, y) and the
+yaw, so that a level-frame point p_l (``CameraModel.pixel_to_level``: x forward,
+y left, origin at the nadir) is the ground point
+
+    g = R(yaw) p_l + (x, y)            and back   p_l = R(-yaw) (g - (x, y)).
+
+How a frame is measured (``register``; pure, images in, numbers out):
+
+1. the frame, converted to grey and scaled to at most ``work_width`` pixels wide (the
+   camera model scaled with it), gives ORB keypoints and descriptors (OpenCV), with the
+   UGV and its shadow masked out: a disc of ``ugv_mask_spacings`` marker spacings
+   around the middle of the two markers, whose pixels the tracker knows;
+2. every keypoint is taken to the level frame with the attitude of the frame's capture
+   time and the altitude (``CameraModel.pixels_to_level``).  That is the frame
+   de-rotated to level and scaled by altitude, done on the keypoints instead of on
+   every pixel (a warp of the whole image would cost more than the registration), so
+   a tilted UAV sees the same metric ground as a level one;
+3. descriptors are matched (Hamming, Lowe's ratio test) to a keyframe -- a stored
+   frame whose keypoints were put in G when it was taken -- and a similarity
+   (rotation, translation, scale) from the level points to their G points is fitted
+   with RANSAC (``cv2.estimateAffinePartial2D``).  Its translation is the nadir in G,
+   its angle the yaw in G; its scale is the ratio of the true altitude to the one used
+   (p_l is linear in z), so a wrong altitude shows up instead of biasing the pose.
+
+Quality (each check reported with the figures it used, ``Registration.reason``):
+a Laplacian variance well below the keyframe's ("blur"), too little texture at a
+quarter of the resolution, where sensor noise has averaged out, or too few keypoints
+("featureless ground"), most candidate matches failing the ratio test ("repetitive
+texture"), too few RANSAC inliers or too low an inlier ratio ("lost registration"),
+an inlier reprojection error above ``max_rms_px``, a scale far from 1, and a pose
+far from the prediction by the reported motion ("large motion").
+
+``GroundFrame`` is the state machine around it (pure: the caller hands in frames,
+attitudes and reports with their times and gets poses and events back; no clock, no
+files): it initialises G on the first good frame (aligned with the UAV's reported
+ENU position and yaw when it has them, else at the nadir with the reported yaw or 0),
+keeps a bounded set of keyframes and registers to the nearest one (a new keyframe when
+the UAV has travelled ``keyframe_travel`` of the footprint from it, or when the
+inliers thin out, so the reference follows a UAV that travels; a drift of at most one
+registration error per keyframe), and fuses the measurement with the UAV's reported
+velocity and yaw in a small Kalman filter (prediction by the reported motion, update
+by vision, per axis).  It also tracks the offset between G and the reported ENU frame
+(a low-pass of their difference while vision is good).  When registration fails the
+pose falls back to the reported position through that offset (``source="reported"``;
+without any report, to the prediction, ``source="predicted"``), and an event says so;
+when it succeeds again another event says that.  Clicked waypoints (``to_ground``)
+and waypoint files (ENU metres, which are G at initialisation) live in G, so they
+stay on the ground point while the UAV drifts, turns and follows the UGV.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+
+from ground.core.camera import CameraModel
+from ground.core.frames import wrap_angle
+
+Point = tuple[float, float]
+
+VISION, PREDICTED, REPORTED = "vision", "predicted", "reported"
+
+
+@dataclass(frozen=True)
+class GroundFrameParams:
+    """Tuning of the registration and of the filter (units in the names; px at the
+    work resolution).
+
+    ``min_texture``: the Laplacian variance (grey levels^2) of the frame at a quarter of
+    the work resolution below which the ground is featureless (sensor noise alone
+    gives a few units there, a field hundreds).
+    ``work_width``: frames wider than this are scaled down before feature detection
+    (registration cost grows with the pixels; 640 px keeps ~1 cm ground resolution at
+    3 m with a 90 deg lens).  ``n_features``: ORB keypoints per frame.  ``ratio``: Lowe's
+    ratio test.  ``min_features``, ``min_inliers``, ``min_inlier_ratio``,
+    ``max_rms_px``, ``max_scale_error``: acceptance of a registration.
+    ``blur_ratio``: a frame whose Laplacian variance is below this fraction of its
+    keyframe's is blurred.  ``max_ambiguity``: fraction of candidate matches failing
+    the ratio test above which the texture is called repetitive.  ``ransac_px``: the
+    RANSAC inlier threshold.  ``ugv_mask_spacings``: radius of the UGV mask in marker
+    spacings.  ``keyframe_travel``: new keyframe after this fraction of the smaller
+    footprint side.  ``max_keyframes``.  ``jump_m``: the largest disagreement (m,
+    beyond 3 sigma of the prediction) with the predicted pose that is accepted.
+    ``offset_tau_s``: time constant of the G <-> ENU offset estimate.
+    ``sigma_v_reported`` / ``sigma_v_unknown`` (m/s) and ``sigma_yaw_rate_reported`` /
+    ``sigma_yaw_rate_unknown`` (rad/s): process noise of the prediction with and
+    without a reported velocity / yaw.
+    """
+
+    work_width: int = 640
+    n_features: int = 400
+    ratio: float = 0.8
+    min_features: int = 40
+    min_texture: float = 40.0
+    min_inliers: int = 20
+    min_inlier_ratio: float = 0.25
+    max_rms_px: float = 2.0
+    max_scale_error: float = 0.15
+    blur_ratio: float = 0.35
+    max_ambiguity: float = 0.9
+    ransac_px: float = 2.5
+    ugv_mask_spacings: float = 2.0
+    keyframe_travel: float = 0.25
+    keyframe_inliers: int = 60
+    max_keyframes: int = 32
+    jump_m: float = 0.5
+    offset_tau_s: float = 20.0
+    sigma_v_reported: float = 0.3
+    sigma_v_unknown: float = 1.5
+    sigma_yaw_rate_reported: float = 0.02
+    sigma_yaw_rate_unknown: float = 1.0
+
+
+@dataclass(frozen=True)
+class Features:
+    """One frame's keypoints: ``level`` (N, 2) m in the frame's level frame, ``desc``
+    (N, 32) ORB descriptors, ``sharpness`` (Laplacian variance, grey levels^2),
+    ``texture`` (the same at a quarter of the resolution: texture, not noise), ``z`` (m, the altitude used), ``m_per_px`` (ground size of a work pixel at the
+    image centre, m)."""
+
+    level: np.ndarray
+    desc: np.ndarray | None
+    sharpness: float
+    texture: float
+    z: float
+    m_per_px: float
+
+    @property
+    def count(self) -> int:
+        return 0 if self.desc is None else len(self.desc)
+
+
+@dataclass
+class Keyframe:
+    """A reference of the ground: keypoints ``ground`` (N, 2) m in G, their ``desc``,
+    the nadir ``center`` (m, G) and ``yaw`` (rad, G) of the UAV when it was taken."""
+
+    ident: int
+    t: float
+    ground: np.ndarray
+    desc: np.ndarray
+    center: Point
+    yaw: float
+    sharpness: float
+    footprint_m: float
+
+
+@dataclass(frozen=True)
+class Registration:
+    """The outcome of registering one frame to one keyframe.
+
+    ``ok``; ``reason`` (why not, or ""); ``x``, ``y`` (m) and ``yaw`` (rad): the nadir
+    and heading in G; ``scale``: true altitude / altitude used; ``n_features``,
+    ``n_matches`` (after the ratio test), ``inliers``, ``inlier_ratio`` (inliers /
+    matches), ``rms_px`` (inlier residual, work pixels), ``ambiguity`` (fraction of
+    candidates failing the ratio test), ``sharpness`` and the keyframe's id."""
+
+    ok: bool
+    reason: str = ""
+    x: float = math.nan
+    y: float = math.nan
+    yaw: float = math.nan
+    scale: float = math.nan
+    n_features: int = 0
+    n_matches: int = 0
+    inliers: int = 0
+    inlier_ratio: float = 0.0
+    rms_px: float = math.nan
+    ambiguity: float = 0.0
+    sharpness: float = 0.0
+    keyframe: int = -1
+    inlier_mask: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+
+class FeatureExtractor:
+    """ORB keypoints of frames, taken to the level frame.  Holds the detector and one
+    mask buffer per work size (allocated once, reused every frame)."""
+
+    def __init__(self, camera: CameraModel, params: GroundFrameParams | None = None):
+        self.camera = camera
+        self.p = params or GroundFrameParams()
+        # Two pyramid levels cover the altitude changes of a hovering UAV (+-20 %) at
+        # 2/3 of the cost of four; FAST at a low threshold because a field's texture is
+        # low in contrast.
+        self.orb = cv2.ORB_create(nfeatures=self.p.n_features, scaleFactor=1.2, nlevels=2,
+                                  edgeThreshold=19, patchSize=19, fastThreshold=8)
+        self._mask: np.ndarray | None = None
+        self._work_cam: dict[tuple[int, int], tuple[CameraModel, float]] = {}
+
+    def _work(self, image: np.ndarray) -> tuple[np.ndarray, CameraModel, float]:
+        """Grey work image, the camera model at its size, and its scale (work/full)."""
+        h, w = image.shape[:2]
+        key = (w, h)
+        if key not in self._work_cam:
+            cam = self.camera.for_frame(w, h)
+            s = min(1.0, self.p.work_width / float(w))
+            ww, wh = int(round(w * s)), int(round(h * s))
+            self._work_cam[key] = (cam.scaled(ww, wh) if s < 1.0 else cam, s)
+        cam, s = self._work_cam[key]
+        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+        if s < 1.0:
+            gray = cv2.resize(gray, (cam.width, cam.height), interpolation=cv2.INTER_AREA)
+        return gray, cam, s
+
+    def extract(self, image: np.ndarray, z: float, roll: float = 0.0, pitch: float = 0.0,
+                ugv_px: tuple[Point, Point] | None = None) -> Features:
+        """Features of ``image`` (BGR or grey, full resolution) seen from ``z`` m with
+        the attitude ``roll``, ``pitch`` (rad) of its capture time; ``ugv_px`` = the
+        markers' pixels (R_c, R_h; full resolution) to mask out, or None."""
+        gray, cam, s = self._work(image)
+        lap = cv2.Laplacian(gray, cv2.CV_16S, ksize=1)
+        sharp = float(cv2.meanStdDev(lap)[1][0, 0] ** 2)
+        small = cv2.resize(gray, (max(1, gray.shape[1] // 4), max(1, gray.shape[0] // 4)),
+                           interpolation=cv2.INTER_AREA)
+        texture = float(cv2.meanStdDev(cv2.Laplacian(small, cv2.CV_16S, ksize=1))[1][0, 0] ** 2)
+        mask = None
+        if ugv_px is not None:
+            if self._mask is None or self._mask.shape != gray.shape:
+                self._mask = np.empty(gray.shape, np.uint8)
+            mask = self._mask
+            mask.fill(255)
+            (u1, v1), (u2, v2) = ugv_px
+            spacing = math.hypot(u2 - u1, v2 - v1) * s
+            r = max(8.0, self.p.ugv_mask_spacings * spacing)
+            cv2.circle(mask, (int(round((u1 + u2) * 0.5 * s)), int(round((v1 + v2) * 0.5 * s))),
+                       int(math.ceil(r)), 0, -1)
+        kps, desc = self.orb.detectAndCompute(gray, mask)
+        m_per_px = z / cam.fx
+        if desc is None or not kps:
+            return Features(np.zeros((0, 2)), None, sharp, texture, z, m_per_px)
+        uv = np.array([k.pt for k in kps], np.float64)
+        level = cam.pixels_to_level(uv, z, roll, pitch)
+        keep = np.isfinite(level[:, 0])
+        if not np.all(keep):
+            level, desc = level[keep], desc[keep]
+        return Features(level, desc, sharp, texture, z, m_per_px)
+
+
+def featureless(feat: Features, params: GroundFrameParams) -> str:
+    """Why the frame's ground cannot be registered at all ("" if it can)."""
+    if feat.texture < params.min_texture:
+        return (f"featureless ground (texture {feat.texture:.0f} < {params.min_texture:g} "
+                "grey levels^2)")
+    if feat.count < params.min_features:
+        return f"featureless ground ({feat.count} keypoints < {params.min_features})"
+    return ""
+
+
+def make_keyframe(feat: Features, x: float, y: float, yaw: float, camera: CameraModel,
+                  ident: int = 0, t: float = 0.0) -> Keyframe:
+    """A keyframe of ``feat`` taken with the UAV's nadir at (x, y) m and yaw ``yaw``
+    rad in G: each level point becomes its ground point, g = R(yaw) p_l + (x, y)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    ground = feat.level @ np.array([[c, s], [-s, c]]) + np.array([x, y])
+    fw, fh = camera.ground_footprint_m(feat.z)
+    return Keyframe(ident, t, ground, feat.desc, (float(x), float(y)), float(yaw),
+                    feat.sharpness, min(fw, fh))
+
+
+_MATCHER = cv2.BFMatcher(cv2.NORM_HAMMING)
+
+
+def register(feat: Features, kf: Keyframe, params: GroundFrameParams,
+             predicted: tuple[float, float, float] | None = None,
+             gate_m: float = math.inf) -> Registration:
+    """Register a frame's features to a keyframe (see the module docstring).
+
+    ``predicted``: (x, y, yaw) in G expected for this frame, with ``gate_m``: matches
+    whose G points lie farther than that from where the prediction puts the keypoint
+    are dropped before RANSAC (a repetitive texture's wrong twins).  Pure function.
+    """
+    p = params
+    n = feat.count
+    common = dict(n_features=n, sharpness=feat.sharpness, keyframe=kf.ident)
+    if feat.sharpness < p.blur_ratio * kf.sharpness:
+        return Registration(False, f"blur (Laplacian variance {feat.sharpness:.0f} < "
+                            f"{p.blur_ratio:g} x the keyframe's {kf.sharpness:.0f})", **common)
+    why = featureless(feat, p)
+    if why:
+        return Registration(False, why, **common)
+    pairs = _MATCHER.knnMatch(feat.desc, kf.desc, k=2)
+    src, dst = [], []
+    candidates = 0
+    for m in pairs:
+        if len(m) < 2:
+            continue
+        candidates += 1
+        a, b = m
+        if a.distance < p.ratio * b.distance:
+            src.append(a.queryIdx)
+            dst.append(a.trainIdx)
+    ambiguity = 1.0 - len(src) / candidates if candidates else 1.0
+    common["ambiguity"] = ambiguity
+    if not src:
+        return Registration(False, "repetitive texture (no unambiguous match)"
+                            if candidates else "lost registration (no match)", **common)
+    ps = feat.level[src]
+    pd = kf.ground[dst]
+    if predicted is not None and math.isfinite(gate_m):
+        c, s = math.cos(predicted[2]), math.sin(predicted[2])
+        g = ps @ np.array([[c, s], [-s, c]]) + np.array(predicted[:2])
+        near = np.hypot(*(g - pd).T) <= gate_m
+        ps, pd = ps[near], pd[near]
+    nm = len(ps)
+    common["n_matches"] = nm
+    if nm < p.min_inliers:
+        reason = (f"repetitive texture ({ambiguity:.0%} of matches ambiguous)"
+                  if ambiguity > p.max_ambiguity else
+                  f"lost registration ({nm} matches < {p.min_inliers})")
+        return Registration(False, reason, **common)
+    thr = p.ransac_px * feat.m_per_px
+    m, inl = cv2.estimateAffinePartial2D(ps, pd, method=cv2.RANSAC, ransacReprojThreshold=thr,
+                                         maxIters=1000, confidence=0.995, refineIters=10)
+    if m is None:
+        return Registration(False, "lost registration (no consistent motion)", **common)
+    inl = inl.ravel().astype(bool)
+    k = int(inl.sum())
+    scale = math.hypot(m[0, 0], m[1, 0])
+    yaw = math.atan2(m[1, 0], m[0, 0])
+    res = ps[inl] @ m[:, :2].T + m[:, 2] - pd[inl]
+    rms_px = math.sqrt(float(np.mean(np.sum(res * res, axis=1)))) / feat.m_per_px if k else math.inf
+    out = Registration(True, "", float(m[0, 2]), float(m[1, 2]), wrap_angle(yaw), scale,
+                       inliers=k, inlier_ratio=k / nm, rms_px=rms_px, inlier_mask=inl, **common)
+    if k < p.min_inliers or k / nm < p.min_inlier_ratio:
+        why = (f"repetitive texture ({ambiguity:.0%} of matches ambiguous, {k} inliers)"
+               if ambiguity > p.max_ambiguity else
+               f"lost registration ({k} inliers of {nm} matches)")
+        return replace(out, ok=False, reason=why)
+    if rms_px > p.max_rms_px:
+        return replace(out, ok=False, reason=f"poor registration (residual {rms_px:.2f} px "
+                       f"> {p.max_rms_px:g} px)")
+    if abs(scale - 1.0) > p.max_scale_error:
+        return replace(out, ok=False, reason=f"inconsistent scale {scale:.2f} (altitude wrong "
+                       "or a false registration)")
+    return out
+
+
+@dataclass(frozen=True)
+class GroundPose:
+    """The UAV's pose in G at time ``t`` (s): nadir ``x``, ``y`` (m), ``yaw`` (rad),
+    altitude ``z`` (m); ``source``: "vision" (this frame registered), "reported" (the
+    UAV's reported position through the G <-> ENU offset), "predicted" (dead
+    reckoning); ``reason``: why not vision; ``sigma_m``: 1-sigma position uncertainty."""
+
+    t: float
+    x: float
+    y: float
+    yaw: float
+    z: float
+    source: str
+    reason: str = ""
+    sigma_m: float = 0.0
+    registration: Registration | None = field(default=None, repr=False, compare=False)
+
+    def to_ground(self, p_level: Point) -> Point:
+        """Ground point (m, G) of a level-frame point (m) of this pose's frame."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return (c * p_level[0] - s * p_level[1] + self.x, s * p_level[0] + c * p_level[1] + self.y)
+
+    def to_level(self, g: Point) -> Point:
+        """Level-frame point (m) of this pose's frame at which ground point ``g`` lies."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        dx, dy = g[0] - self.x, g[1] - self.y
+        return (c * dx + s * dy, -s * dx + c * dy)
+
+
+@dataclass(frozen=True)
+class Report:
+    """What the UAV reported for a frame's time (any part may be None): position
+    ``x``, ``y`` (m, ENU), velocity ``vx``, ``vy`` (m/s, ENU), ``yaw`` (rad, ENU)."""
+
+    x: float | None = None
+    y: float | None = None
+    vx: float | None = None
+    vy: float | None = None
+    yaw: float | None = None
+
+    @property
+    def has_position(self) -> bool:
+        return self.x is not None and self.y is not None
+
+    @property
+    def has_velocity(self) -> bool:
+        return self.vx is not None and self.vy is not None
+
+
+class GroundFrame:
+    """The ground frame's state across frames (see the module docstring).
+
+    ``update(t, image, z, roll, pitch, report, ugv_px)`` once per frame, in time order,
+    returns the ``GroundPose`` of that frame; ``events`` collects (t, level, message)
+    for the caller to log (drain it); ``counts`` tallies the poses by source.
+    """
+
+    def __init__(self, camera: CameraModel, params: GroundFrameParams | None = None):
+        self.p = params or GroundFrameParams()
+        self.extractor = FeatureExtractor(camera, self.p)
+        self.keyframes: list[Keyframe] = []
+        self._next_id = 0
+        self.x = np.zeros(3)               # x, y (m), yaw (rad) in G
+        self.P = np.zeros(3)               # per-axis variances (m^2, m^2, rad^2)
+        self.t: float | None = None
+        self._last_report: Report | None = None
+        self.offset_yaw = 0.0              # G = R(offset_yaw) ENU + offset_xy
+        self.offset_xy = np.zeros(2)
+        self.initialised = False
+        self._candidate: tuple[float, float, float, Report] | None = None
+        self.source = ""
+        self.events: list[tuple[float, str, str]] = []
+        self.counts = {VISION: 0, PREDICTED: 0, REPORTED: 0}
+        self.history: deque[GroundPose] = deque(maxlen=128)
+        self.last: GroundPose | None = None
+
+    # ---- reported frame <-> G
+    def enu_to_ground(self, x: float, y: float) -> Point:
+        """A reported ENU point (m) in G, through the current offset estimate."""
+        c, s = math.cos(self.offset_yaw), math.sin(self.offset_yaw)
+        return (c * x - s * y + self.offset_xy[0], s * x + c * y + self.offset_xy[1])
+
+    def _reported_pose(self, r: Report) -> tuple[float, float, float] | None:
+        if not r.has_position:
+            return None
+        gx, gy = self.enu_to_ground(r.x, r.y)
+        yaw = wrap_angle(r.yaw + self.offset_yaw) if r.yaw is not None else float(self.x[2])
+        return gx, gy, yaw
+
+    # ---- the filter
+    def _predict(self, t: float, r: Report) -> None:
+        p = self.p
+        dt = max(0.0, t - self.t) if self.t is not None else 0.0
+        last = self._last_report
+        if r.has_velocity and last is not None and last.has_velocity:
+            c, s = math.cos(self.offset_yaw), math.sin(self.offset_yaw)
+            vx, vy = 0.5 * (r.vx + last.vx), 0.5 * (r.vy + last.vy)
+            self.x[0] += (c * vx - s * vy) * dt
+            self.x[1] += (s * vx + c * vy) * dt
+            qv = p.sigma_v_reported
+        else:
+            qv = p.sigma_v_unknown
+        if r.yaw is not None and last is not None and last.yaw is not None:
+            self.x[2] = wrap_angle(self.x[2] + wrap_angle(r.yaw - last.yaw))
+            qw = p.sigma_yaw_rate_reported
+        else:
+            qw = p.sigma_yaw_rate_unknown
+        self.P[:2] += (qv * dt) ** 2
+        self.P[2] += (qw * dt) ** 2
+
+    def _correct(self, reg: Registration, feat: Features) -> None:
+        # Measurement noise from the fit: residual per point over sqrt(inliers), floored
+        # (texture and interpolation limit any registration to a fraction of a pixel).
+        sig = max(0.3, reg.rms_px) * feat.m_per_px / math.sqrt(max(1, reg.inliers)) * 3.0
+        sig = max(sig, 0.002)
+        spread = max(0.5, 0.25 * self.extractor.camera.ground_footprint_m(feat.z)[0])
+        meas = np.array([reg.x, reg.y, reg.yaw])
+        rv = np.array([sig * sig, sig * sig, (sig / spread) ** 2])
+        k = self.P / (self.P + rv)
+        innov = meas - self.x
+        innov[2] = wrap_angle(innov[2])
+        self.x += k * innov
+        self.x[2] = wrap_angle(self.x[2])
+        self.P = (1.0 - k) * self.P
+
+    def _update_offset(self, t: float, r: Report, dt: float) -> None:
+        """Low-pass of the offset that maps the reported ENU pose onto the visual one."""
+        if not r.has_position:
+            return
+        a = min(1.0, dt / self.p.offset_tau_s) if dt > 0 else 0.0
+        if r.yaw is not None:
+            self.offset_yaw = wrap_angle(self.offset_yaw + a * wrap_angle(
+                self.x[2] - r.yaw - self.offset_yaw))
+        c, s = math.cos(self.offset_yaw), math.sin(self.offset_yaw)
+        meas = self.x[:2] - np.array([c * r.x - s * r.y, s * r.x + c * r.y])
+        self.offset_xy += a * (meas - self.offset_xy)
+
+    # ---- keyframes
+    def _add_keyframe(self, t: float, feat: Features) -> None:
+        kf = make_keyframe(feat, float(self.x[0]), float(self.x[1]), float(self.x[2]),
+                           self.extractor.camera, self._next_id, t)
+        self._next_id += 1
+        self.keyframes.append(kf)
+        if len(self.keyframes) > self.p.max_keyframes:
+            # Forget the keyframe farthest from here (the UAV is least likely to return).
+            far = max(self.keyframes, key=lambda k: math.hypot(k.center[0] - self.x[0],
+                                                               k.center[1] - self.x[1]))
+            self.keyframes.remove(far)
+
+    def _nearest(self, n: int = 2) -> list[Keyframe]:
+        return sorted(self.keyframes, key=lambda k: math.hypot(k.center[0] - self.x[0],
+                                                               k.center[1] - self.x[1]))[:n]
+
+    # ---- one frame
+    def update(self, t: float, image: np.ndarray, z: float, roll: float = 0.0,
+               pitch: float = 0.0, report: Report | None = None,
+               ugv_px: tuple[Point, Point] | None = None) -> GroundPose:
+        """The pose in G of the frame captured at ``t`` (s): ``image`` (BGR), altitude
+        ``z`` (m) and attitude ``roll``, ``pitch`` (rad) of that instant, what the UAV
+        reported for it (``Report``; None: nothing), the UGV's marker pixels to mask."""
+        r = report or Report()
+        feat = self.extractor.extract(image, z, roll, pitch, ugv_px)
+        dt = max(0.0, t - self.t) if self.t is not None else 0.0
+        if not self.initialised:
+            return self._initialise(t, feat, r)
+        self._predict(t, r)
+        pred = (float(self.x[0]), float(self.x[1]), float(self.x[2]))
+        sigma = math.sqrt(max(self.P[0], self.P[1]))
+        gate = 3.0 * sigma + self.p.jump_m
+        reg = None
+        for kf in self._nearest():
+            reg = register(feat, kf, self.p, pred, gate)
+            if reg.ok or reg.reason.startswith(("featureless", "blur")):
+                break
+        assert reg is not None
+        if reg.ok:
+            # The gate already dropped matches far from the prediction; a fit that still
+            # lands far from it means the frame moved more than the report allows.
+            jump = math.hypot(reg.x - pred[0], reg.y - pred[1])
+            if jump > gate:
+                reg = replace(reg, ok=False, reason=f"large motion ({jump:.2f} m from the "
+                              f"prediction, gate {gate:.2f} m)")
+        self._last_report = r
+        self.t = t
+        if reg.ok:
+            self._correct(reg, feat)
+            self._update_offset(t, r, dt)
+            kf = next(k for k in self.keyframes if k.ident == reg.keyframe)
+            travel = math.hypot(self.x[0] - kf.center[0], self.x[1] - kf.center[1])
+            turned = abs(wrap_angle(self.x[2] - kf.yaw))
+            # Re-reference when the UAV has travelled (or turned) far from the keyframe,
+            # or when the overlap thins out -- but not on every frame of a poor texture.
+            if travel > self.p.keyframe_travel * kf.footprint_m or turned > math.radians(60) \
+                    or (reg.inliers < self.p.keyframe_inliers
+                        and travel > 0.1 * kf.footprint_m):
+                if self._nearest(1)[0].ident == kf.ident:
+                    self._add_keyframe(t, feat)
+            return self._emit(t, z, VISION, "", reg)
+        # Not registered: the reported position through the offset, else dead reckoning.
+        rep = self._reported_pose(r)
+        if rep is not None:
+            self.x[:] = rep
+            self.P[:2] = max(self.P[0], 1.0)
+            source = REPORTED
+        else:
+            source = PREDICTED
+        # Far from every keyframe (the UAV travelled while lost) and the frame itself is
+        # good: start a new reference here so registration can resume.
+        if feat.count >= self.p.min_features and not reg.reason.startswith("blur"):
+            near = self._nearest(1)[0]
+            if math.hypot(self.x[0] - near.center[0], self.x[1] - near.center[1]) > \
+                    0.5 * near.footprint_m:
+                self._add_keyframe(t, feat)
+        return self._emit(t, z, source, reg.reason, reg)
+
+    def _initialise(self, t: float, feat: Features, r: Report) -> GroundPose:
+        """Set G up: a candidate keyframe from one frame, confirmed by the next one
+        registering to it (a ground whose features do not repeat -- noise on a
+        featureless field -- never confirms), the pose meanwhile from the report."""
+        cand = self._candidate
+        reg = None
+        self._candidate = None
+        if cand is not None:
+            x0, y0, yaw0, r0 = cand
+            self.x[:] = (x0, y0, yaw0)
+            self.P[:] = 0.0
+            self._last_report, self.t = r0, self.keyframes[0].t
+            self._predict(t, r)
+            reg = register(feat, self.keyframes[0], self.p, tuple(self.x), math.inf)
+            if reg.ok:
+                self.t, self._last_report = t, r
+                self._correct(reg, feat)
+                self.initialised = True
+                origin = "the reported ENU frame" if r0.has_position else "the first nadir"
+                self.events.append((t, "info", f"ground frame set up: {reg.inliers} ground "
+                                    f"features registered, origin and axes those of {origin}"))
+                return self._emit(t, feat.z, VISION, "", reg)
+            self.keyframes.clear()
+        self.t = t
+        self._last_report = r
+        why = featureless(feat, self.p) or (reg.reason if reg is not None else "")
+        if not featureless(feat, self.p):
+            # A candidate reference: this frame, at the reported pose (else the origin).
+            x, y = (r.x, r.y) if r.has_position else (0.0, 0.0)
+            self.x[:] = (x, y, r.yaw if r.yaw is not None else 0.0)
+            self.offset_yaw, self.offset_xy[:] = 0.0, 0.0
+            self._add_keyframe(t, feat)
+            self._candidate = (float(self.x[0]), float(self.x[1]), float(self.x[2]), r)
+        why = why or "setting up the ground frame (waiting for a second frame)"
+        rep = self._reported_pose(r)
+        if rep is not None:
+            self.x[:] = rep
+        return self._emit(t, feat.z, REPORTED if rep is not None else PREDICTED, why, None)
+
+    def _emit(self, t: float, z: float, source: str, reason: str,
+              reg: Registration | None) -> GroundPose:
+        if source != self.source:
+            if source == VISION and self.source:
+                self.events.append((t, "info", "ground frame registration regained: waypoints "
+                                    "anchored on the ground again"))
+            elif source != VISION:
+                fallback = ("the UAV's reported position" if source == REPORTED else
+                            "dead reckoning (no position reported)")
+                self.events.append((t, "warning", f"ground frame registration lost ({reason}): "
+                                    f"waypoints placed from {fallback}"))
+            self.source = source
+        self.counts[source] += 1
+        pose = GroundPose(t, float(self.x[0]), float(self.x[1]), float(self.x[2]), float(z),
+                          source, reason, math.sqrt(max(self.P[0], self.P[1])), reg)
+        self.history.append(pose)
+        self.last = pose
+        return pose
+
+    def pose_at(self, t: float) -> GroundPose | None:
+        """The pose of the frame captured closest to ``t`` (s), from the recent history."""
+        if not self.history:
+            return None
+        return min(self.history, key=lambda p: abs(p.t - t))
+
+    def to_ground(self, p_level: Point, t: float) -> Point | None:
+        """The ground point (m, G) of a level-frame point of the frame captured at ``t``
+        (a click, taken to the level frame with that frame's attitude and altitude)."""
+        pose = self.pose_at(t)
+        return pose.to_ground(p_level) if pose is not None else None

@@ -1,0 +1,180 @@
+"""The visual ground frame (ground.core.groundframe) on synthetic image pairs with known
+motion: frames of the simulator's textured field rendered from known UAV poses, so
+every recovered motion is checked against the truth."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from ground.core.frames import world_to_level_xy
+from ground.core.groundframe import (PREDICTED, REPORTED, VISION, FeatureExtractor,
+                                     GroundFrame, GroundFrameParams, Report, make_keyframe,
+                                     register)
+from ground.sim.render import Renderer
+from ground.sim.scenario import load_scenario
+
+Z = 3.0
+HOME = (-6.0, -7.0)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load_scenario("paper")
+
+
+@pytest.fixture(scope="module")
+def renderer(paper):
+    return Renderer(paper, seed=3)
+
+
+def _pair(renderer, motion, att2=(0.0, 0.0), z2=Z, ugv=None):
+    """Keyframe at HOME (level, yaw 0) and a second frame moved by ``motion`` =
+    (dx, dy, dyaw) in the world; returns (keyframe, features of frame 2)."""
+    ext = FeatureExtractor(renderer.cam)
+    img1 = renderer.render((HOME[0], HOME[1], Z), (0.0, 0.0, 0.0), ugv)
+    dx, dy, dyaw = motion
+    img2 = renderer.render((HOME[0] + dx, HOME[1] + dy, z2), (att2[0], att2[1], dyaw), ugv)
+    kf = make_keyframe(ext.extract(img1, Z), 0.0, 0.0, 0.0, renderer.cam)
+    return kf, ext, img2
+
+
+@pytest.mark.parametrize("motion", [(0.4, 0.0, 0.0), (-0.3, 0.5, 0.0), (0.0, 0.0, math.radians(20)),
+                                    (0.6, -0.4, math.radians(-35))])
+def test_translation_and_yaw_are_recovered(renderer, motion):
+    kf, ext, img2 = _pair(renderer, motion)
+    reg = register(ext.extract(img2, Z), kf, GroundFrameParams())
+    assert reg.ok, reg.reason
+    assert math.hypot(reg.x - motion[0], reg.y - motion[1]) < 0.01       # m
+    assert abs(math.degrees(reg.yaw - motion[2])) < 0.3
+    assert abs(reg.scale - 1.0) < 0.01
+    assert reg.inliers >= 40 and reg.rms_px < 1.5
+
+
+def test_tilt_is_taken_out_with_the_attitude_of_the_frame(renderer):
+    # 8 deg of roll and -6 deg of pitch shift the image by ~0.4 m of ground at 3 m; with
+    # the frame's attitude the registration still finds the nadir to the centimetre.
+    att = (math.radians(8), math.radians(-6))
+    kf, ext, img2 = _pair(renderer, (0.3, 0.2, 0.2), att2=att)
+    good = register(ext.extract(img2, Z, *att), kf, GroundFrameParams())
+    assert good.ok, good.reason
+    assert math.hypot(good.x - 0.3, good.y - 0.2) < 0.01
+    blind = register(ext.extract(img2, Z), kf, GroundFrameParams(max_rms_px=10, max_scale_error=1))
+    assert math.hypot(blind.x - 0.3, blind.y - 0.2) > 0.2      # what de-rotation removes
+
+
+def test_a_scale_change_gives_the_altitude_ratio(renderer):
+    # The UAV climbs from 3.0 m to 3.3 m; frame 2 is given the old altitude, and the
+    # similarity's scale is the true ratio (the level points are linear in z).
+    kf, ext, img2 = _pair(renderer, (0.2, 0.1, 0.1), z2=3.3)
+    reg = register(ext.extract(img2, Z), kf, GroundFrameParams(max_scale_error=0.2))
+    assert reg.ok, reg.reason
+    assert reg.scale == pytest.approx(1.1, abs=0.005)
+    assert math.hypot(reg.x - 0.2, reg.y - 0.1) < 0.01
+    # given the right altitude the scale is 1 again
+    assert register(ext.extract(img2, 3.3), kf, GroundFrameParams()).scale == \
+        pytest.approx(1.0, abs=0.005)
+
+
+def test_the_ugv_is_masked_out(renderer, paper):
+    ugv = (HOME[0] + 0.4, HOME[1] + 0.3, 0.5)
+    img = renderer.render((HOME[0], HOME[1], Z), (0.0, 0.0, 0.0), ugv)
+    cam = renderer.cam
+    (rcx, rcy), (rhx, rhy) = [(ugv[0] + k * paper.ugv.marker_spacing * math.cos(ugv[2]),
+                               ugv[1] + k * paper.ugv.marker_spacing * math.sin(ugv[2]))
+                              for k in (0.0, 1.0)]
+    px = [cam.level_to_pixel(*world_to_level_xy(x - HOME[0], y - HOME[1], 0.0), Z)
+          for x, y in ((rcx, rcy), (rhx, rhy))]
+    ext = FeatureExtractor(cam)
+    mid = np.array(world_to_level_xy((rcx + rhx) / 2 - HOME[0], (rcy + rhy) / 2 - HOME[1], 0.0))
+
+    def on_ugv(feat):
+        return int(np.sum(np.hypot(*(feat.level - mid).T) < 0.3))   # the body is 0.36 m long
+
+    assert on_ugv(ext.extract(img, Z)) >= 5                # the dark chassis has corners
+    masked = ext.extract(img, Z, ugv_px=(px[0], px[1]))
+    assert on_ugv(masked) == 0
+    assert masked.count >= 300                              # the ground keeps its features
+
+
+def test_featureless_ground_is_detected_and_falls_back_to_the_reported_position(paper):
+    from dataclasses import replace
+    flat = replace(paper, world=replace(paper.world, texture="featureless"))
+    r = Renderer(flat, seed=1)
+    gf = GroundFrame(r.cam)
+    for i in range(3):
+        pose = gf.update(i / 30, r.render((HOME[0] + 0.01 * i, HOME[1], Z), (0, 0, 0), None), Z,
+                         report=Report(HOME[0] + 0.01 * i, HOME[1], 0.3, 0.0, 0.0))
+        assert pose.source == REPORTED and pose.reason.startswith("featureless ground")
+        assert (pose.x, pose.y) == pytest.approx((HOME[0] + 0.01 * i, HOME[1]))
+    assert not gf.initialised
+    # without any report the pose can only be predicted, and says so
+    gf2 = GroundFrame(r.cam)
+    assert gf2.update(0.0, r.render((HOME[0], HOME[1], Z), (0, 0, 0), None), Z).source == PREDICTED
+
+
+def test_blur_and_lost_registration_are_reported_and_recovered(renderer):
+    gf = GroundFrame(renderer.cam)
+    pos = (HOME[0], HOME[1], Z)
+    # G is set up on the second frame, which confirms the first one's features repeat
+    first = gf.update(-1 / 30, renderer.render(pos, (0, 0, 0), None), Z,
+                      report=Report(*HOME, 0.0, 0.0, 0.0))
+    assert first.source == REPORTED and not gf.initialised
+    assert gf.update(0.0, renderer.render(pos, (0, 0, 0), None), Z,
+                     report=Report(*HOME, 0.0, 0.0, 0.0)).source == VISION
+    blurred = cv2.GaussianBlur(renderer.render(pos, (0, 0, 0), None), (0, 0), 2.0)
+    p = gf.update(1 / 30, blurred, Z, report=Report(HOME[0] + 0.02, HOME[1], 0.0, 0.0, 0.0))
+    assert p.source == REPORTED and p.reason.startswith("blur")
+    assert gf.events[-1][1] == "warning" and "registration lost (blur" in gf.events[-1][2]
+    # a frame of somewhere else entirely (the UAV jumped 5 m between two frames)
+    p = gf.update(2 / 30, renderer.render((HOME[0] - 5, HOME[1] - 4, Z), (0, 0, 0), None), Z,
+                  report=Report(*HOME, 0.0, 0.0, 0.0))
+    assert p.source == REPORTED
+    p = gf.update(3 / 30, renderer.render((HOME[0] + 0.05, HOME[1], Z), (0, 0, 0), None), Z,
+                  report=Report(*HOME, 0.0, 0.0, 0.0))
+    assert p.source == VISION and "regained" in gf.events[-1][2]
+    assert p.x - HOME[0] == pytest.approx(0.05, abs=0.01)
+
+
+def test_repetitive_texture_is_not_registered(renderer):
+    # A regular tile pattern (paving slabs): every corner looks like every other one.
+    tile = np.full((40, 40), 90, np.uint8)
+    tile[:2, :] = tile[:, :2] = 40
+    cv2.circle(tile, (20, 20), 6, 160, -1)
+    img = cv2.cvtColor(np.tile(tile, (12, 16)), cv2.COLOR_GRAY2BGR)
+    ext = FeatureExtractor(renderer.cam)
+    kf = make_keyframe(ext.extract(img, Z), 0.0, 0.0, 0.0, renderer.cam)
+    shifted = np.roll(img, (0, 13), axis=(0, 1))
+    reg = register(ext.extract(shifted, Z), kf, GroundFrameParams())
+    assert not reg.ok
+    assert reg.reason.startswith(("repetitive texture", "lost registration", "featureless"))
+
+
+def test_a_clicked_point_stays_on_the_ground_while_the_uav_moves_and_turns(renderer):
+    """Closed loop over 90 frames: the UAV travels 2 m, yaws 30 deg and sways, with no
+    position report; the clicked ground point, carried in G and taken back to each
+    frame's level frame, stays where the truth puts it."""
+    cam = renderer.cam
+    gf = GroundFrame(cam)
+    click_px = (470.0, 150.0)
+    start = (HOME[0], HOME[1], Z)
+    gf.update(0.0, renderer.render(start, (0, 0, 0), None), Z, report=Report(yaw=0.0))
+    g = gf.to_ground(cam.pixel_to_level(*click_px, Z), 0.0)
+    truth = np.array(cam.pixel_to_level(*click_px, Z)) + np.array(HOME)   # world point
+    worst = 0.0
+    n = 90
+    for i in range(1, n + 1):
+        f = i / n
+        pos = (HOME[0] + 2.0 * f * math.cos(0.6), HOME[1] + 2.0 * f * math.sin(0.6), Z)
+        att = (0.06 * math.sin(0.3 * i), -0.05 * math.cos(0.2 * i), math.radians(30) * f)
+        pose = gf.update(i / 30, renderer.render(pos, att, None), Z, att[0], att[1],
+                         Report(yaw=att[2]))
+        assert pose.source == VISION, pose.reason
+        est = pose.to_level(g)
+        true = world_to_level_xy(truth[0] - pos[0], truth[1] - pos[1], att[2])
+        worst = max(worst, math.hypot(est[0] - true[0], est[1] - true[1]))
+    assert worst < 0.03
+    assert len(gf.keyframes) >= 2          # the reference followed the UAV
