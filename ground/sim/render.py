@@ -8,9 +8,12 @@ tilt compensation ``pixel_to_level`` agree to floating-point precision (pixel
 centres at integer coordinates, OpenCV's convention).
 
 How a frame is made (about 1 ms at 640x480 on a loaded 2-core machine):
-- a ground texture is generated once per (seed, extent, resolution): multi-octave
-  value noise mapped to muted greens, greys and browns (saturation <= 0.3, hues far
-  from the marker paint), 100 px/m by default;
+- a ground texture is generated once per (seed, extent, resolution, kind): "field"
+  (multi-octave value noise mapped to muted greens, greys and browns, with grass
+  streaks, gravel stones and asphalt speckle and cracks at centimetre scale, so that
+  image registration works anywhere) or "featureless" (a flat colour, to show the
+  ground frame's fallback); saturation <= 0.3, hues far from the marker paint,
+  100 px/m by default;
 - each frame is one ``cv2.warpPerspective`` of that texture by the homography from
   texture pixels to image pixels (ground plane -> level frame -> camera -> pixels),
   nearest-neighbour while a texel covers <= 1.5 pixels (``camera.ground_filter``);
@@ -52,14 +55,26 @@ _SCALE = float(1 << _SHIFT)
 
 # ----------------------------------------------------------------------------- texture
 
+TEXTURES = ("field", "featureless")
+
+
 @lru_cache(maxsize=4)
 def ground_texture(seed: int, extent: tuple[float, float, float, float],
-                   px_per_m: float) -> np.ndarray:
+                   px_per_m: float, kind: str = "field") -> np.ndarray:
     """The procedural ground texture (BGR uint8, row 0 = north edge, col 0 = west edge).
 
-    Deterministic in ``seed``; muted colours only (see the module docstring).
-    The array is shared between callers: treat it as read-only.
+    ``kind`` "field": what a real field shows a camera at a few metres -- patches of
+    grass (blade-scale streaks and clumps), gravel (scattered stones of mixed greys),
+    asphalt (fine aggregate speckle and a few cracks) and bare dirt, over metre-scale
+    colour and brightness variation; detail down to 2-3 cm, so image registration
+    (``ground.core.groundframe``) finds features anywhere.  "featureless": one flat
+    colour with only a faint metre-scale shading (a mown lawn in flat light, a snow
+    field): registration must fail there and report it.
+    Deterministic in ``seed``; muted colours only (saturation <= 0.3, hues far from the
+    marker paint).  The array is shared between callers: treat it as read-only.
     """
+    if kind not in TEXTURES:
+        raise ValueError(f"unknown ground texture {kind!r}: use one of {', '.join(TEXTURES)}")
     x0, y0, x1, y1 = extent
     w = max(16, int(round((x1 - x0) * px_per_m)))
     h = max(16, int(round((y1 - y0) * px_per_m)))
@@ -85,25 +100,86 @@ def ground_texture(seed: int, extent: tuple[float, float, float, float],
         return (acc - lo) * (1.0 / max(1e-6, hi - lo))
 
     lppm = px_per_m / q
+    if kind == "featureless":
+        shade = 0.94 + 0.12 * fbm((8.0,), (1.0,), lw, lh, lppm)
+        shade = cv2.resize(shade, (lw * q, lh * q), interpolation=cv2.INTER_LINEAR)[:h, :w]
+        base = np.array([84, 112, 100], np.float32)
+        img = cv2.merge([np.clip(base[i] * shade, 0, 255).astype(np.uint8) for i in range(3)])
+        img.setflags(write=False)
+        return img
     veg = fbm((6.0, 2.0, 0.7), (0.55, 0.3, 0.15), lw, lh, lppm)     # grass vs bare ground
     gravel = fbm((3.0, 0.5), (0.6, 0.4), lw, lh, lppm)               # grey gravel patches
+    asphalt = fbm((5.0, 1.0), (0.7, 0.3), lw, lh, lppm)              # asphalt patches
     bright = fbm((1.5, 0.3, 0.08, 0.03), (0.35, 0.3, 0.2, 0.15), w, h, px_per_m)
     grass = np.array([78, 118, 98], np.float32)           # BGR, hue ~85 deg, s 0.34
     grass_dark = np.array([62, 92, 80], np.float32)
     dirt = np.array([98, 116, 128], np.float32)           # BGR, hue ~35 deg, s 0.23
     grey = np.array([122, 124, 124], np.float32)
+    tar = np.array([70, 72, 74], np.float32)
     t = np.clip((veg - 0.35) * 3.0, 0.0, 1.0)[..., None]
     gmix = np.clip((gravel - 0.62) * 5.0, 0.0, 1.0)[..., None]
+    amix = np.clip((asphalt - 0.7) * 6.0, 0.0, 1.0)[..., None]
     base = dirt * (1 - t) + (grass * 0.6 + grass_dark * 0.4) * t
     base = base * (1 - gmix) + grey * gmix
+    base = base * (1 - amix) + tar * amix
     # Cap saturation (never paint-like) without touching hue; the shading below
     # scales all channels alike, which keeps saturation.
     hsv = cv2.cvtColor(base.astype(np.uint8), cv2.COLOR_BGR2HSV)
-    np.minimum(hsv[..., 1], 76, out=hsv[..., 1])
+    np.minimum(hsv[..., 1], 72, out=hsv[..., 1])   # 76 after the darkest shading rounds
     base = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR).astype(np.float32)
     base = cv2.resize(base, (lw * q, lh * q), interpolation=cv2.INTER_LINEAR)[:h, :w]
-    shade = cv2.merge([0.72 + 0.56 * bright] * 3)
-    img = cv2.multiply(base, shade, dtype=cv2.CV_8U)
+
+    # Centimetre detail, each kind where its patches are (brightness only: hue and
+    # saturation stay those of the colour fields).  Where each kind lies is known at
+    # the quarter resolution; one resize brings the four weights to full size.
+    ppm = px_per_m
+    t0, g0, a0 = t[..., 0], gmix[..., 0], amix[..., 0]
+    weights = np.stack([t0 * (1 - g0) * (1 - a0), g0 * (1 - a0), a0,
+                        (1 - t0) * (1 - g0) * (1 - a0), fbm((2.5,), (1.0,), lw, lh, lppm)],
+                       axis=-1).astype(np.float32)
+    size = (lw * q, lh * q)
+    wg, wv, wa, wd = (c[:h, :w] for c in cv2.split(cv2.resize(
+        np.ascontiguousarray(weights[..., :4]), size, interpolation=cv2.INTER_LINEAR)))
+    turn = cv2.resize(np.ascontiguousarray(weights[..., 4]), size,
+                      interpolation=cv2.INTER_LINEAR)[:h, :w]
+    # grass: blade-scale streaks, noise smeared along a direction that turns over metres
+    blades = rng.standard_normal((h, w), dtype=np.float32)
+    kl = max(3, int(round(0.04 * ppm)) | 1)
+    kernel = np.full((1, kl), 1.0 / kl, np.float32)
+    streak_a = cv2.filter2D(blades, -1, kernel)
+    streak_b = cv2.filter2D(blades, -1, kernel.T)
+    streaks = streak_b + turn * (streak_a - streak_b)
+    streaks *= 0.16 / max(1e-6, float(streaks.std()))
+    # gravel: scattered stones, 1-3 cm, each a flat grey blob lighter or darker
+    # (impulses grown by a small disc: no per-stone drawing call)
+    stones = np.zeros((h, w), np.float32)
+    n_st = int(w * h / (ppm * ppm) * 1500)
+    stones[rng.integers(0, h, n_st), rng.integers(0, w, n_st)] = rng.uniform(-1.0, 1.0, n_st)
+    r_px = max(1, int(round(0.01 * ppm)))
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_px + 1, 2 * r_px + 1))
+    stones = cv2.GaussianBlur(cv2.dilate(stones, disc) + cv2.erode(stones, disc), (0, 0), 0.5)
+    # asphalt: fine aggregate speckle and a few thin dark cracks; dirt: the same speckle
+    # at lower contrast (clods, pebbles)
+    speckle = cv2.GaussianBlur(rng.standard_normal((h, w), dtype=np.float32), (0, 0), 0.6)
+    speckle *= 1.0 / max(1e-6, float(speckle.std()))
+    cracks = np.zeros((h, w), np.float32)
+    for _ in range(max(1, int(w * h / (ppm * ppm) / 4))):
+        p = np.array([rng.uniform(0, w), rng.uniform(0, h)])
+        ang = rng.uniform(0, 2 * math.pi)
+        pts = [p.copy()]
+        for _ in range(12):
+            ang += rng.normal(0.0, 0.5)
+            p = p + 0.05 * ppm * np.array([math.cos(ang), math.sin(ang)])
+            pts.append(p.copy())
+        cv2.polylines(cracks, [np.round(np.array(pts)).astype(np.int32)], False, -1.0, 1,
+                      cv2.LINE_AA)
+    shade = 0.72 + 0.56 * bright
+    shade += streaks * wg
+    shade += 0.22 * stones * wv
+    shade += speckle * (0.10 * wa + 0.08 * wd)
+    shade += 0.35 * cracks * wa
+    np.clip(shade, 0.45, 1.4, out=shade)
+    img = np.clip(base * shade[..., None], 0, 255).astype(np.uint8)
     img.setflags(write=False)
     return img
 
@@ -229,7 +305,7 @@ class Renderer:
         w = scenario.world
         self.extent = tuple(float(v) for v in w.extent)
         self.ppm = float(w.texture_px_per_m)
-        self.texture = ground_texture(int(w.texture_seed), self.extent, self.ppm)
+        self.texture = ground_texture(int(w.texture_seed), self.extent, self.ppm, w.texture)
         x0, _, _, y1 = self.extent
         # texture pixel (col, row, 1) -> world (X, Y, 1); pixel centres at integers
         self._tex_to_world = np.array([[1.0 / self.ppm, 0.0, x0 + 0.5 / self.ppm],

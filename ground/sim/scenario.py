@@ -69,9 +69,12 @@ class Obstacle:
 @dataclass
 class WorldConfig:
     """The ground: ``extent`` = (x_min, y_min, x_max, y_max) in m (ENU); the texture is
-    procedural from ``texture_seed`` at ``texture_px_per_m``."""
+    procedural from ``texture_seed`` at ``texture_px_per_m``; ``texture`` "field"
+    (grass, gravel, asphalt, dirt: image registration works) or "featureless" (a flat
+    colour: registration fails and the ground frame falls back to the UAV's position)."""
 
     extent: tuple[float, float, float, float] = (-10.0, -10.0, 10.0, 10.0)
+    texture: str = "field"
     texture_seed: int = 1
     texture_px_per_m: float = _f(100.0, lo=10.0, hi=400.0)
     obstacles: list[Obstacle] = field(default_factory=list)
@@ -625,6 +628,9 @@ def _check(sc: Scenario, src: _Src) -> None:
                         f"must exceed gains.L = {sc.gains.L} m (the law drives d to L, never below)")
     if sc.ugv.marker_spacing >= sc.ugv.body_length:
         raise src.error(("ugv", "marker_spacing"), "must be shorter than ugv.body_length")
+    if sc.world.texture not in ("field", "featureless"):
+        raise src.error(("world", "texture"),
+                        f"must be \"field\" or \"featureless\", got {sc.world.texture!r}")
     if sc.camera.ground_filter not in ("auto", "linear", "nearest"):
         raise src.error(("camera", "ground_filter"),
                         f"must be \"auto\", \"linear\" or \"nearest\", got {sc.camera.ground_filter!r}")
