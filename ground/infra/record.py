@@ -152,6 +152,12 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "used_s": _NUM,
     }, "agc.Latency: the session's estimate of the video latency (s) and the delay it uses"),
     "agc.SessionMeta": _obj({"meta": {"type": "object"}}, "agc.SessionMeta"),
+    "agc.GroundPose": _obj({
+        "t": _NUM, "t_capture": _NUM, "x": _NUM, "y": _NUM, "yaw": _NUM, "z": _NUM,
+        "source": {"enum": ["vision", "reported", "predicted"]}, "reason": _STR,
+        "sigma_m": _NUM, "inliers": _NUM_OR_NULL, "rms_px": _NUM_OR_NULL, "keyframes": _INT,
+    }, "agc.GroundPose: the UAV's nadir (m) and yaw (rad) in the visual ground frame, and "
+       "where they came from (ground.core.groundframe)"),
 }
 
 TOPICS: dict[str, str] = {
@@ -173,6 +179,7 @@ TOPICS: dict[str, str] = {
     "/sim/truth": "agc.SimTruth",
     "/session/latency": "agc.Latency",
     "/session/meta": "agc.SessionMeta",
+    "/ground/pose": "agc.GroundPose",
 }
 
 LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}

@@ -341,8 +341,11 @@ class SimUavLink(UavLink):
     """
 
     def __init__(self, world: Any, history_s: float = 4.0, sensing: Any = None,
-                 gimbal: Any = None):
+                 gimbal: Any = None, position_error: Any = None):
         super().__init__(history_s)
+        # position_error(t) -> (ex, ey) m added to the reported horizontal position (a
+        # GPS error model), or None for the true position.
+        self.position_error = position_error
         from ground.sim.autopilot import SimFlightController
 
         quad = getattr(world, "uav", world)  # a World holds its quadcopter as .uav
@@ -368,6 +371,10 @@ class SimUavLink(UavLink):
         self._t = t
         roll, pitch, yaw = (float(a) for a in self.quad.attitude)
         pos = tuple(float(p) for p in self.quad.position)
+        if self.position_error is not None:
+            # a GPS error model: position_error(t) -> (ex, ey) m
+            ex, ey = self.position_error(t)
+            pos = (pos[0] + ex, pos[1] + ey, pos[2])
         vel = tuple(float(v) for v in self.quad.velocity)
         sn = self.sensing
         if sn is None:

@@ -15,11 +15,22 @@ Each control tick (50 Hz, the paper's real-time interrupt) the session
 4. sends the UAV the servo law's desired roll and pitch (PD on the UGV's level-frame
    offset from the nadir and its DES trend), with yaw held and the hover altitude.
 
-Waypoints are ENU points on the ground (a waypoint file; the paper's operator
-clicks on the image instead).  To use one the session places it in the level frame
-of the frame being processed, from the UAV's reported position and yaw at the
-frame's capture time: w_level = R(-yaw) (w_enu - p_uav).  d and alpha are then
-computed between the UGV's markers and that point, both in the level frame.
+Waypoints are points on the ground, in the visual ground frame G
+(``ground.core.groundframe``): every video frame with pixels is registered to a
+reference of the ground texture (the UGV masked out) and gives the UAV's pose in G,
+fused with its reported velocity and yaw; a waypoint w is placed in the level frame
+of the frame being processed through that pose, w_level = R(-yaw_G) (w - p_G), so it
+stays on the ground point it was given for while the UAV drifts and turns, whatever
+its GPS says.  Waypoint files (ENU metres) are in G: G is set up on the first good
+frame aligned with the UAV's reported ENU position and yaw.  A click
+becomes a G point through the camera model, the attitude and altitude of the clicked
+frame's capture time and that frame's pose in G (``frame_pose``).  When
+registration is lost (featureless ground, blur, repetitive texture, large motion)
+the pose falls back to the reported position (through the G <-> ENU offset the
+ground frame keeps), with a warning in the record; with ``ground_frame=False``, or
+frames without pixels (the simulator's dynamics-only mode), the reported position is
+used directly: w_level = R(-yaw) (w_enu - p_uav).  d and alpha are then computed
+between the UGV's markers and that point, both in the level frame.
 
 Waypoint sequencing (decided here, documented for users): the next waypoint is sent
 when the DES-smoothed d has stayed at or below ``reach_distance`` (the scenario's
@@ -81,6 +92,7 @@ from ground.core.clicks import FramePose
 from ground.core.des import DESBank, DESParams
 from ground.errors import AgcError, LinkError, ProtocolMismatch
 from ground.core.frames import level_to_world_xy, world_to_level_xy
+from ground.core.groundframe import GroundFrame, GroundFrameParams, Report
 from ground.links.uav import UavLink
 from ground.links.ugv import UgvLink
 from ground.core.pose import MARKER_SPACING_M, PoseEstimator, alpha_d
@@ -230,6 +242,8 @@ class SessionConfig:
     ``estimate_latency`` the session measures it in flight (``ground.core.latency``:
     the delay that makes the de-rotated marker track smoothest) and uses its estimate
     from the moment it is trusted.
+    ``ground_frame``: anchor waypoints in the visual ground frame (``ground_frame_params``
+    tunes it; False: from the UAV's reported position only).
     """
 
     waypoints: list[tuple[float, float]]
@@ -281,6 +295,8 @@ class SessionConfig:
     estimate_tilt_bias: bool = False
     video_delay_s: float = 0.0
     estimate_latency: bool = False
+    ground_frame: bool = True
+    ground_frame_params: GroundFrameParams | None = None
 
     def __post_init__(self) -> None:
         if not self.waypoints and not self.open_route:
@@ -346,6 +362,9 @@ class Session:
         self.on_tick = on_tick
         self.meta = dict(meta or {})
         self.estimator = PoseEstimator(config.camera, config.marker_spacing)
+        self.ground = GroundFrame(config.camera, config.ground_frame_params) \
+            if config.ground_frame else None
+        self.ground_pose = None
         # Two banks: the servo channels are continuous over the whole run, while d and
         # alpha belong to one waypoint and start afresh when it changes.
         self.des_servo = DESBank(config.des)
@@ -457,8 +476,9 @@ class Session:
         self._inbox.append(cmd)
 
     def frame_pose(self, t: float) -> FramePose:
-        """The camera's pose at session time ``t`` in the session's ground frame (today
-        the UAV's reported position and yaw): what a click on a frame captured at ``t``
+        """The camera's pose at session time ``t`` in the session's ground frame (the
+        visual ground frame's pose of that frame when there is one, else the UAV's
+        reported position and yaw): what a click on a frame captured at ``t``
         is placed with (``ground.core.clicks``).  Without a reported altitude (a fixed
         camera of unknown height) z is the one the markers' spacing last gave."""
         att = self.uav.attitude_at(t)
@@ -466,6 +486,15 @@ class Session:
         z = pos.z
         if not z > 0.05 and self.last_pose is not None:
             z = self.last_pose.z   # no altitude reported: the one the markers gave
+        gf = self.ground
+        if gf is not None and gf.last is not None:
+            # In the visual ground frame: the registered pose of that frame, or the one
+            # predicted for it (a frame not registered yet, at the end of its tick).
+            gp = gf.pose_at(t)
+            if gp is None or abs(gp.t - t) > 1e-6:
+                gp = gf.predicted(t, Report(pos.x, pos.y, pos.vx, pos.vy, att.yaw))
+            if gp is not None:
+                return FramePose(gp.x, gp.y, z, att.roll, att.pitch, gp.yaw)
         return FramePose(pos.x, pos.y, z, att.roll, att.pitch, att.yaw)
 
     def _new_current(self, reason: str, source: dict[str, Any] | None = None) -> None:
@@ -868,9 +897,8 @@ class Session:
                 # frame takes milliseconds, which must not delay this tick's SETPOINT.
                 self._pending_image = frame
         self.last_detection = det
-        if not det.found:
+        if not det.found and (self.ground is None or frame.image is None):
             return
-        self.frames_detected += 1
         # The attitude and position of the instant the picture was taken (False: the
         # latest report, which is what a loop without timestamps would use).
         t_cap = frame.t - self.video_delay
@@ -884,6 +912,10 @@ class Session:
             roll, pitch = att.roll - self.tilt_bias[0], att.pitch - self.tilt_bias[1]
         if not c.compensate:
             roll = pitch = 0.0
+        gpose = self._ground_update(frame, det, att, pos, roll, pitch)
+        if not det.found:
+            return
+        self.frames_detected += 1
         if self.latency is not None:
             self._estimate_latency(frame, det, pos.z)
         pose = self.estimator.estimate(det, roll, pitch, pos.z if pos.z > 0.05 else None)
@@ -897,7 +929,10 @@ class Session:
             self._fresh = True
             return
         wx, wy = wp
-        wp_level = world_to_level_xy(wx - pos.x, wy - pos.y, att.yaw)
+        if gpose is not None:
+            wp_level = gpose.to_level((wx, wy))
+        else:
+            wp_level = world_to_level_xy(wx - pos.x, wy - pos.y, att.yaw)
         alpha, d = alpha_d(pose.rc, pose.rh, wp_level)
         self.des_wp.update(t_cap, d, alpha, 0.0, 0.0)
         self._fresh = True
@@ -966,6 +1001,30 @@ class Session:
                 "t": self.t, "estimate_s": e.delay_s,
                 "std_s": e.std_s if math.isfinite(e.std_s) else None, "trusted": e.trusted,
                 "frames": e.frames, "used_s": self.video_delay})
+    def _ground_update(self, frame: Frame, det: Any, att: Any, pos: Any, roll: float,
+                       pitch: float) -> Any:
+        """The frame's pose in the ground frame (None: no ground frame, no pixels, or
+        still taking off), its events logged and the pose recorded."""
+        gf = self.ground
+        if gf is None or frame.image is None or self.phase == TAKEOFF or pos.z <= 0.05:
+            return None
+        ugv_px = (det.rc, det.rh) if det.found and det.rc is not None and det.rh is not None \
+            else None
+        gp = gf.update(frame.t, frame.image, pos.z, roll, pitch,
+                       Report(pos.x, pos.y, pos.vx, pos.vy, att.yaw), ugv_px)
+        for _, level, msg in gf.events:
+            self._log(msg, level)
+        gf.events.clear()
+        self.ground_pose = gp
+        if self.rec is not None:
+            reg = gp.registration
+            self.rec.write("/ground/pose", self.t, {
+                "t": self.t, "t_capture": frame.t, "x": gp.x, "y": gp.y, "yaw": gp.yaw,
+                "z": gp.z, "source": gp.source, "reason": gp.reason, "sigma_m": gp.sigma_m,
+                "inliers": reg.inliers if reg else None,
+                "rms_px": reg.rms_px if reg and math.isfinite(reg.rms_px) else None,
+                "keyframes": len(gf.keyframes)})
+        return gp
 
     def _track(self, t: float) -> bool:
         c = self.cfg
@@ -1194,6 +1253,7 @@ class Session:
                    "duration_s": self.t - self.t_start, "frames": self.frames,
                    "frames_detected": self.frames_detected, "ticks": self.ticks,
                    "view_limited_ticks": self.view_limited,
+                   "ground_frame": dict(self.ground.counts) if self.ground is not None else None,
                    "ugv_link": self.ugv.counters, "uav_link": dict(self.uav.counters)}
         return SessionResult(reason, self.reached, len(self.route),
                              self.t - self.t_start, self.frames, self.frames_detected, summary)

@@ -26,6 +26,11 @@
   latency and estimates it;
 * on a gimbal (scenario ``camera.gimbal``) the camera stays level but for the
   gimbal's lag, and the link reports the gimbal's attitude;
+* with ``gps_sigma_m`` > 0 (the in-process link only) its horizontal position carries
+  a seeded GPS-like error (a first-order Gauss-Markov process per axis, 1 sigma
+  ``gps_sigma_m``, correlation time ``gps_tau_s``: the slowly wandering metre-level
+  error of an uncorrected receiver) -- a minimal stand-in until a full sensor model
+  is wired in;
 * the video: ``SimVideo``, the renderer's frames at the camera's rate (``sil``), or
   in ``dynamics`` mode the true markers projected through the same camera model
   with the true attitude (``level_to_pixel``) plus pixel noise, as a ready
@@ -142,6 +147,27 @@ class _SilUgvLink(SerialUgvLink):
         self._pending = 0
 
 
+class GpsError:
+    """A GPS-like horizontal position error, seeded: per axis
+    x(t + dt) = a x(t) + sigma sqrt(1 - a^2) w, a = exp(-dt / tau), w ~ N(0, 1)
+    (stationary, 1 sigma ``sigma_m`` whatever the sampling).  ``__call__(t)`` -> (ex, ey)
+    m, for ``SimUavLink(position_error=...)``; times must not decrease."""
+
+    def __init__(self, sigma_m: float, tau_s: float, seed: int):
+        self.sigma, self.tau = float(sigma_m), float(tau_s)
+        self._rng = np.random.default_rng(seed + 0x6A5)
+        self.error = self._rng.normal(0.0, self.sigma, 2)
+        self._t: float | None = None
+
+    def __call__(self, t: float) -> tuple[float, float]:
+        if self._t is not None and t > self._t:
+            a = math.exp(-(t - self._t) / self.tau)
+            self.error = a * self.error + self.sigma * math.sqrt(1.0 - a * a) * \
+                self._rng.standard_normal(2)
+        self._t = t
+        return float(self.error[0]), float(self.error[1])
+
+
 class SimRig:
     """World, board, links, video and clock for one simulated session."""
 
@@ -153,7 +179,8 @@ class SimRig:
                  uav_output: str = "attitude", vehicle_options: dict[str, Any] | None = None,
                  link_options: dict[str, Any] | None = None, realtime: bool = False,
                  fault: Any = None, sensing: bool | None = None,
-                 key: bytes | None = None):
+                 key: bytes | None = None, gps_sigma_m: float = 0.0,
+                 gps_tau_s: float = 30.0):
         from ground.sim.sensing import Gimbal, UavSensing, sensing_enabled
         from ground.sim.world import World
 
@@ -192,10 +219,15 @@ class SimRig:
         self.gimbal = Gimbal(cam_cfg.gimbal_lag_s,
                              cam_cfg.gimbal_noise_deg if self.sensing is not None else 0.0,
                              seed) if cam_cfg.gimbal else None
+        self.gps_error = GpsError(gps_sigma_m, gps_tau_s, seed) if gps_sigma_m > 0 else None
         if uav_link == "sim":
-            self.uav_link = SimUavLink(self.world.uav, sensing=self.sensing, gimbal=self.gimbal)
+            self.uav_link = SimUavLink(self.world.uav, sensing=self.sensing, gimbal=self.gimbal,
+                                       position_error=self.gps_error)
             self.uav_link.sample(0.0)
         self.frame_index = 0
+        # (capture time, UAV position, attitude) of the recent frames: the truth a
+        # test or benchmark needs to click on a known ground point of a given frame.
+        self.frame_truth: deque[tuple[float, tuple, tuple]] = deque(maxlen=64)
         self._next_frame_t = 0.0
         self.render_s = 0.0
         self.firmware_s = 0.0
@@ -349,6 +381,7 @@ class SimRig:
             if self.sensing is not None:
                 frame.t = t + self.latency  # stamped on arrival: the latency is not known
             self.video.push(t + self.latency, frame)
+        self.frame_truth.append((t, tuple(pos), tuple(att)))
         if self.rec is not None:
             offset = None
             if z > 0.05:
