@@ -20,6 +20,7 @@ BENCHES = {
     "failsafe": "ground.bench.radio:bench_failsafe",
     "signing": "ground.bench.radio:bench_signing",
     "fuzz": "ground.bench.fuzz:bench_fuzz",
+    "groundframe": "ground.bench.groundframe:bench_groundframe",
 }
 
 SUMMARIES = {
@@ -36,6 +37,7 @@ SUMMARIES = {
     "failsafe": "Link timeout and e-stop from the wire to the PWM duty; latches from noise.",
     "signing": "Forged and replayed frames rejected; signing cost on MicroPython; link budget.",
     "fuzz": "Millions of hostile byte streams into every frame decoder: 0 crashes.",
+    "groundframe": "Visual ground frame: anchor drift, clicked-waypoint error, registration time.",
 }
 
 

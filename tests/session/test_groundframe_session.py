@@ -1,0 +1,40 @@
+"""The session with the visual ground frame, end to end in the simulator (rendered
+video, tracker, the real firmware in MicroPython): a clicked ground point is reached
+although the UAV's GPS wanders by metres, and a featureless field falls back to the
+UAV's reported position with a warning in the record."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from ground.bench.groundframe import clicked_waypoint
+from ground.infra.record import read_record
+from ground.sim.rig import run_simulation
+from ground.sim.scenario import load_scenario
+
+
+def test_the_ugv_reaches_a_clicked_ground_point_while_the_gps_wanders(tmp_path):
+    sc = load_scenario("short")
+    sc = replace(sc, gains=replace(sc.gains, K=0.3))        # a quicker approach than the paper's
+    r = clicked_waypoint(sc, tmp_path, seed=2, gps_sigma=1.5, ground_frame=True,
+                         click_offset=(0.9, 0.2), duration_s=40.0)
+    assert r["reached_clicked"], r["reason"]
+    assert r["gps_error_m"] > 0.5                      # the GPS really was metres off
+    # measured from the truth: the point the law steers (L ahead of the axle) is on
+    # the clicked ground point, not where the GPS would have put it
+    assert r["control_point_m"] < 0.10
+    assert r["anchor_error_m"] < 0.03
+    poses = [m for _, m in read_record(tmp_path / "record.mcap").messages("/ground/pose")]
+    assert sum(m["source"] == "vision" for m in poses) >= 0.95 * len(poses)
+
+
+def test_a_featureless_field_falls_back_to_the_reported_position_with_a_warning(tmp_path):
+    sc = load_scenario("short")
+    sc = replace(sc, world=replace(sc.world, texture="featureless"))
+    run_simulation(sc, tmp_path, seed=1, mode="sil", duration_s=7.0)
+    rec = read_record(tmp_path / "record.mcap")
+    warnings = [m["message"] for _, m in rec.messages("/log") if m["level"] == 3]
+    assert any("ground frame registration lost (featureless ground" in w
+               and "waypoints placed from the UAV's reported position" in w for w in warnings)
+    sources = {m["source"] for _, m in rec.messages("/ground/pose")}
+    assert sources == {"reported"}
