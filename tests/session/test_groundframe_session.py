@@ -29,8 +29,8 @@ def test_the_ugv_reaches_a_clicked_ground_point_while_the_gps_wanders(tmp_path):
 
 
 def test_a_featureless_field_falls_back_to_the_reported_position_with_a_warning(tmp_path):
-    sc = load_scenario("short")
-    sc = replace(sc, world=replace(sc.world, texture="featureless"))
+    sc = load_scenario("featureless")              # the short run on a flat-coloured field
+    assert sc.world.texture == "featureless"
     run_simulation(sc, tmp_path, seed=1, mode="sil", duration_s=7.0)
     rec = read_record(tmp_path / "record.mcap")
     warnings = [m["message"] for _, m in rec.messages("/log") if m["level"] == 3]
