@@ -159,7 +159,7 @@ def registration_ms(scenario: Any, seed: int, frames: int, params: GroundFramePa
 
 def clicked_waypoint(scenario: Any, out: Path, seed: int, gps_sigma: float,
                      ground_frame: bool, click_offset: tuple[float, float] = (1.4, 0.2),
-                     duration_s: float = 120.0) -> dict[str, Any]:
+                     duration_s: float = 60.0) -> dict[str, Any]:
     """The scenario with one clicked waypoint (see the module docstring): the route
     starts with a placeholder at the UGV's start, which the operator's click moves to
     the ground point ``click_offset`` (m, ENU) from the UGV's start as soon as the
