@@ -617,6 +617,29 @@ class GroundFrame:
         self.last = pose
         return pose
 
+    def predicted(self, t: float, report: Report | None = None) -> GroundPose | None:
+        """The pose expected at ``t`` (s) from the last ``update`` and the motion reported
+        since, without changing the state (None before the first frame).  A session
+        places this frame's waypoint with it and registers the frame after sending its
+        SETPOINT: over one frame period the prediction is good to millimetres, and the
+        registration's milliseconds then never delay the command."""
+        if self.t is None or self.last is None:
+            return None
+        r = report or Report()
+        if self.source == REPORTED:
+            rep = self._reported_pose(r)
+            if rep is not None:
+                return replace(self.last, t=t, x=rep[0], y=rep[1], yaw=rep[2],
+                               registration=None)
+        saved = (self.x.copy(), self.P.copy(), self.t, self._last_report)
+        try:
+            self._predict(t, r)
+            return replace(self.last, t=t, x=float(self.x[0]), y=float(self.x[1]),
+                           yaw=float(self.x[2]), sigma_m=math.sqrt(max(self.P[0], self.P[1])),
+                           registration=None)
+        finally:
+            self.x, self.P, self.t, self._last_report = saved
+
     def pose_at(self, t: float) -> GroundPose | None:
         """The pose of the frame captured closest to ``t`` (s), from the recent history."""
         if not self.history:

@@ -365,6 +365,7 @@ class Session:
         self.ground = GroundFrame(config.camera, config.ground_frame_params) \
             if config.ground_frame else None
         self.ground_pose = None
+        self._pending_ground: tuple | None = None
         # Two banks: the servo channels are continuous over the whole run, while d and
         # alpha belong to one waypoint and start afresh when it changes.
         self.des_servo = DESBank(config.des)
@@ -719,6 +720,7 @@ class Session:
         elif self.phase == TRACK:
             if not self._track(t):
                 return False
+        self._ground_register()
         self._record_image()
         if self.on_tick is not None:
             self.on_tick(self, t)
@@ -912,7 +914,10 @@ class Session:
             roll, pitch = att.roll - self.tilt_bias[0], att.pitch - self.tilt_bias[1]
         if not c.compensate:
             roll = pitch = 0.0
-        gpose = self._ground_update(frame, det, att, pos, roll, pitch)
+        # This frame's waypoint is placed with the ground pose predicted for it; the frame
+        # itself is registered at the end of the tick (_ground_register), after the
+        # SETPOINT has gone out.
+        gpose = self._ground_predict(frame, att, pos, roll, pitch, det)
         if not det.found:
             return
         self.frames_detected += 1
@@ -1001,17 +1006,30 @@ class Session:
                 "t": self.t, "estimate_s": e.delay_s,
                 "std_s": e.std_s if math.isfinite(e.std_s) else None, "trusted": e.trusted,
                 "frames": e.frames, "used_s": self.video_delay})
-    def _ground_update(self, frame: Frame, det: Any, att: Any, pos: Any, roll: float,
-                       pitch: float) -> Any:
-        """The frame's pose in the ground frame (None: no ground frame, no pixels, or
-        still taking off), its events logged and the pose recorded."""
+
+    def _ground_predict(self, frame: Frame, att: Any, pos: Any, roll: float, pitch: float,
+                        det: Any) -> Any:
+        """The ground pose predicted for this frame (None: no ground frame, no pixels,
+        still taking off, or nothing registered yet), and the frame queued for
+        registration at the end of the tick."""
         gf = self.ground
         if gf is None or frame.image is None or self.phase == TAKEOFF or pos.z <= 0.05:
             return None
+        report = Report(pos.x, pos.y, pos.vx, pos.vy, att.yaw)
+        self._pending_ground = (frame, det, pos.z, roll, pitch, report)
+        return gf.predicted(frame.t, report)
+
+    def _ground_register(self) -> Any:
+        """Register the frame queued by ``_ground_predict``: its pose in the ground frame,
+        its events logged and the pose recorded."""
+        pending, self._pending_ground = self._pending_ground, None
+        if pending is None:
+            return None
+        gf = self.ground
+        frame, det, z, roll, pitch, report = pending
         ugv_px = (det.rc, det.rh) if det.found and det.rc is not None and det.rh is not None \
             else None
-        gp = gf.update(frame.t, frame.image, pos.z, roll, pitch,
-                       Report(pos.x, pos.y, pos.vx, pos.vy, att.yaw), ugv_px)
+        gp = gf.update(frame.t, frame.image, z, roll, pitch, report, ugv_px)
         for _, level, msg in gf.events:
             self._log(msg, level)
         gf.events.clear()

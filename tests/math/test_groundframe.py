@@ -178,3 +178,25 @@ def test_a_clicked_point_stays_on_the_ground_while_the_uav_moves_and_turns(rende
         worst = max(worst, math.hypot(est[0] - true[0], est[1] - true[1]))
     assert worst < 0.03
     assert len(gf.keyframes) >= 2          # the reference followed the UAV
+
+
+def test_the_prediction_for_the_next_frame_uses_the_reported_motion_and_changes_nothing(renderer):
+    # The session places a frame's waypoint with this prediction and registers the
+    # frame after the SETPOINT; over a frame period it must be good to millimetres.
+    gf = GroundFrame(renderer.cam)
+    v = (0.5, -0.3)                                        # m/s, reported (ENU)
+
+    def at(i):
+        t = i / 30
+        return t, (HOME[0] + v[0] * t, HOME[1] + v[1] * t, Z), 0.01 * i
+
+    for i in range(6):
+        t, pos, yaw = at(i)
+        gf.update(t, renderer.render(pos, (0, 0, yaw), None), Z,
+                  report=Report(pos[0], pos[1], v[0], v[1], yaw))
+    before = (gf.x.copy(), gf.P.copy(), gf.t)
+    t, pos, yaw = at(6)
+    pred = gf.predicted(t, Report(pos[0] + 1.0, pos[1], v[0], v[1], yaw))   # GPS 1 m off
+    assert math.hypot(pred.x - pos[0], pred.y - pos[1]) < 0.005
+    assert pred.yaw == pytest.approx(yaw, abs=1e-3)
+    assert np.array_equal(before[0], gf.x) and np.array_equal(before[1], gf.P) and gf.t == before[2]
