@@ -40,7 +40,8 @@ from ground.infra.record import RecordData, euler_from_quaternion
 REPLAY_TOPICS = ("/session/meta", "/session/phase", "/session/waypoint", "/uav/pose",
                  "/ugv/pose_estimate", "/truth/uav/pose", "/truth/ugv/pose", "/ugv/setpoint",
                  "/uav/command", "/vision/detection", "/session/estimate", "/uav/camera",
-                 "/log", "/sim/truth")
+                 "/log", "/sim/truth", "/ground/pose", "/session/latency",
+                 "/session/operator")
 
 
 @dataclass
