@@ -176,30 +176,11 @@ class Targets:
                 return d
 
         self.link = MemLink()
-        app_mod = load_firmware_module("app")
-        cfg_mod = load_firmware_module("config")
-        hw = load_firmware_module("hw")
-        unixhw = load_firmware_module("unixhw")
-        board = load_firmware_module("boards.unix")
-        self.cfg = cfg_mod.merged({})
+        from ground.links.board import InProcessBoard
 
-        class Uart:
-            def __init__(self):
-                self.rx = bytearray()
-
-            def readinto(self, buf):
-                n = min(len(buf), len(self.rx))
-                if not n:
-                    return None
-                buf[:n] = self.rx[:n]
-                del self.rx[:n]
-                return n
-
-            def write(self, buf):
-                return len(buf)
-
-        left, right = hw.motors(board, self.cfg, unixhw.SimPWM, unixhw.SimPin)
-        self.app = app_mod.App(self.cfg, board.ROLE, Uart(), left, right, auth=Auth(KEY), persist=lambda ts: None)
+        # The firmware's App exactly as the in-process board builds it, with the key.
+        self.app = InProcessBoard(key=KEY).app
+        self.cfg = self.app.cfg
         self.t = 0
 
     def run(self, data: bytes, parts: list[bytes], deep: bool = True) -> str | None:
@@ -238,6 +219,7 @@ class Targets:
         for p in parts:
             a.uart.rx += p
             a.tick(self.t & 0x3FFFFFFF)
+            a.uart.tx.clear()  # what the board answers is not judged: do not let it pile up
             self.t += 10
             if a.safety.state == pm.ST_ERROR:
                 return "the App fell into ERROR"

@@ -226,31 +226,11 @@ def failsafe_trials(trials: int, seed: int = 1) -> dict[str, list[float]]:
 # -- noise, simulated fast ------------------------------------------------------------------
 def noise_run(hours: float, ber: float, seed: int = 7, baud: int = 9600) -> dict[str, int]:
     """``hours`` of noisy 50 Hz SETPOINT traffic into the firmware's App (see the docstring)."""
-    app_mod = load_firmware_module("app")
+    from ground.links.board import InProcessBoard
+
     cfg_mod = load_firmware_module("config")
-    hw = load_firmware_module("hw")
-    unixhw = load_firmware_module("unixhw")
-    board = load_firmware_module("boards.unix")
-    cfg = cfg_mod.merged({})
-    left, right = hw.motors(board, cfg, unixhw.SimPWM, unixhw.SimPin)
-
-    class Uart:
-        def __init__(self):
-            self.rx = bytearray()
-
-        def readinto(self, buf):
-            n = min(len(buf), len(self.rx))
-            if not n:
-                return None
-            buf[:n] = self.rx[:n]
-            del self.rx[:n]
-            return n
-
-        def write(self, buf):
-            return len(buf)
-
-    uart = Uart()
-    a = app_mod.App(cfg, board.ROLE, uart, left, right)
+    a = InProcessBoard().app  # the firmware's App on CPython, as the in-process board runs it
+    uart, cfg = a.uart, a.cfg
     rng = random.Random(seed)
     enc = Encoder()
     slots = int(hours * 3600 * SETPOINT_HZ)
@@ -295,6 +275,7 @@ def noise_run(hours: float, ber: float, seed: int = 7, baud: int = 9600) -> dict
         uart.rx += out
         for _ in range(2):  # two 10 ms ticks per slot
             a.tick(t & 0x3FFFFFFF)
+            uart.tx.clear()  # the board's answers are not judged: do not let an hour pile up
             t += 10
             latched = (a.safety.refusing or a.safety.state in (pm.ST_ESTOP, pm.ST_ERROR)
                        or any(a.cfg[key] != cfg0[key] for key in cfg_mod.WIRE_KEYS))

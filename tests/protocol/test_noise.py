@@ -119,31 +119,9 @@ def test_3_bit_errors_in_len_are_caught_like_random_errors():
 
 # -- nothing latches on noise --------------------------------------------------------------
 def _board():
-    app_mod = load_firmware_module("app")
-    cfg_mod = load_firmware_module("config")
-    hw = load_firmware_module("hw")
-    unixhw = load_firmware_module("unixhw")
-    board = load_firmware_module("boards.unix")
-    cfg = cfg_mod.merged({})
-    left, right = hw.motors(board, cfg, unixhw.SimPWM, unixhw.SimPin)
+    from ground.links.board import InProcessBoard
 
-    class Uart:
-        rx = bytearray()
-
-        def readinto(self, buf):
-            n = min(len(buf), len(self.rx))
-            if not n:
-                return None
-            buf[:n] = self.rx[:n]
-            del self.rx[:n]
-            return n
-
-        def write(self, buf):
-            return len(buf)
-
-    u = Uart()
-    u.rx = bytearray()
-    return app_mod.App(cfg, board.ROLE, u, left, right), cfg_mod
+    return InProcessBoard().app, load_firmware_module("config")
 
 
 def _latched(a, cfg0, keys):
