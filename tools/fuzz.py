@@ -58,70 +58,32 @@ def _as_file(data: bytes, name: str) -> Path:
 
 
 # ---------------------------------------------------------------------------- targets
-def target_scenario(data: bytes) -> None:
-    from ground.sim.scenario import load_scenario
+def _file_target(loader: str, name: str):
+    """A target that hands the input to ``loader`` ("module:function") as the file ``name``."""
+    def target(data: bytes) -> None:
+        import importlib
 
-    try:
-        load_scenario(_as_file(data, "scenario.toml"))
-    except BaseException as exc:  # noqa: BLE001
-        _clear_error(exc)
+        module, func = loader.split(":")
+        try:
+            getattr(importlib.import_module(module), func)(_as_file(data, name))
+        except BaseException as exc:  # noqa: BLE001 - judged by _clear_error
+            _clear_error(exc)
 
-
-def target_session(data: bytes) -> None:
-    from ground.mission.settings import load_session_settings
-
-    try:
-        load_session_settings(_as_file(data, "session.toml"))
-    except BaseException as exc:  # noqa: BLE001
-        _clear_error(exc)
+    target.__doc__ = f"{name} read by {loader.replace(':', '.')}."
+    return target
 
 
-def target_camera(data: bytes) -> None:
-    from ground.core.camera import load_camera
-
-    try:
-        load_camera(_as_file(data, "camera.toml"))
-    except BaseException as exc:  # noqa: BLE001
-        _clear_error(exc)
-
-
-def target_colors(data: bytes) -> None:
-    from ground.vision.colors import load_colors
-
-    try:
-        load_colors(_as_file(data, "colors.toml"))
-    except BaseException as exc:  # noqa: BLE001
-        _clear_error(exc)
-
-
-def _route(data: bytes, name: str) -> None:
-    from ground.mission.waypoints import load_route
-
-    try:
-        load_route(_as_file(data, name))
-    except BaseException as exc:  # noqa: BLE001
-        _clear_error(exc)
-
-
-def target_waypoints_csv(data: bytes) -> None:
-    _route(data, "route.csv")
-
-
-def target_waypoints_wpl(data: bytes) -> None:
-    _route(data, "mission.waypoints")
-
-
-def target_waypoints_plan(data: bytes) -> None:
-    _route(data, "mission.plan")
-
-
-def target_campaign(data: bytes) -> None:
-    from ground.sim.campaign import load_campaign
-
-    try:
-        load_campaign(_as_file(data, "campaign.toml"))
-    except BaseException as exc:  # noqa: BLE001
-        _clear_error(exc)
+# target name -> (the parser a user's file goes to, the name the input is written under)
+FILE_TARGETS = {
+    "scenario": ("ground.sim.scenario:load_scenario", "scenario.toml"),
+    "session": ("ground.mission.settings:load_session_settings", "session.toml"),
+    "camera": ("ground.core.camera:load_camera", "camera.toml"),
+    "colors": ("ground.vision.colors:load_colors", "colors.toml"),
+    "waypoints-csv": ("ground.mission.waypoints:load_route", "route.csv"),
+    "waypoints-wpl": ("ground.mission.waypoints:load_route", "mission.waypoints"),
+    "waypoints-plan": ("ground.mission.waypoints:load_route", "mission.plan"),
+    "campaign": ("ground.sim.campaign:load_campaign", "campaign.toml"),
+}
 
 
 _MAV: dict = {}
@@ -214,8 +176,8 @@ def target_mavlink(data: bytes) -> None:
             raise Crash(f"the link kept a non-finite sample from the vehicle: {sample}")
 
 
-TARGETS = {name[len("target_"):].replace("_", "-"): fn for name, fn in sorted(globals().items())
-           if name.startswith("target_")}
+TARGETS = dict(sorted({**{n: _file_target(*v) for n, v in FILE_TARGETS.items()},
+                       "mavlink": target_mavlink}.items()))
 
 
 def corpus_files(target: str) -> list[Path]:
