@@ -17,12 +17,21 @@ link key and, per link id, the newest timestamp accepted:
 * ``Auth.floor_s()``: the value for HELLO's ``sign_floor_s`` (s since 2015-01-01,
   rounded up), from which the ground station's ``Signer`` jumps its clock forward.
 
-HMAC is RFC 2104 over ``hashlib.sha256`` (MicroPython has no ``hmac`` module): the key's
-inner and outer pads are built once.  MicroPython's sha256 objects cannot be copied, so
-each tag costs two sha256 objects and two digests on the heap -- the only allocation of
-a signed frame (measured by ``agc bench signing``); the message bytes go through a
-preallocated buffer and views.  Timestamps are handled as two 24-bit halves (``hi``,
-``lo``) so they stay small ints on 32-bit boards.
+HMAC is RFC 2104, computed by one of two engines with the same ``tag(b, start, end, out,
+o)`` and ``verify(b, start, end)`` (``MAC_ENGINE`` names the one ``Auth`` uses):
+
+* ``"viper"`` on MicroPython (``protocol.hmac256.HmacSha256``): SHA-256 in
+  ``@micropython.viper`` over buffers allocated once, the inner and outer midstates
+  computed when the key is installed; a tag allocates nothing (the unix port, RP2040
+  and ESP32 all have the viper emitter);
+* ``"hashlib"`` on CPython (the ground station: ``hashlib.sha256`` with the prepared
+  pad states copied per tag), and the fallback on a MicroPython built without the native
+  emitter, where each tag costs two fresh sha256 objects and two digests on the heap
+  (MicroPython's sha256 objects cannot be copied).
+
+``agc bench signing`` times both engines on MicroPython and measures the allocation.
+Timestamps are handled as two 24-bit halves
+(``hi``, ``lo``) so they stay small ints on 32-bit boards.
 """
 
 try:
@@ -34,6 +43,11 @@ import hashlib
 from array import array
 
 from protocol import messages as _m
+
+try:  # MicroPython with the native emitter; ImportError on CPython (no micropython module)
+    from protocol.hmac256 import HmacSha256 as _ViperMac
+except (ImportError, SyntaxError):  # SyntaxError: a MicroPython port without the emitter
+    _ViperMac = None
 
 _C_BADSIG = const(8)
 _C_REPLAY = const(9)
@@ -48,27 +62,70 @@ def _split(ts):
     return ts >> 24, ts & _LO
 
 
-class Auth:
-    """Key, tags and per-link replay state; see the module docstring."""
+class HashlibMac:
+    """HMAC-SHA256 under ``key`` truncated to ``n`` bytes, over ``hashlib.sha256``.
 
-    def __init__(self, key, floor=0):
-        if len(key) != _m.KEY_LEN:
-            raise ValueError("a link key has %d bytes, not %d" % (_m.KEY_LEN, len(key)))
+    ``tag(b, start, end, out, o)`` and ``verify(b, start, end)`` as
+    ``protocol.hmac256.HmacSha256``.  CPython copies the pad states prepared once;
+    MicroPython (no ``copy``) hashes the pads again per tag, and its hash objects,
+    digests and message view are heap-allocated.
+    """
+
+    def __init__(self, key, n=32):
+        if len(key) > 64:  # RFC 2104: a long key is replaced by its hash
+            key = hashlib.sha256(key).digest()
         k = bytearray(64)
-        i = 0
-        while i < len(key):
-            k[i] = key[i]
-            i += 1
+        k[0:len(key)] = key
         self._ipad = bytes([x ^ 0x36 for x in k])
         self._opad = bytes([x ^ 0x5C for x in k])
-        self._msg = bytearray(_m.MAX_FRAME)
-        mv = memoryview(self._msg)
-        self._views = [mv[:n] for n in range(_m.MAX_FRAME + 1)]
-        self._mine = bytearray(_TAG_LEN)
+        self.n = n
         inner = hashlib.sha256(self._ipad)
-        # CPython can copy a prepared state (faster); MicroPython hashes the pad each time.
         self._inner = inner if hasattr(inner, "copy") else None
         self._outer = hashlib.sha256(self._opad) if self._inner is not None else None
+
+    def tag(self, b, start, end, out, o):
+        d = self._hmac(b, start, end)
+        i = 0
+        while i < self.n:
+            out[o + i] = d[i]
+            i += 1
+
+    def verify(self, b, start, end):
+        d = self._hmac(b, start, end)
+        x = 0
+        i = 0
+        while i < self.n:
+            x |= d[i] ^ b[end + i]  # every byte compared: no early exit to time
+            i += 1
+        return x == 0
+
+    def _hmac(self, b, start, end):
+        if self._inner is not None:
+            h = self._inner.copy()
+        else:  # MicroPython: no copy, the pad is hashed again
+            h = hashlib.sha256(self._ipad)
+        h.update(memoryview(b)[start:end])
+        d = h.digest()
+        h = self._outer.copy() if self._outer is not None else hashlib.sha256(self._opad)
+        h.update(d)
+        return h.digest()
+
+
+Mac = _ViperMac or HashlibMac  # the engine Auth uses unless told otherwise
+MAC_ENGINE = "viper" if _ViperMac is not None else "hashlib"
+
+
+class Auth:
+    """Key, tags and per-link replay state; see the module docstring.  ``mac``: the HMAC
+    engine class (default ``Mac``; ``agc bench signing`` times ``HashlibMac`` against it)."""
+
+    def __init__(self, key, floor=0, mac=None):
+        if len(key) != _m.KEY_LEN:
+            raise ValueError("a link key has %d bytes, not %d" % (_m.KEY_LEN, len(key)))
+        self._mac = (mac or Mac)(key, _TAG_LEN)
+        # Auth.tag(b, start, end, out, o) is the engine's own method: one bytecode frame
+        # less per call (MicroPython takes frames over 11 words from the heap).
+        self.tag = self._mac.tag
         self.last_hi = array("i", [0] * _N_LINKS)
         self.last_lo = array("i", [0] * _N_LINKS)
         self.dirty = False
@@ -96,47 +153,11 @@ class Auth:
         ts = (self.top_hi << 24) | self.top_lo
         return (ts + _m.TS_PER_S - 1) // _m.TS_PER_S
 
-    def tag(self, b, start, end, out, o):
-        """out[o:o + TAG_LEN] = HMAC-SHA256(key, b[start:end])[:TAG_LEN]."""
-        n = end - start
-        m = self._msg
-        i = 0
-        while i < n:
-            m[i] = b[start + i]
-            i += 1
-        if self._inner is not None:
-            h = self._inner.copy()
-            h.update(self._views[n])
-            d = h.digest()
-            h = self._outer.copy()
-        else:
-            h = hashlib.sha256(self._ipad)
-            h.update(self._views[n])
-            d = h.digest()
-            h = hashlib.sha256(self._opad)
-        h.update(d)
-        d = h.digest()
-        i = 0
-        while i < _TAG_LEN:
-            out[o + i] = d[i]
-            i += 1
-
-    def _forged(self, b, p):
-        """True unless the tag at b[p + 7:] is right for b[r + 1:p + 7] (p: trailer start)."""
-        t = self._mine
-        d = 0
-        i = 0
-        while i < _TAG_LEN:
-            d |= t[i] ^ b[p + 7 + i]  # every byte compared: no early exit to time
-            i += 1
-        return d != 0 or b[p] >= _N_LINKS
-
     def check(self, b, r, n):
         """0 when the signed n-byte frame at b[r] is authentic and newer on its link, else -C."""
-        p = r + n - 2 - _m.SIG_LEN  # the trailer: link, timestamp, tag
-        self.tag(b, r + 1, p + 7, self._mine, 0)
-        if self._forged(b, p):
-            return -_C_BADSIG
+        p = r + n - 2 - _m.SIG_LEN  # the trailer: link, timestamp, tag (kept small: see tag)
+        if not self._mac.verify(b, r + 1, p + 7) or b[p] >= _N_LINKS:
+            return -_C_BADSIG  # forged, signed with another key, or a link id out of range
         return self._advance(b, p)
 
     def _advance(self, b, p):

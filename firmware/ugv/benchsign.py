@@ -3,11 +3,14 @@ or a board: ``mpremote exec "import benchsign; benchsign.main(500)"``).
 
 ``main(ticks=2000, attempts=10000)`` prints ``BENCH <key> <value>`` lines:
 
-* ``verify_us``: one ``Auth.check`` of a signed SETPOINT (HMAC-SHA256 over hashlib's
-  sha256, the tag compared, the timestamp advanced), and ``verify_alloc_bytes`` per call;
+* ``verify_us``: one ``Auth.check`` of a signed SETPOINT (HMAC-SHA256 by the engine the
+  board uses, ``mac_engine``: ``protocol.sign.MAC_ENGINE``, the tag compared, the
+  timestamp advanced), and ``verify_alloc_bytes`` per call; ``hashlib_verify_us`` /
+  ``hashlib_verify_alloc_bytes``: the same with ``protocol.sign.HashlibMac`` (MicroPython's
+  C sha256, the engine before the viper one), timed in the same run;
 * ``signed_tick_us_median`` / ``signed_tick_alloc_bytes``: the real ``App.tick`` of a
-  keyed board with one fresh signed SETPOINT per tick, against the baseline in the same
-  run: ``unsigned_tick_us_median`` / ``unsigned_tick_alloc_bytes`` (a board without a
+  keyed board with one fresh signed SETPOINT per tick (``hashlib_signed_tick_*``: the
+  same board with the hashlib engine), against the baseline in the same run: ``unsigned_tick_us_median`` / ``unsigned_tick_alloc_bytes`` (a board without a
   key, unsigned frames) and ``keyed_idle_tick_alloc_bytes`` (a keyed board, no frame);
 * ``forged_accepted`` / ``replayed_accepted`` of ``attempts`` forged frames (random tags,
   CRC right) and replays of authentic ones fed to a keyed ``Decoder``.
@@ -30,6 +33,7 @@ import unixhw
 from boards import unix as board
 from protocol import messages as pm
 from protocol.codec import Decoder, Encoder, crc16
+from protocol import sign
 from protocol.sign import Auth
 
 KEY = bytes([(37 * i + 11) & 0xFF for i in range(32)])
@@ -109,11 +113,10 @@ def _fix_crc(f):
     f[len(f) - 1] = c >> 8
 
 
-def main(ticks=2000, attempts=10000, warmup=50):
-    # one Auth.check
+def _verify(mac, n):
+    """(best us per Auth.check over 5 runs of n, bytes allocated per call) with engine mac."""
     fr = bytearray(_frames(1, True)[0])
-    auth = Auth(KEY)
-    n = min(attempts, 1000)
+    auth = Auth(KEY, 0, mac)
     best = 1 << 29
     used = 0
     for _ in range(5):  # best of 5: the machine is shared
@@ -124,15 +127,27 @@ def main(ticks=2000, attempts=10000, warmup=50):
         while i < n:
             auth.last_lo[0] = 0  # the same frame must stay "newer" for the timing loop
             auth.last_hi[0] = 0
-            auth.check(fr, 0, len(fr))
+            if auth.check(fr, 0, len(fr)) != 0:
+                raise AssertionError("an authentic frame was rejected")
             i += 1
         us = time.ticks_diff(time.ticks_us(), t0)
         used = _allocated() - a0
         gc.enable()
         if us < best:
             best = us
-    print("BENCH verify_us %.1f" % (best / n))
-    print("BENCH verify_alloc_bytes %.1f" % (used / n))
+    return best / n, used / n
+
+
+def main(ticks=2000, attempts=10000, warmup=50):
+    # one Auth.check, the board's engine and hashlib's in the same run
+    n = min(attempts, 1000)
+    print("BENCH mac_engine_viper %d" % (1 if sign.MAC_ENGINE == "viper" else 0))
+    us, per = _verify(None, n)
+    print("BENCH verify_us %.1f" % us)
+    print("BENCH verify_alloc_bytes %.1f" % per)
+    us, per = _verify(sign.HashlibMac, n)
+    print("BENCH hashlib_verify_us %.1f" % us)
+    print("BENCH hashlib_verify_alloc_bytes %.1f" % per)
     # ticks: keyed board with fresh signed SETPOINTs; baselines unkeyed/unsigned and keyed idle
     a = _board(_frames(warmup + ticks, True), Auth(KEY))
     t = 0
@@ -149,6 +164,14 @@ def main(ticks=2000, attempts=10000, warmup=50):
     a.uart.i = 0
     med, per, t = _ticks(a, min(ticks, 500), t)
     print("BENCH keyed_idle_tick_alloc_bytes %.1f" % per)
+    h = _board(_frames(warmup + ticks, True), Auth(KEY, 0, sign.HashlibMac))  # the engine before
+    t = 0
+    for _ in range(warmup):
+        h.tick(t)
+        t += 20
+    med, per, t = _ticks(h, ticks, t)
+    print("BENCH hashlib_signed_tick_us_median %d" % med)
+    print("BENCH hashlib_signed_tick_alloc_bytes %.1f" % per)
     b = _board(_frames(warmup + ticks, False), None)
     t = 0
     for _ in range(warmup):
