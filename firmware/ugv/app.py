@@ -26,8 +26,10 @@ and are dropped (``C_BADSIG``) except HELLO, which is answered.  ``persist(ts)``
 called with ``auth.reserved()`` whenever the reserved window moved (about once a minute
 while driven signed).
 
-Steady-state ticks allocate nothing (tests/mpy); a signed frame allocates what
-``hashlib.sha256`` does (``agc bench signing`` measures it).  Message ids, field order and
+Steady-state ticks allocate nothing (tests/mpy), signed frames included: the tag is
+verified by the viper HMAC-SHA256 of ``protocol/hmac256.py`` (``agc bench signing``
+measures it; on a port without the native emitter ``protocol.sign`` falls back to
+``hashlib``, which allocates).  Message ids, field order and
 enumerations come from ``protocol.messages``; no wire format is restated here.
 """
 

@@ -7,7 +7,8 @@ or a board: ``mpremote exec "import benchsign; benchsign.main(500)"``).
   board uses, ``mac_engine``: ``protocol.sign.MAC_ENGINE``, the tag compared, the
   timestamp advanced), and ``verify_alloc_bytes`` per call; ``hashlib_verify_us`` /
   ``hashlib_verify_alloc_bytes``: the same with ``protocol.sign.HashlibMac`` (MicroPython's
-  C sha256, the engine before the viper one), timed in the same run;
+  C sha256, the engine before the viper one), timed in the same run (best of 7 rounds,
+  the engines alternating);
 * ``signed_tick_us_median`` / ``signed_tick_alloc_bytes``: the real ``App.tick`` of a
   keyed board with one fresh signed SETPOINT per tick (``hashlib_signed_tick_*``: the
   same board with the hashlib engine), against the baseline in the same run: ``unsigned_tick_us_median`` / ``unsigned_tick_alloc_bytes`` (a board without a
@@ -113,41 +114,48 @@ def _fix_crc(f):
     f[len(f) - 1] = c >> 8
 
 
-def _verify(mac, n):
-    """(best us per Auth.check over 5 runs of n, bytes allocated per call) with engine mac."""
+def _verify_once(auth, fr, n):
+    """(us, bytes allocated) of n calls of auth.check on the authentic frame fr."""
+    _gc_off()
+    a0 = _allocated()
+    t0 = time.ticks_us()
+    i = 0
+    while i < n:
+        auth.last_lo[0] = 0  # the same frame must stay "newer" for the timing loop
+        auth.last_hi[0] = 0
+        if auth.check(fr, 0, len(fr)) != 0:
+            raise AssertionError("an authentic frame was rejected")
+        i += 1
+    us = time.ticks_diff(time.ticks_us(), t0)
+    used = _allocated() - a0
+    gc.enable()
+    return us, used
+
+
+def _verify(n, rounds=7):
+    """Best us per Auth.check and bytes per call, for the board's engine and for hashlib's;
+    the two alternate round by round, so both see the same load on a shared machine."""
     fr = bytearray(_frames(1, True)[0])
-    auth = Auth(KEY, 0, mac)
-    best = 1 << 29
-    used = 0
-    for _ in range(5):  # best of 5: the machine is shared
-        _gc_off()
-        a0 = _allocated()
-        t0 = time.ticks_us()
-        i = 0
-        while i < n:
-            auth.last_lo[0] = 0  # the same frame must stay "newer" for the timing loop
-            auth.last_hi[0] = 0
-            if auth.check(fr, 0, len(fr)) != 0:
-                raise AssertionError("an authentic frame was rejected")
-            i += 1
-        us = time.ticks_diff(time.ticks_us(), t0)
-        used = _allocated() - a0
-        gc.enable()
-        if us < best:
-            best = us
-    return best / n, used / n
+    auths = (Auth(KEY), Auth(KEY, 0, sign.HashlibMac))
+    best = [1 << 29, 1 << 29]
+    used = [0, 0]
+    for _ in range(rounds):
+        for j in (0, 1):
+            us, u = _verify_once(auths[j], fr, n)
+            used[j] = u
+            if us < best[j]:
+                best[j] = us
+    return best[0] / n, used[0] / n, best[1] / n, used[1] / n
 
 
 def main(ticks=2000, attempts=10000, warmup=50):
     # one Auth.check, the board's engine and hashlib's in the same run
-    n = min(attempts, 1000)
     print("BENCH mac_engine_viper %d" % (1 if sign.MAC_ENGINE == "viper" else 0))
-    us, per = _verify(None, n)
+    us, per, hus, hper = _verify(min(attempts, 1000))
     print("BENCH verify_us %.1f" % us)
     print("BENCH verify_alloc_bytes %.1f" % per)
-    us, per = _verify(sign.HashlibMac, n)
-    print("BENCH hashlib_verify_us %.1f" % us)
-    print("BENCH hashlib_verify_alloc_bytes %.1f" % per)
+    print("BENCH hashlib_verify_us %.1f" % hus)
+    print("BENCH hashlib_verify_alloc_bytes %.1f" % hper)
     # ticks: keyed board with fresh signed SETPOINTs; baselines unkeyed/unsigned and keyed idle
     a = _board(_frames(warmup + ticks, True), Auth(KEY))
     t = 0

@@ -39,8 +39,12 @@
   ``protocol.codec.Decoder`` on CPython; the same smaller (``--mpy-attempts``) on
   MicroPython (``mpy_forged_accepted``, ``mpy_replayed_accepted``).
 * ``mpy_sign_verify_us``, ``signed_tick_alloc_bytes``: ``firmware/ugv/benchsign.py`` in
-  the real ``micropython``: one ``Auth.check``, and ``App.tick`` with one signed
-  SETPOINT per tick, against the unsigned baseline of the same run.
+  the real ``micropython`` (unix port): one ``Auth.check`` with the board's engine
+  (``mpy_mac_engine``: "viper", ``protocol/hmac256.py``), and ``App.tick`` with one
+  signed SETPOINT per tick, against the unsigned baseline of the same run; the engine
+  before it, MicroPython's C ``hashlib``, in the same run: ``mpy_sign_verify_us_hashlib``,
+  ``mpy_verify_alloc_bytes_hashlib``, ``hashlib_signed_tick_alloc_bytes`` and
+  ``mpy_sign_verify_ratio_viper_over_hashlib`` (time per verify, > 1: viper is slower).
 * ``uplink_load_signed_9600`` / ``_19200``: the fraction of a line (8N1) a signed
   SETPOINT stream at 50 Hz takes; ``uplink_load_unsigned_9600`` is the baseline.
 """
@@ -516,10 +520,16 @@ def bench_signing(attempts: int, mpy_attempts: int, ticks: int, as_json: bool) -
                f"{attempts} replays accepted ({fr['replayed_counted']} counted) (target 0)")
     if mpy_attempts:
         mp = mpy_signing(ticks, mpy_attempts)
+        res["mpy_mac_engine"] = "viper" if mp["mac_engine_viper"] else "hashlib"
         res["mpy_sign_verify_us"] = mp["verify_us"]
         res["mpy_verify_alloc_bytes"] = mp["verify_alloc_bytes"]
+        res["mpy_sign_verify_us_hashlib"] = mp["hashlib_verify_us"]
+        res["mpy_verify_alloc_bytes_hashlib"] = mp["hashlib_verify_alloc_bytes"]
+        res["mpy_sign_verify_ratio_viper_over_hashlib"] = round(mp["verify_us"] / max(mp["hashlib_verify_us"], 0.1), 2)
         res["signed_tick_alloc_bytes"] = mp["signed_tick_alloc_bytes"]
         res["signed_tick_us_median"] = mp["signed_tick_us_median"]
+        res["hashlib_signed_tick_alloc_bytes"] = mp["hashlib_signed_tick_alloc_bytes"]
+        res["hashlib_signed_tick_us_median"] = mp["hashlib_signed_tick_us_median"]
         res["unsigned_tick_alloc_bytes"] = mp["unsigned_tick_alloc_bytes"]
         res["unsigned_tick_us_median"] = mp["unsigned_tick_us_median"]
         res["keyed_idle_tick_alloc_bytes"] = mp["keyed_idle_tick_alloc_bytes"]
@@ -527,11 +537,13 @@ def bench_signing(attempts: int, mpy_attempts: int, ticks: int, as_json: bool) -
         for k in ("mpy_forged_attempts", "mpy_forged_accepted", "mpy_replayed_attempts", "mpy_replayed_accepted"):
             res[k] = mp[k]
         click.echo(f"MicroPython (unix port): Auth.check {mp['verify_us']} us and {mp['verify_alloc_bytes']} B "
-                   f"per signed frame (hashlib.sha256 objects and digests: unavoidable without a copyable "
-                   f"sha256); App.tick median {mp['signed_tick_us_median']} us signed vs "
-                   f"{mp['unsigned_tick_us_median']} us unsigned; allocated per tick: signed "
-                   f"{mp['signed_tick_alloc_bytes']} B, unsigned {mp['unsigned_tick_alloc_bytes']} B, keyed "
-                   f"idle {mp['keyed_idle_tick_alloc_bytes']} B; {mp['mpy_forged_accepted']} of "
-                   f"{mp['mpy_forged_attempts']} forged and {mp['mpy_replayed_accepted']} of "
-                   f"{mp['mpy_replayed_attempts']} replayed frames accepted")
+                   f"per signed frame with the {res['mpy_mac_engine']} engine, {mp['hashlib_verify_us']} us and "
+                   f"{mp['hashlib_verify_alloc_bytes']} B with hashlib (ratio "
+                   f"{res['mpy_sign_verify_ratio_viper_over_hashlib']}); App.tick median "
+                   f"{mp['signed_tick_us_median']} us signed ({mp['hashlib_signed_tick_us_median']} us with hashlib) "
+                   f"vs {mp['unsigned_tick_us_median']} us unsigned; allocated per tick: signed "
+                   f"{mp['signed_tick_alloc_bytes']} B ({mp['hashlib_signed_tick_alloc_bytes']} B with hashlib), "
+                   f"unsigned {mp['unsigned_tick_alloc_bytes']} B, keyed idle {mp['keyed_idle_tick_alloc_bytes']} B; "
+                   f"{mp['mpy_forged_accepted']} of {mp['mpy_forged_attempts']} forged and "
+                   f"{mp['mpy_replayed_accepted']} of {mp['mpy_replayed_attempts']} replayed frames accepted")
     _emit(res, as_json)

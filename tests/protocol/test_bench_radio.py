@@ -33,5 +33,8 @@ def test_bench_signing_reports_rejections_cost_and_link_budget():
     assert res["forged_counted"] == res["replayed_counted"] == 300
     assert res["mpy_forged_accepted"] == res["mpy_replayed_accepted"] == 0
     assert res["unsigned_tick_alloc_bytes"] == 0 and res["keyed_idle_tick_alloc_bytes"] == 0
+    assert res["mpy_mac_engine"] == "viper" and res["signed_tick_alloc_bytes"] == 0
+    assert res["mpy_verify_alloc_bytes"] == 0 < res["mpy_verify_alloc_bytes_hashlib"]
+    assert res["mpy_sign_verify_us"] > 0 and res["mpy_sign_verify_us_hashlib"] > 0
     assert res["signed_healthy"] == 1
     assert res["uplink_load_signed_9600"] > 1 > res["uplink_load_signed_19200"]
