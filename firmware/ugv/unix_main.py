@@ -18,9 +18,11 @@ After start-up it prints ``R <sw_major>.<sw_minor>.<sw_patch> <fingerprint> <tic
 each drains the pty first) and answers with one ``O`` line; ``Q`` quits.  Same inputs,
 same outputs: TELEMETRY's ``loop_us`` is 0 in lockstep.  Without ``--lockstep`` the
 loop runs in real time on the interpreter's clock and prints an ``O`` line whenever
-an output changes.
+an output changes; it quits when its stdin reaches end of file (the parent gone, even
+killed) or reads ``Q``.
 """
 
+import select
 import sys
 
 try:
@@ -97,8 +99,16 @@ def lockstep(a):
 
 def realtime(a):
     last = [-1, 0, 0]
+    # The parent holds our stdin's write end and never writes in real time: EOF (or "Q")
+    # means it is gone -- even killed by a signal -- so the board must not outlive it.
+    poller = select.poll()
+    poller.register(sys.stdin, select.POLLIN)
 
     def report(app):
+        for _ in poller.ipoll(0):
+            cmd = sys.stdin.readline()
+            if not cmd or cmd[0] == "Q":
+                raise SystemExit(0)
         if last[0] != app.safety.state or last[1] != app.left_mm_s or last[2] != app.right_mm_s:
             last[0] = app.safety.state
             last[1] = app.left_mm_s

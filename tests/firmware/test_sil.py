@@ -156,3 +156,44 @@ def test_unix_board_on_a_pty_opened_by_path():
             p.kill()
         os.close(m)
         os.close(s)
+
+
+def test_a_killed_ground_process_leaves_no_firmware_running():
+    """``python -m ground.infra.sil`` killed by SIGKILL (no cleanup runs): its real-time
+    micropython child sees its stdin end and quits instead of running on as an orphan."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    parent = subprocess.Popen([sys.executable, "-m", "ground.infra.sil"], stdout=subprocess.PIPE)
+    try:
+        assert b"running" in parent.stdout.readline()
+        children = []
+        for pid in filter(str.isdigit, os.listdir("/proc")):
+            try:
+                with open(f"/proc/{pid}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == parent.pid:
+                        children.append(pid)
+            except (FileNotFoundError, ProcessLookupError):
+                pass
+        assert len(children) == 1
+        child = int(children[0])
+        parent.send_signal(signal.SIGKILL)
+        parent.wait()
+
+        def alive():
+            try:
+                with open(f"/proc/{child}/stat") as f:
+                    return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+            except FileNotFoundError:
+                return False
+
+        deadline = time.monotonic() + 10.0
+        while alive() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not alive(), "the firmware outlived its killed parent"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        parent.stdout.close()
