@@ -48,6 +48,8 @@ def _fmt(x: float | None, nd: int = 3) -> str:
 def annotate(frame, det, beta: float | None, z: float | None):
     """Draw the detection on ``frame`` (in place): markers, heading line, figures."""
     import cv2
+
+    from ground.vision.overlay import draw_label
     h = frame.shape[0]
 
     def fx(p):  # 1/16 px fixed point (shift = 4) for sub-pixel drawing
@@ -62,8 +64,7 @@ def annotate(frame, det, beta: float | None, z: float | None):
         cv2.line(frame, fx(rc), fx(rh), (0, 255, 0), 2, cv2.LINE_AA, 4)
     text = (f"beta {math.degrees(beta):+.1f} deg  z {z:.2f} m  q {det.quality:.2f}"
             if det.found and beta is not None and z is not None else (det.reason or "lost"))
-    cv2.putText(frame, text, (10, h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
-    cv2.putText(frame, text, (10, h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+    draw_label(frame, text, (10, h - 12))
     return frame
 
 

@@ -175,12 +175,9 @@ def _camera(meta: dict[str, Any]):
 
 
 def _text(img, line: str, y: int, colour=(255, 255, 255), scale: float = 0.6) -> None:
-    import cv2
+    from ground.vision.overlay import draw_label
 
-    # On a dark box: a thick black outline under thin text widens Hershey glyphs unevenly.
-    (w, h), base = cv2.getTextSize(line, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
-    cv2.rectangle(img, (6, y - h - 4), (14 + w, y + base + 2), (0, 0, 0), cv2.FILLED)
-    cv2.putText(img, line, (10, y), cv2.FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv2.LINE_AA)
+    draw_label(img, line, (10, y), colour, scale)
 
 
 def waypoint_pixels(meta: dict[str, Any], uav: dict[str, float], camera) -> list[tuple[float, float] | None]:
