@@ -15,6 +15,7 @@ import click
 
 from ground.commands.sim import _default_out, print_summary
 from ground.hmi.cli import hmi_option, start_hmi
+from ground.mission.waypoints import DEFAULT_MAX_RADIUS_M
 
 
 def _status_line(every_s: float = 2.0):
@@ -67,9 +68,13 @@ def _status_line(every_s: float = 2.0):
 @click.option("--key", "key_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Link key file (from `agc keygen`, installed on the board with `agc flash "
                    "--key`): every UGV frame is signed; the radio runs at 19200 Bd or faster.")
+@click.option("--max-radius", "max_radius", type=click.FloatRange(min=0.0, min_open=True),
+              default=DEFAULT_MAX_RADIUS_M, show_default=True,
+              help="Refuse a route with a waypoint farther than this (m) from its origin (the "
+                   "UGV's start for CSV, the file's home for QGC WPL / .plan).")
 @hmi_option
 def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, out, check_only,
-        quiet, key_path, hmi):
+        quiet, key_path, max_radius, hmi):
     """Run a real session: track the UGV in SRC and drive it over PORT along the route.
 
     Prints a pre-flight checklist first (video, calibration, colours, UGV HELLO, UAV)
@@ -84,7 +89,7 @@ def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, 
     if waypoints_path is not None:
         from ground.mission.waypoints import load_route
 
-        route = load_route(waypoints_path)
+        route = load_route(waypoints_path, max_radius_m=max_radius)
         for warning in route.warnings:
             click.echo(f"agc: warning: {warning}", err=True)
     elif not check_only and hmi is None:

@@ -298,3 +298,22 @@ def test_agc_run_with_the_boards_key_drives_it_and_without_the_key_is_refused(sc
     assert outputs[-1].state == pm.ST_IDLE
     raw = (tmp_path / "out" / "record.mcap").read_bytes()
     assert key not in raw and key.hex().encode() not in raw
+
+
+def test_a_route_beyond_max_radius_is_refused_and_the_advice_can_be_followed(scene, tmp_path, capsys):
+    """The refusal says "raise --max-radius": agc run has that option, and raising it lets the
+    same file through to the pre-flight checklist (--check: nothing is driven)."""
+    from ground.cli import main
+
+    far = tmp_path / "far.csv"
+    far.write_text("x,y\n0.5,0.5\n30.0,40.0\n", encoding="utf-8")   # 50 m from the start
+    common = ["run", "--video", str(scene / "uav.mp4"), "--ugv", "loop://", "--uav", "none",
+              "--waypoints", str(far), "--check"]
+    with pytest.raises(SystemExit) as exc:
+        main(common + ["--max-radius", "20"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "far.csv:3" in err and "50.0 m" in err and "--max-radius" in err
+    with pytest.raises(SystemExit) as exc:
+        main(common + ["--max-radius", "60"])
+    assert "beyond the" not in capsys.readouterr().err
