@@ -22,6 +22,7 @@ import math
 import cv2
 import numpy as np
 
+from ground.core.pose import MARKER_SPACING_M
 from ground.errors import ConfigError
 from ground.vision.detection import Detection
 
@@ -37,13 +38,14 @@ class ArucoTracker:
     """One ArUco tag -> ``Detection`` with rc = tag centre, rh = point ahead at the spacing.
 
     ``tag_size_m``: the tag's black square side (m); ``spacing_m``: distance of the
-    reported rh ahead of rc (m; the same spacing the pose estimator is given);
+    reported rh ahead of rc (m; the same spacing the pose estimator is given, so its
+    default is the pose's ``MARKER_SPACING_M``);
     ``dictionary``: an OpenCV predefined dictionary name; ``tag_id``: the UGV's tag id
     (None = the first tag seen); ``refine_edges``: re-fit the corners to the tag's
     outer edges (see ``_refine_edges``; off = OpenCV's sub-pixel corners).
     """
 
-    def __init__(self, tag_size_m: float = 0.10, spacing_m: float = 0.15,
+    def __init__(self, tag_size_m: float = 0.10, spacing_m: float = MARKER_SPACING_M,
                  dictionary: str = "DICT_4X4_50", tag_id: int | None = None,
                  refine_edges: bool = True):
         if not tag_size_m > 0 or not spacing_m > 0:
