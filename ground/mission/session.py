@@ -856,7 +856,7 @@ class Session:
 
     def _hold_ugv(self, t: float, mode: int) -> None:
         """Keep the UGV stopped while it waits (operator hold, no waypoint, E-STOP,
-        land/RTL): STOP at once when the reason starts, then repeated at 0.8 x the
+        land/RTL, the UGV out of sight, a stale UAV attitude): STOP at once when the reason starts, then repeated at 0.8 x the
         board's link timeout -- often enough that the board never times out, not at
         50 Hz (the board ACKs every STOP, and its ACKs would fill the 9600-baud uplink)."""
         every = 0.8 * self.cfg.link_timeout if self.cfg.link_timeout > 0 else 0.08
@@ -1059,8 +1059,7 @@ class Session:
             # No fresh attitude: the servo and the de-rotation would act on the past.
             # The UGV waits and the UAV is asked to hold level until the link recovers
             # (or the heartbeat failsafe pauses the session).
-            self.ugv.send_stop(pm.STOP_NOW)
-            self._setpoint_record(t, math.nan, math.nan, stop=True)
+            self._hold_ugv(t, pm.STOP_NOW)
             self._hover(t, "stale")
             return True
         ps = self.des_servo.predict_to(t)
@@ -1070,8 +1069,7 @@ class Session:
             if self._lost_since is None:
                 self._lost_since = t
                 self._log("UGV lost: stopping it until it is seen again", "warning")
-            self.ugv.send_stop(pm.STOP_NOW)
-            self._setpoint_record(t, math.nan, math.nan, stop=True)
+            self._hold_ugv(t, pm.STOP_NOW)
             self._brake(t)
             if t - self._lost_since > c.lost_abort_s:
                 if c.lost_action == "abort":
@@ -1105,8 +1103,7 @@ class Session:
             return True
         if pw is None:
             # A new waypoint and no frame since: hold the UGV, keep following it.
-            self.ugv.send_stop(pm.STOP_NOW)
-            self._setpoint_record(t, math.nan, math.nan, stop=True)
+            self._hold_ugv(t, pm.STOP_NOW)
             return True
         d, alpha = pw[0], pw[1]
         if d < 0.0:

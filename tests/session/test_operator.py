@@ -19,13 +19,15 @@ from protocol.codec import Decoder
 from .conftest import make_scenario
 
 
-def fly(script, *, waypoints=None, duration=20.0, **over):
+def fly(script, *, waypoints=None, duration=20.0, world_events=(), **over):
     """Run with ``script`` = [(t, OperatorCommand or callable(session) -> cmd)], posted
     from the tick callback (as another thread would: applied at the next tick).
+    ``world_events``: [(t, callable(world))] done to the simulated world at t.
     Returns (run, samples, stops) with samples (t, ugv x, y, speed, uav x, y, z)."""
     sc = make_scenario("short", airborne=True, duration=duration)
     sc.gains.K = 0.5
     pending = sorted(script, key=lambda e: e[0])
+    events = sorted(world_events, key=lambda e: e[0])
     samples, wire = [], []
 
     def attach(rig, session):
@@ -38,6 +40,8 @@ def fly(script, *, waypoints=None, duration=20.0, **over):
         session.ugv.tap = tap
 
         def on_tick(s, t):
+            while events and t >= events[0][0]:
+                events.pop(0)[1](w)
             while pending and t >= pending[0][0]:
                 _, c = pending.pop(0)
                 s.post(c(s) if callable(c) else c)
@@ -137,3 +141,17 @@ def test_land_and_rtl_hand_the_uav_to_the_autopilot_and_bring_it_down():
 def test_bad_commands_are_refused_when_made(kw, msg):
     with pytest.raises(OperatorError, match=msg):
         OperatorCommand(**kw)
+
+
+def test_a_lost_ugv_is_held_with_stop_frames_not_one_per_tick():
+    """Out of sight for 3 s: the wheels stop, and the board is kept stopped with a STOP
+    every 0.8 x its link timeout (each STOP is ACKed on the narrow uplink), not at 50 Hz."""
+    def vanish(w):
+        w.ugv.x += 40.0
+
+    run, s, stops = fly([], waypoints=[(3.0, 3.0)], duration=6.0, world_events=[(2.0, vanish)])
+    assert abs(at(s, 1.9)[3]) > 0.02                       # driving before
+    # Lost once the DES has had no detection for its lost_after (0.5 s): stopped then.
+    assert max(abs(x[3]) for x in s if x[0] > 2.9) < 1e-3
+    held = [t for t, mode in stops if 2.6 <= t < 5.6 and mode == pm.STOP_NOW]
+    assert 3.0 / 0.08 - 3 <= len(held) <= 3.0 / 0.08 + 3
