@@ -82,10 +82,12 @@ def test_contract_handshake_config_setpoint_stop_timeout(peer):
     link = peer.link
     frames = []
     link.tap = lambda d, data: frames.append((d, data))
-    info = link.handshake(timeout=2.0, pump=peer.pump)
+    # Generous wall-clock waits: this asserts what the board answers, not how fast a
+    # loaded machine moves bytes through a pty (agc bench failsafe measures timing).
+    info = link.handshake(timeout=10.0, pump=peer.pump)
     assert (info.major, info.fingerprint) == (pm.PROTOCOL_MAJOR, pm.FINGERPRINT)
     assert info.role != pm.ROLE_GROUND
-    applied = link.configure(0.1, 0.15, 0.5, 0.0, 0.2, 10, pump=peer.pump)
+    applied = link.configure(0.1, 0.15, 0.5, 0.0, 0.2, 10, wait=10.0, pump=peer.pump)
     assert applied["k"] == pytest.approx(0.1) and applied["l"] == pytest.approx(0.15)
     assert applied["timeout"] == pytest.approx(0.2)
 
