@@ -94,6 +94,13 @@ class GroundFrameParams:
     ``sigma_v_reported`` / ``sigma_v_unknown`` (m/s) and ``sigma_yaw_rate_reported`` /
     ``sigma_yaw_rate_unknown`` (rad/s): process noise of the prediction with and
     without a reported velocity / yaw.
+    ``register_hz``: how often a frame is registered (frames per second, at most the
+    video's rate; 0 = every frame); the frames between are carried by the reported
+    velocity and yaw (``GroundFrame.propagate``).  ``register_travel_m`` /
+    ``register_turn_deg``: register sooner once the UAV has moved this far (m) or
+    turned this much (deg) since the last registration, by the reported motion.
+    Without a reported velocity every frame is registered (nothing would carry the
+    pose between registrations).
     """
 
     work_width: int = 640
@@ -118,6 +125,9 @@ class GroundFrameParams:
     sigma_v_unknown: float = 1.5
     sigma_yaw_rate_reported: float = 0.02
     sigma_yaw_rate_unknown: float = 1.0
+    register_hz: float = 6.0
+    register_travel_m: float = 0.10
+    register_turn_deg: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -222,6 +232,11 @@ class FeatureExtractor:
         small = cv2.resize(gray, (max(1, gray.shape[1] // 4), max(1, gray.shape[0] // 4)),
                            interpolation=cv2.INTER_AREA)
         texture = float(cv2.meanStdDev(cv2.Laplacian(small, cv2.CV_16S, ksize=1))[1][0, 0] ** 2)
+        m_per_px = z / cam.fx
+        if texture < self.p.min_texture:
+            # Featureless ground (``featureless`` says so first): no keypoint of it would
+            # be used, so none is looked for -- ORB is most of a registration's cost.
+            return Features(np.zeros((0, 2)), None, sharp, texture, z, m_per_px)
         mask = None
         if ugv_px is not None:
             if self._mask is None or self._mask.shape != gray.shape:
@@ -234,7 +249,6 @@ class FeatureExtractor:
             cv2.circle(mask, (int(round((u1 + u2) * 0.5 * s)), int(round((v1 + v2) * 0.5 * s))),
                        int(math.ceil(r)), 0, -1)
         kps, desc = self.orb.detectAndCompute(gray, mask)
-        m_per_px = z / cam.fx
         if desc is None or not kps:
             return Features(np.zeros((0, 2)), None, sharp, texture, z, m_per_px)
         uv = np.array([k.pt for k in kps], np.float64)
@@ -347,9 +361,12 @@ def register(feat: Features, kf: Keyframe, params: GroundFrameParams,
 @dataclass(frozen=True)
 class GroundPose:
     """The UAV's pose in G at time ``t`` (s): nadir ``x``, ``y`` (m), ``yaw`` (rad),
-    altitude ``z`` (m); ``source``: "vision" (this frame registered), "reported" (the
-    UAV's reported position through the G <-> ENU offset), "predicted" (dead
-    reckoning); ``reason``: why not vision; ``sigma_m``: 1-sigma position uncertainty."""
+    altitude ``z`` (m); ``source``: "vision" (this frame registered, or carried from
+    the last frame that registered by the reported motion), "reported" (the UAV's
+    reported position through the G <-> ENU offset), "predicted" (dead reckoning);
+    ``reason``: why not vision; ``sigma_m``: 1-sigma position uncertainty;
+    ``registration``: the frame's own registration, None for a frame that was not
+    registered (``GroundFrame.propagate``; see ``registered``)."""
 
     t: float
     x: float
@@ -360,6 +377,11 @@ class GroundPose:
     reason: str = ""
     sigma_m: float = 0.0
     registration: Registration | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def registered(self) -> bool:
+        """True if this frame itself was registered (successfully or not)."""
+        return self.registration is not None
 
     def to_ground(self, p_level: Point) -> Point:
         """Ground point (m, G) of a level-frame point (m) of this pose's frame."""
@@ -393,12 +415,37 @@ class Report:
         return self.vx is not None and self.vy is not None
 
 
+@dataclass(frozen=True)
+class RegistrationJob:
+    """One frame's registration, opened by ``GroundFrame.begin``: its capture time ``t``
+    (s) and ``report``, the pose ``predicted`` for it (x, y, yaw in G; None before G
+    is set up) with the match ``gate`` (m), and the ``keyframes`` to try, nearest first.
+    Immutable: ``GroundFrame.measure`` may run it on another thread."""
+
+    t: float
+    report: Report
+    predicted: tuple[float, float, float] | None
+    gate: float
+    keyframes: tuple[Keyframe, ...]
+
+
 class GroundFrame:
     """The ground frame's state across frames (see the module docstring).
 
     ``update(t, image, z, roll, pitch, report, ugv_px)`` once per frame, in time order,
     returns the ``GroundPose`` of that frame; ``events`` collects (t, level, message)
-    for the caller to log (drain it); ``counts`` tallies the poses by source.
+    for the caller to log (drain it); ``counts`` tallies the poses by source and
+    ``registered`` the frames registered.
+
+    A caller with a frame budget registers only the frames ``due`` says (at
+    ``register_hz``, sooner when the UAV moves or turns) and carries the pose through
+    the others with ``propagate`` (the reported velocity and yaw, no pixels).  The
+    registration itself splits in three for a caller that runs it off its own
+    thread: ``begin`` (state in, an immutable ``RegistrationJob`` out), ``measure``
+    (the pixels: features, matching, RANSAC; pure, any thread, one at a time) and
+    ``finish`` (the result applied to the frame it was computed for).  Nothing else
+    may touch the state between ``begin`` and ``finish`` (``update``, ``propagate``
+    and another ``begin`` refuse); ``update`` is the three in a row.
     """
 
     def __init__(self, camera: CameraModel, params: GroundFrameParams | None = None):
@@ -419,6 +466,10 @@ class GroundFrame:
         self.counts = {VISION: 0, PREDICTED: 0, REPORTED: 0}
         self.history: deque[GroundPose] = deque(maxlen=128)
         self.last: GroundPose | None = None
+        self.registered = 0
+        self._job: RegistrationJob | None = None
+        self._t_reg: float | None = None     # capture time of the last registered frame
+        self._x_reg = np.zeros(3)            # the pose after it
 
     # ---- reported frame <-> G
     def enu_to_ground(self, x: float, y: float) -> Point:
@@ -501,23 +552,118 @@ class GroundFrame:
     def update(self, t: float, image: np.ndarray, z: float, roll: float = 0.0,
                pitch: float = 0.0, report: Report | None = None,
                ugv_px: tuple[Point, Point] | None = None) -> GroundPose:
-        """The pose in G of the frame captured at ``t`` (s): ``image`` (BGR), altitude
-        ``z`` (m) and attitude ``roll``, ``pitch`` (rad) of that instant, what the UAV
-        reported for it (``Report``; None: nothing), the UGV's marker pixels to mask."""
+        """The pose in G of the frame captured at ``t`` (s), registered: ``image``
+        (BGR), altitude ``z`` (m) and attitude ``roll``, ``pitch`` (rad) of that instant,
+        what the UAV reported for it (``Report``; None: nothing), the UGV's marker
+        pixels to mask.  ``begin``, ``measure`` and ``finish`` in a row."""
+        job = self.begin(t, report)
+        return self.finish(job, *self.measure(job, image, z, roll, pitch, ugv_px))
+
+    def due(self, t: float, report: Report | None = None) -> bool:
+        """Whether the frame captured at ``t`` (s) should be registered: always while G
+        is not set up (its candidate reference waits for the next frame), when nothing
+        carries the pose between frames (no reported velocity) or ``register_hz`` is
+        0; else once ``1 / register_hz`` s have passed since the last registered frame,
+        or sooner when the reported motion has taken the pose ``register_travel_m``
+        or ``register_turn_deg`` from where that frame put it."""
+        p = self.p
         r = report or Report()
+        if p.register_hz <= 0 or not self.initialised or self._t_reg is None \
+                or not r.has_velocity:
+            return True
+        # (a millisecond's slack: frame times on a 30 fps grid do not add up exactly)
+        if t - self._t_reg >= 1.0 / p.register_hz - 1e-3:
+            return True
+        travel = math.hypot(self.x[0] - self._x_reg[0], self.x[1] - self._x_reg[1])
+        turned = abs(wrap_angle(self.x[2] - self._x_reg[2]))
+        return travel >= p.register_travel_m or turned >= math.radians(p.register_turn_deg)
+
+    def propagate(self, t: float, z: float, report: Report | None = None) -> GroundPose:
+        """The pose of a frame captured at ``t`` (s) at altitude ``z`` (m) that is not
+        registered: the state carried to ``t`` by the reported velocity and yaw (the
+        filter's prediction, its uncertainty growing), or, while registration is lost,
+        the reported position through the offset.  The source is the last
+        registration's ("vision" stays vision until a registration fails)."""
+        self._check_no_job()
+        r = report or Report()
+        if self.initialised:
+            self._predict(t, r)
+        self.t, self._last_report = t, r
+        source = self.source if self.source == VISION else PREDICTED
+        if source != VISION:
+            rep = self._reported_pose(r)
+            if rep is not None:
+                self.x[:] = rep
+                source = REPORTED
+        reason = self.last.reason if self.last is not None else ""
+        return self._emit(t, z, source, reason, None)
+
+    def begin(self, t: float, report: Report | None = None) -> RegistrationJob:
+        """Open the registration of the frame captured at ``t`` (s): the pose predicted
+        for it, the gate and the keyframes to try (the state is left as it was)."""
+        self._check_no_job()
+        r = report or Report()
+        if self.initialised:
+            saved = (self.x.copy(), self.P.copy(), self.t, self._last_report)
+            try:
+                self._predict(t, r)
+                pred = (float(self.x[0]), float(self.x[1]), float(self.x[2]))
+                gate = 3.0 * math.sqrt(max(self.P[0], self.P[1])) + self.p.jump_m
+                kfs = tuple(self._nearest())
+            finally:
+                self.x, self.P, self.t, self._last_report = saved
+            job = RegistrationJob(t, r, pred, gate, kfs)
+        else:
+            # Setting up: the candidate reference (if any) is the one to confirm.
+            kfs = (self.keyframes[0],) if self._candidate is not None else ()
+            job = RegistrationJob(t, r, None, math.inf, kfs)
+        self._job = job
+        return job
+
+    def measure(self, job: RegistrationJob, image: np.ndarray, z: float, roll: float = 0.0,
+                pitch: float = 0.0, ugv_px: tuple[Point, Point] | None = None
+                ) -> tuple[Features, Registration | None]:
+        """The pixels' part of ``job``: the frame's features (``image`` BGR, ``z`` m,
+        ``roll``, ``pitch`` rad of its capture, the markers to mask) registered to its
+        keyframes, nearest first, until one fits or the frame itself is unusable.
+        Reads only ``job`` and the frame (the feature extractor's buffers: one
+        measurement at a time), so it may run on a worker thread."""
         feat = self.extractor.extract(image, z, roll, pitch, ugv_px)
-        dt = max(0.0, t - self.t) if self.t is not None else 0.0
-        if not self.initialised:
-            return self._initialise(t, feat, r)
-        self._predict(t, r)
-        pred = (float(self.x[0]), float(self.x[1]), float(self.x[2]))
-        sigma = math.sqrt(max(self.P[0], self.P[1]))
-        gate = 3.0 * sigma + self.p.jump_m
         reg = None
-        for kf in self._nearest():
-            reg = register(feat, kf, self.p, pred, gate)
+        for kf in job.keyframes:
+            reg = register(feat, kf, self.p, job.predicted, job.gate)
             if reg.ok or reg.reason.startswith(("featureless", "blur")):
                 break
+        return feat, reg
+
+    def finish(self, job: RegistrationJob, feat: Features,
+               reg: Registration | None) -> GroundPose:
+        """Apply ``measure``'s result to the frame of ``job``: the pose of that frame."""
+        if job is not self._job:
+            raise RuntimeError("finish() takes the job of the last begin()")
+        self._job = None
+        t_prev = self._t_reg
+        pose = self._apply(job, feat, reg, t_prev)
+        self.registered += 1
+        self._t_reg = job.t
+        self._x_reg[:] = self.x
+        return pose
+
+    def _check_no_job(self) -> None:
+        if self._job is not None:
+            raise RuntimeError(f"the registration of the frame at t = {self._job.t:.3f} s is "
+                               "open: finish() it first")
+
+    def _apply(self, job: RegistrationJob, feat: Features, reg: Registration | None,
+               t_prev: float | None) -> GroundPose:
+        t, r, z = job.t, job.report, feat.z
+        if not self.initialised:
+            return self._initialise(t, feat, r, reg)
+        # The offset's low-pass runs on the time between registrations (not frames).
+        dt = max(0.0, t - t_prev) if t_prev is not None else 0.0
+        self._predict(t, r)
+        pred = (float(self.x[0]), float(self.x[1]), float(self.x[2]))
+        gate = job.gate
         assert reg is not None
         if reg.ok:
             # The gate already dropped matches far from the prediction; a fit that still
@@ -559,12 +705,13 @@ class GroundFrame:
                 self._add_keyframe(t, feat)
         return self._emit(t, z, source, reg.reason, reg)
 
-    def _initialise(self, t: float, feat: Features, r: Report) -> GroundPose:
+    def _initialise(self, t: float, feat: Features, r: Report,
+                    reg: Registration | None) -> GroundPose:
         """Set G up: a candidate keyframe from one frame, confirmed by the next one
-        registering to it (a ground whose features do not repeat -- noise on a
-        featureless field -- never confirms), the pose meanwhile from the report."""
+        registering to it (``reg``: the frame registered to the candidate, None if there
+        was none; a ground whose features do not repeat -- noise on a featureless
+        field -- never confirms), the pose meanwhile from the report."""
         cand = self._candidate
-        reg = None
         self._candidate = None
         if cand is not None:
             x0, y0, yaw0, r0 = cand
@@ -572,7 +719,7 @@ class GroundFrame:
             self.P[:] = 0.0
             self._last_report, self.t = r0, self.keyframes[0].t
             self._predict(t, r)
-            reg = register(feat, self.keyframes[0], self.p, tuple(self.x), math.inf)
+            assert reg is not None
             if reg.ok:
                 self.t, self._last_report = t, r
                 self._correct(reg, feat)

@@ -16,9 +16,12 @@ Each control tick (50 Hz, the paper's real-time interrupt) the session
    offset from the nadir and its DES trend), with yaw held and the hover altitude.
 
 Waypoints are points on the ground, in the visual ground frame G
-(``ground.core.groundframe``): every video frame with pixels is registered to a
-reference of the ground texture (the UGV masked out) and gives the UAV's pose in G,
-fused with its reported velocity and yaw; a waypoint w is placed in the level frame
+(``ground.core.groundframe``): video frames with pixels are registered to a
+reference of the ground texture (the UGV masked out) and give the UAV's pose in G,
+fused with its reported velocity and yaw -- at ``ground_frame_params.register_hz``
+(6 a second by default, sooner when the UAV moves or turns; every frame when no
+velocity is reported), the frames between carried by the reported motion (the loop
+itself, tracking and servo, needs no registration); a waypoint w is placed in the level frame
 of the frame being processed through that pose, w_level = R(-yaw_G) (w - p_G), so it
 stays on the ground point it was given for while the UAV drifts and turns, whatever
 its GPS says.  Waypoint files (ENU metres) are in G: G is set up on the first good
@@ -243,7 +246,13 @@ class SessionConfig:
     the delay that makes the de-rotated marker track smoothest) and uses its estimate
     from the moment it is trusted.
     ``ground_frame``: anchor waypoints in the visual ground frame (``ground_frame_params``
-    tunes it; False: from the UAV's reported position only).
+    tunes it, its ``register_hz`` is how often a frame is registered; False: from the
+    UAV's reported position only).  ``ground_frame_worker``: register on a worker
+    thread (OpenCV releases the GIL), off the control path: a frame's registration
+    runs while the loop goes on and is applied to that frame when the next frame
+    comes in, before the next frame's waypoint is placed (waiting for it then if it
+    is not done: a registration is shorter than a frame period, and the simulator's
+    runs stay deterministic); False: at the end of the frame's tick.
     """
 
     waypoints: list[tuple[float, float]]
@@ -297,6 +306,7 @@ class SessionConfig:
     estimate_latency: bool = False
     ground_frame: bool = True
     ground_frame_params: GroundFrameParams | None = None
+    ground_frame_worker: bool = True
 
     def __post_init__(self) -> None:
         if not self.waypoints and not self.open_route:
@@ -366,6 +376,9 @@ class Session:
             if config.ground_frame else None
         self.ground_pose = None
         self._pending_ground: tuple | None = None
+        # A registration running on the worker: (job, future of GroundFrame.measure).
+        self._ground_job: tuple | None = None
+        self._ground_pool: Any = None
         # Two banks: the servo channels are continuous over the whole run, while d and
         # alpha belong to one waypoint and start afresh when it changes.
         self.des_servo = DESBank(config.des)
@@ -1011,25 +1024,53 @@ class Session:
                         det: Any) -> Any:
         """The ground pose predicted for this frame (None: no ground frame, no pixels,
         still taking off, or nothing registered yet), and the frame queued for
-        registration at the end of the tick."""
+        registration (or propagation) at the end of the tick.  A registration still
+        running on the worker is applied first, to its own frame."""
         gf = self.ground
         if gf is None or frame.image is None or self.phase == TAKEOFF or pos.z <= 0.05:
             return None
+        self._ground_collect()
         report = Report(pos.x, pos.y, pos.vx, pos.vy, att.yaw)
         self._pending_ground = (frame, det, pos.z, roll, pitch, report)
         return gf.predicted(frame.t, report)
 
-    def _ground_register(self) -> Any:
-        """Register the frame queued by ``_ground_predict``: its pose in the ground frame,
-        its events logged and the pose recorded."""
+    def _ground_register(self) -> None:
+        """The frame queued by ``_ground_predict``: registered if ``GroundFrame.due``
+        says so (on the worker, or here), else carried by the reported motion."""
         pending, self._pending_ground = self._pending_ground, None
         if pending is None:
-            return None
+            return
+        self._ground_collect()
         gf = self.ground
         frame, det, z, roll, pitch, report = pending
+        if not gf.due(frame.t, report):
+            self._ground_done(gf.propagate(frame.t, z, report), frame.t)
+            return
         ugv_px = (det.rc, det.rh) if det.found and det.rc is not None and det.rh is not None \
             else None
-        gp = gf.update(frame.t, frame.image, z, roll, pitch, report, ugv_px)
+        job = gf.begin(frame.t, report)
+        if self.cfg.ground_frame_worker:
+            if self._ground_pool is None:
+                from concurrent.futures import ThreadPoolExecutor
+
+                self._ground_pool = ThreadPoolExecutor(1, thread_name_prefix="agc-ground")
+            self._ground_job = (job, self._ground_pool.submit(
+                gf.measure, job, frame.image, z, roll, pitch, ugv_px))
+            return
+        self._ground_done(gf.finish(job, *gf.measure(job, frame.image, z, roll, pitch, ugv_px)),
+                          frame.t)
+
+    def _ground_collect(self) -> None:
+        """Apply the registration running on the worker (waiting for it) to its frame."""
+        if self._ground_job is None:
+            return
+        job, future = self._ground_job
+        self._ground_job = None
+        self._ground_done(self.ground.finish(job, *future.result()), job.t)
+
+    def _ground_done(self, gp: Any, t_capture: float) -> None:
+        """A frame's ground pose: its events logged, the pose kept and recorded."""
+        gf = self.ground
         for _, level, msg in gf.events:
             self._log(msg, level)
         gf.events.clear()
@@ -1037,12 +1078,12 @@ class Session:
         if self.rec is not None:
             reg = gp.registration
             self.rec.write("/ground/pose", self.t, {
-                "t": self.t, "t_capture": frame.t, "x": gp.x, "y": gp.y, "yaw": gp.yaw,
+                "t": self.t, "t_capture": t_capture, "x": gp.x, "y": gp.y, "yaw": gp.yaw,
                 "z": gp.z, "source": gp.source, "reason": gp.reason, "sigma_m": gp.sigma_m,
+                "registered": reg is not None,
                 "inliers": reg.inliers if reg else None,
                 "rms_px": reg.rms_px if reg and math.isfinite(reg.rms_px) else None,
                 "keyframes": len(gf.keyframes)})
-        return gp
 
     def _track(self, t: float) -> bool:
         c = self.cfg
@@ -1231,6 +1272,13 @@ class Session:
         except Exception:  # noqa: BLE001 - the record may be the thing that failed
             pass
         try:
+            self._ground_collect()  # a registration still on the worker
+        except Exception:  # noqa: BLE001 - it failed: nothing of it to keep
+            pass
+        if self._ground_pool is not None:
+            self._ground_pool.shutdown(wait=True, cancel_futures=True)
+            self._ground_pool = None
+        try:
             self._set_phase(STOPPED, self.stop_reason)
         except Exception:  # noqa: BLE001 - the record may be the thing that failed
             self.phase = STOPPED
@@ -1269,6 +1317,8 @@ class Session:
                    "frames_detected": self.frames_detected, "ticks": self.ticks,
                    "view_limited_ticks": self.view_limited,
                    "ground_frame": dict(self.ground.counts) if self.ground is not None else None,
+                   "ground_frames_registered": self.ground.registered
+                   if self.ground is not None else None,
                    "ugv_link": self.ugv.counters, "uav_link": dict(self.uav.counters)}
         return SessionResult(reason, self.reached, len(self.route),
                              self.t - self.t_start, self.frames, self.frames_detected, summary)

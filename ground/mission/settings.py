@@ -20,6 +20,8 @@ the key and its line), so a scenario's tables can be copied into a session file:
     [limits]            # duration_s, settle_s, takeoff_s, acquire_s, lost_abort_s, link_silence_s
     [failsafe]          # lost_action, heartbeat_silence_s, uav_stale_s, battery_warn_pct,
     end_action = "hold" # battery_action_pct, battery_action, end_action (SessionFailsafe)
+    [ground_frame]      # enabled, register_hz (0: every frame), register_travel_m,
+    register_hz = 6.0   # register_turn_deg, worker (SessionGroundFrame)
 
 ``video.fixed_height`` (m) is for a run without a UAV (``--uav none``: a hand-held or
 mast-mounted camera looking down): the camera's height above the markers' plane;
@@ -37,6 +39,7 @@ from typing import Any
 
 from ground.core.camera import CameraModel
 from ground.core.des import DESParams
+from ground.core.groundframe import GroundFrameParams
 from ground.core.servo import ServoGains
 from ground.sim.scenario import DesConfig, GainsConfig, _f, load_tables
 
@@ -126,6 +129,26 @@ class SessionFailsafe:
     end_action: str = "hold"
 
 
+@dataclass
+class SessionGroundFrame:
+    """The visual ground frame that keeps waypoints on the ground
+    (``ground.core.groundframe``): ``enabled`` (false: waypoints placed from the UAV's
+    reported position only); ``register_hz``: frames registered per second (0: every
+    frame), the frames between carried by the UAV's reported velocity and yaw;
+    ``register_travel_m`` (m) / ``register_turn_deg`` (deg): register sooner once the
+    reported motion since the last registration is this large; ``worker``: register
+    on a worker thread, off the control loop (false: at the end of the frame's tick).
+    Lower rates cost less CPU; between registrations the pose is only as good as the
+    reported velocity (a metre-level GPS error does not matter, a velocity bias
+    does, over 1 / register_hz seconds)."""
+
+    enabled: bool = True
+    register_hz: float = _f(GroundFrameParams.register_hz, lo=0.0, hi=1000.0)
+    register_travel_m: float = _f(GroundFrameParams.register_travel_m, lo=0.0, lo_open=True)
+    register_turn_deg: float = _f(GroundFrameParams.register_turn_deg, lo=0.0, lo_open=True, hi=180.0)
+    worker: bool = True
+
+
 _ACTION_CHOICES = {"lost_action": ("abort", "hold", "land", "rtl"),
                    "battery_action": ("hold", "land", "rtl"),
                    "end_action": ("hold", "land", "rtl", "none")}
@@ -143,6 +166,7 @@ class SessionSettings:
     firmware: dict[str, Any] = field(default_factory=dict)
     limits: SessionLimits = field(default_factory=SessionLimits)
     failsafe: SessionFailsafe = field(default_factory=SessionFailsafe)
+    ground_frame: SessionGroundFrame = field(default_factory=SessionGroundFrame)
     source: str = ""
 
 
@@ -203,7 +227,7 @@ def session_config(st: SessionSettings, camera: CameraModel,
 
     fw = dict(load_firmware_module("config").DEFAULTS)
     fw.update(st.firmware)
-    g, lim, fs = st.gains, st.limits, st.failsafe
+    g, lim, fs, gfs = st.gains, st.limits, st.failsafe, st.ground_frame
     kw: dict[str, Any] = dict(
         waypoints=[tuple(w) for w in waypoints], camera=camera,
         marker_spacing=st.ugv.marker_spacing, L=g.L, K=g.K, vmax=st.ugv.max_wheel_speed,
@@ -217,6 +241,10 @@ def session_config(st: SessionSettings, camera: CameraModel,
         lost_action=fs.lost_action, heartbeat_silence_s=fs.heartbeat_silence_s,
         uav_stale_s=fs.uav_stale_s, battery_warn_pct=fs.battery_warn_pct,
         battery_action_pct=fs.battery_action_pct, battery_action=fs.battery_action,
-        end_action=None if fs.end_action == "none" else fs.end_action)
+        end_action=None if fs.end_action == "none" else fs.end_action,
+        ground_frame=gfs.enabled, ground_frame_worker=gfs.worker,
+        ground_frame_params=GroundFrameParams(register_hz=gfs.register_hz,
+                                              register_travel_m=gfs.register_travel_m,
+                                              register_turn_deg=gfs.register_turn_deg))
     kw.update(over)
     return SessionConfig(**kw)

@@ -200,3 +200,126 @@ def test_the_prediction_for_the_next_frame_uses_the_reported_motion_and_changes_
     assert math.hypot(pred.x - pos[0], pred.y - pos[1]) < 0.005
     assert pred.yaw == pytest.approx(yaw, abs=1e-3)
     assert np.array_equal(before[0], gf.x) and np.array_equal(before[1], gf.P) and gf.t == before[2]
+
+
+def _fly(renderer, gf, n, step, on_frame):
+    """The UAV flies 2 m along a curve, yawing 30 deg and swaying, reporting its true
+    velocity and yaw (with a GPS 1.5 m off); ``step(gf, t, image, att, report)`` gives
+    each frame's pose, ``on_frame(i, pos, att, pose)`` checks it."""
+    for i in range(n + 1):
+        f = i / n
+        t = i / 30
+        pos = (HOME[0] + 2.0 * f * math.cos(0.6), HOME[1] + 2.0 * f * math.sin(0.6), Z)
+        v = 2.0 / (n / 30)
+        att = (0.06 * math.sin(0.3 * i), -0.05 * math.cos(0.2 * i), math.radians(30) * f)
+        rep = Report(pos[0] + 1.5, pos[1], v * math.cos(0.6), v * math.sin(0.6), att[2])
+        on_frame(i, pos, att, step(gf, t, renderer.render(pos, att, None), att, rep))
+
+
+def test_frames_between_registrations_are_carried_by_the_reported_motion(renderer):
+    """At register_hz = 6, one frame in five is registered and the others propagated by
+    the reported velocity and yaw; a clicked ground point stays where the truth puts it
+    on every frame, registered or not, as when every frame is registered."""
+    cam = renderer.cam
+    click_px = (470.0, 150.0)
+    for hz in (0.0, 6.0):
+        gf = GroundFrame(cam, GroundFrameParams(register_hz=hz, register_travel_m=1.0,
+                                                register_turn_deg=90.0))
+        worst = [0.0]
+        clicked = {}
+
+        def step(gf, t, img, att, rep):
+            if gf.due(t, rep):
+                return gf.update(t, img, Z, att[0], att[1], rep)
+            return gf.propagate(t, Z, rep)
+
+        def check(i, pos, att, pose):
+            if i == 2:       # G is set up (frames 0 and 1): click
+                p_l = cam.pixel_to_level(*click_px, Z, att[0], att[1])
+                clicked["g"] = pose.to_ground(p_l)
+                ex, ey = (np.array(p_l) @ np.array([[math.cos(att[2]), math.sin(att[2])],
+                                                    [-math.sin(att[2]), math.cos(att[2])]]))
+                clicked["world"] = (pos[0] + ex, pos[1] + ey)
+            if i > 2:
+                assert pose.source == VISION, pose.reason
+                est = pose.to_level(clicked["g"])
+                wx, wy = clicked["world"]
+                true = world_to_level_xy(wx - pos[0], wy - pos[1], att[2])
+                worst[0] = max(worst[0], math.hypot(est[0] - true[0], est[1] - true[1]))
+
+        _fly(renderer, gf, 90, step, check)
+        assert worst[0] < 0.03, (hz, worst[0])
+        if hz:
+            # 3 s at 6 Hz after the two set-up frames: 18-19 registrations, not 91
+            assert 18 <= gf.registered <= 21
+            # (the first frame had nothing to register to: it became the candidate reference)
+            assert sum(p.registered for p in gf.history) == gf.registered - 1
+        else:
+            assert gf.registered == 91
+
+
+def test_registration_is_due_at_the_rate_sooner_on_motion_and_always_without_velocity(renderer):
+    img = renderer.render((HOME[0], HOME[1], Z), (0, 0, 0), None)
+    gf = GroundFrame(renderer.cam, GroundFrameParams(register_hz=5.0, register_travel_m=0.1,
+                                                     register_turn_deg=3.0))
+    still = Report(HOME[0], HOME[1], 0.0, 0.0, 0.0)
+    assert gf.due(0.0, still)                 # G not set up: every frame
+    gf.update(0.0, img, Z, report=still)
+    assert gf.due(1 / 30, still)
+    gf.update(1 / 30, img, Z, report=still)
+    assert gf.initialised and not gf.due(2 / 30, still)
+    assert gf.due(2 / 30, Report(HOME[0], HOME[1], None, None, 0.0))   # nothing carries it
+    t = 1 / 30
+    for k in range(2, 7):                      # 5 frames = 0.167 s < 0.2 s
+        t = k / 30
+        assert not gf.due(t, still)
+        gf.propagate(t, Z, still)
+    assert gf.due(7 / 30, still)               # 0.2 s after the last registered frame
+    # moving: due as soon as the reported motion took the pose 0.1 m from it
+    fast = Report(HOME[0], HOME[1], 1.5, 0.0, 0.0)
+    gf2 = GroundFrame(renderer.cam, GroundFrameParams(register_hz=1.0))
+    gf2.update(0.0, img, Z, report=fast)
+    gf2.update(1 / 30, img, Z, report=fast)   # (same image: registered, not moved)
+    k = 2
+    while not gf2.due(k / 30, fast):
+        gf2.propagate(k / 30, Z, fast)
+        k += 1
+    assert 0.1 <= math.hypot(*(gf2.x[:2] - gf2._x_reg[:2])) < 0.1 + 1.5 / 30 + 1e-9
+    # turning
+    gf3 = GroundFrame(renderer.cam, GroundFrameParams(register_hz=1.0))
+    gf3.update(0.0, img, Z, report=still)
+    gf3.update(1 / 30, img, Z, report=still)
+    gf3.propagate(2 / 30, Z, Report(HOME[0], HOME[1], 0.0, 0.0, math.radians(4)))
+    assert gf3.due(3 / 30, Report(HOME[0], HOME[1], 0.0, 0.0, math.radians(4)))
+
+
+def test_a_registration_measured_on_a_worker_thread_gives_the_same_poses(renderer):
+    """begin / measure (on another thread) / finish is update, pose for pose; nothing may
+    change the state while a registration is open."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    frames = []
+    _fly(renderer, None, 12, lambda gf, t, img, att, rep: (t, img, att, rep),
+         lambda i, pos, att, item: frames.append(item))
+    inline = GroundFrame(renderer.cam)
+    threaded = GroundFrame(renderer.cam)
+    with ThreadPoolExecutor(1) as pool:
+        for t, img, att, rep in frames:
+            a = inline.update(t, img, Z, att[0], att[1], rep)
+            job = threaded.begin(t, rep)
+            fut = pool.submit(threaded.measure, job, img, Z, att[0], att[1])
+            with pytest.raises(RuntimeError, match="open"):
+                threaded.propagate(t, Z, rep)
+            with pytest.raises(RuntimeError, match="open"):
+                threaded.begin(t, rep)
+            b = threaded.finish(job, *fut.result())
+            assert (a.x, a.y, a.yaw, a.source, a.sigma_m) == (b.x, b.y, b.yaw, b.source, b.sigma_m)
+    assert inline.counts == threaded.counts and inline.registered == threaded.registered == 13
+
+
+def test_a_featureless_frame_costs_no_feature_search(paper):
+    from dataclasses import replace
+    flat = replace(paper, world=replace(paper.world, texture="featureless"))
+    r = Renderer(flat, seed=1)
+    feat = FeatureExtractor(r.cam).extract(r.render((HOME[0], HOME[1], Z), (0, 0, 0), None), Z)
+    assert feat.count == 0 and feat.texture < GroundFrameParams().min_texture

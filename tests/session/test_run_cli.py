@@ -164,9 +164,15 @@ def test_session_settings_errors_name_the_key_and_line(scene, tmp_path):
 
     good = tmp_path / "good.toml"
     good.write_text("[gains]\nK = 0.2\n[failsafe]\nlost_action = \"land\"\nend_action = \"none\"\n"
-                    "[firmware]\ntimeout_ms = 250\n", encoding="utf-8")
+                    "[firmware]\ntimeout_ms = 250\n"
+                    "[ground_frame]\nregister_hz = 10\nworker = false\n", encoding="utf-8")
     cfg = session_config(load_session_settings(good), default_camera(), [(1.0, 0.0)])
     assert (cfg.K, cfg.lost_action, cfg.end_action, cfg.link_timeout) == (0.2, "land", None, 0.25)
+    assert (cfg.ground_frame, cfg.ground_frame_params.register_hz, cfg.ground_frame_worker) == \
+        (True, 10.0, False)
+    bad.write_text("[ground_frame]\nregister_hz = -1\n", encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"line 2: key 'ground_frame.register_hz' must be >= 0"):
+        load_session_settings(bad)
     # Through the command: one line, exit 2, before any port is opened.
     from ground.cli import main
 
