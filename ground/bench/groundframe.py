@@ -8,7 +8,13 @@
    ground frame and placed in the last frame's level frame, is compared with where
    the truth puts that ground point; the worst over the clicks and over
    ``--anchor-runs`` paths (directions and seeds) is reported.  The baseline measured
-   alongside: a point held in the image (``anchor_drift_m_image_fixed``).
+   alongside: a point held in the image (``anchor_drift_m_image_fixed``).  Without a
+   reported velocity every frame is registered; ``anchor_drift_m_rate_limited`` is the
+   same paths with the UAV's velocity reported too, registered at the session's
+   default ``register_hz`` (``GroundFrame.due``) and carried between by the report
+   (``GroundFrame.propagate``), as the session does -- the last frame, where the error
+   is taken, may be a carried one; ``anchor_frames_registered_rate_limited`` of
+   ``anchor_frames_rate_limited`` were registered.
 2. ``clicked_waypoint_error_m``: the paper scenario end to end (``sil``: rendered
    video, tracker, the real firmware in MicroPython), with the UAV's reported
    position carrying a GPS-like error (``--gps-sigma`` m, Gauss-Markov with a 30 s
@@ -69,9 +75,19 @@ def _path(start: tuple[float, float], heading: float, i: int, n: int, travel: fl
     return pos, att
 
 
+def _path_velocity(heading: float, i: int, n: int, fps: float = 30.0,
+                   travel: float = 2.0) -> tuple[float, float]:
+    """The UAV's velocity (m/s, ENU) at step i of n of ``_path`` (frames at ``fps``)."""
+    ds_dt = 0.5 * math.pi * math.sin(math.pi * i / n) * fps / n
+    return travel * ds_dt * math.cos(heading), travel * ds_dt * math.sin(heading)
+
+
 def anchor_drift(scenario: Any, seed: int, heading: float, frames: int = 90,
-                 camera: CameraModel | None = None) -> dict[str, float]:
-    """One anchor-drift path (see the module docstring): worst and mean error (m)."""
+                 camera: CameraModel | None = None,
+                 rate_limited: bool = False) -> dict[str, float]:
+    """One anchor-drift path (see the module docstring): worst and mean error (m).
+    ``rate_limited``: the velocity is reported too and only the frames ``due`` are
+    registered, the others propagated."""
     from ground.sim.render import Renderer
 
     r = Renderer(scenario, camera=camera, seed=seed)
@@ -86,8 +102,16 @@ def anchor_drift(scenario: Any, seed: int, heading: float, frames: int = 90,
 
     def frame(i: int, pos, att) -> Any:
         rc, rh = _marker_px(cam, scenario, pos, att, ugv(i))
-        return gf.update(i / 30.0, r.render(pos, att, ugv(i)), Z, att[0], att[1],
-                         Report(yaw=att[2]), (rc, rh) if rc and rh else None)
+        t = i / 30.0
+        if rate_limited:
+            vx, vy = _path_velocity(heading, max(i, 0), frames)
+            report = Report(vx=vx, vy=vy, yaw=att[2])
+            if not gf.due(t, report):
+                return gf.propagate(t, Z, report)
+        else:
+            report = Report(yaw=att[2])
+        return gf.update(t, r.render(pos, att, ugv(i)), Z, att[0], att[1],
+                         report, (rc, rh) if rc and rh else None)
 
     pos0, att0 = _path(start, heading, 0, frames)
     for k in (-2, -1, 0):
@@ -112,7 +136,7 @@ def anchor_drift(scenario: Any, seed: int, heading: float, frames: int = 90,
         fixed.append(math.hypot(held[0] - true[0], held[1] - true[1]))
     return {"worst": max(errs), "mean": statistics.fmean(errs), "image_fixed": max(fixed),
             "vision_frames": gf.counts[VISION], "frames": sum(gf.counts.values()),
-            "keyframes": len(gf.keyframes)}
+            "registered": gf.registered, "keyframes": len(gf.keyframes)}
 
 
 def _level_to_world(p_l, pos, yaw) -> tuple[float, float]:
@@ -276,6 +300,20 @@ def bench_groundframe(scenario: str, seed: int, anchor_runs: int, frames: int, g
                   anchor_drift_m_mean=round(statistics.fmean(means), 4),
                   anchor_drift_m_image_fixed=round(max(fixed), 3),
                   anchor_clicks=len(CLICKS_PX) * anchor_runs)
+    rl_worst, rl_reg, rl_frames = [], 0, 0
+    hz = GroundFrameParams().register_hz
+    for k in range(anchor_runs):
+        a = anchor_drift(sc, seed + k, heading=0.4 + k * 2.0 * math.pi / anchor_runs,
+                         rate_limited=True)
+        rl_worst.append(a["worst"])
+        rl_reg += a["registered"]
+        rl_frames += a["frames"]
+        click.echo(f"anchor   path {k + 1}, velocity reported, registered at {hz:g} Hz: worst "
+                   f"clicked point {a['worst'] * 1000:.1f} mm ({a['registered']}/{a['frames']} "
+                   f"frames registered)")
+    result.update(anchor_drift_m_rate_limited=round(max(rl_worst), 4),
+                  anchor_frames_registered_rate_limited=rl_reg,
+                  anchor_frames_rate_limited=rl_frames)
 
     cam720 = CameraModel(640.0, 640.0, 639.5, 359.5, 1280, 720, calibrated=True)
     load = os.getloadavg()[0]
