@@ -126,7 +126,9 @@ class VideoSource(Protocol):
 
 
 class Clock(Protocol):
-    """The session's time base (s)."""
+    """The session's time base (s).  A clock may set ``lockstep = True`` (the
+    simulator's): the session then waits for its background work at fixed points
+    instead of taking it when done, so runs are reproducible."""
 
     def now(self) -> float: ...
 
@@ -250,9 +252,12 @@ class SessionConfig:
     UAV's reported position only).  ``ground_frame_worker``: register on a worker
     thread (OpenCV releases the GIL), off the control path: a frame's registration
     runs while the loop goes on and is applied to that frame when the next frame
-    comes in, before the next frame's waypoint is placed (waiting for it then if it
-    is not done: a registration is shorter than a frame period, and the simulator's
-    runs stay deterministic); False: at the end of the frame's tick.
+    comes in, before the next frame's waypoint is placed.  On the wall clock the loop
+    never waits for it: a frame that comes in while it still runs is placed with the
+    prediction alone (not registered, not carried), and the registration is applied
+    when done; the simulator's lockstep clock (``clock.lockstep``) waits for it
+    instead, so its runs stay deterministic.  False: registered at the end of the
+    frame's tick, after its SETPOINT.
     """
 
     waypoints: list[tuple[float, float]]
@@ -376,9 +381,12 @@ class Session:
             if config.ground_frame else None
         self.ground_pose = None
         self._pending_ground: tuple | None = None
-        # A registration running on the worker: (job, future of GroundFrame.measure).
+        # A registration running on the worker: (job, future of GroundFrame.measure);
+        # waited for on a lockstep clock (deterministic runs), never on the wall clock.
         self._ground_job: tuple | None = None
         self._ground_pool: Any = None
+        self._ground_wait = bool(getattr(clock, "lockstep", False))
+        self.ground_skipped = 0
         # Two banks: the servo channels are continuous over the whole run, while d and
         # alpha belong to one waypoint and start afresh when it changes.
         self.des_servo = DESBank(config.des)
@@ -1029,7 +1037,7 @@ class Session:
         gf = self.ground
         if gf is None or frame.image is None or self.phase == TAKEOFF or pos.z <= 0.05:
             return None
-        self._ground_collect()
+        self._ground_collect(self._ground_wait)
         report = Report(pos.x, pos.y, pos.vx, pos.vy, att.yaw)
         self._pending_ground = (frame, det, pos.z, roll, pitch, report)
         return gf.predicted(frame.t, report)
@@ -1040,7 +1048,12 @@ class Session:
         pending, self._pending_ground = self._pending_ground, None
         if pending is None:
             return
-        self._ground_collect()
+        self._ground_collect(self._ground_wait)
+        if self._ground_job is not None:
+            # Still registering an earlier frame (the wall clock does not wait): this
+            # one was placed with the prediction, and that is all it gets.
+            self.ground_skipped += 1
+            return
         gf = self.ground
         frame, det, z, roll, pitch, report = pending
         if not gf.due(frame.t, report):
@@ -1060,11 +1073,14 @@ class Session:
         self._ground_done(gf.finish(job, *gf.measure(job, frame.image, z, roll, pitch, ugv_px)),
                           frame.t)
 
-    def _ground_collect(self) -> None:
-        """Apply the registration running on the worker (waiting for it) to its frame."""
+    def _ground_collect(self, wait: bool = True) -> None:
+        """Apply the registration running on the worker to its frame, once it is done
+        (``wait``: waiting for it)."""
         if self._ground_job is None:
             return
         job, future = self._ground_job
+        if not wait and not future.done():
+            return
         self._ground_job = None
         self._ground_done(self.ground.finish(job, *future.result()), job.t)
 
@@ -1319,6 +1335,7 @@ class Session:
                    "ground_frame": dict(self.ground.counts) if self.ground is not None else None,
                    "ground_frames_registered": self.ground.registered
                    if self.ground is not None else None,
+                   "ground_frames_skipped": self.ground_skipped,
                    "ugv_link": self.ugv.counters, "uav_link": dict(self.uav.counters)}
         return SessionResult(reason, self.reached, len(self.route),
                              self.t - self.t_start, self.frames, self.frames_detected, summary)

@@ -534,7 +534,11 @@ class SimRig:
 
 
 class SimClock:
-    """The session clock of a ``SimRig``: simulated seconds, advanced by the session."""
+    """The session clock of a ``SimRig``: simulated seconds, advanced by the session.
+    ``lockstep``: the session waits for its background work (the ground frame's
+    registration) at fixed points, so a run is the same whatever the machine's load."""
+
+    lockstep = True
 
     def __init__(self, rig: SimRig, realtime: bool = False):
         self.rig = rig

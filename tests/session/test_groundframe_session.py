@@ -40,3 +40,30 @@ def test_a_featureless_field_falls_back_to_the_reported_position_with_a_warning(
                and "waypoints placed from the UAV's reported position" in w for w in warnings)
     sources = {m["source"] for _, m in rec.messages("/ground/pose")}
     assert sources == {"reported"}
+
+
+def test_on_the_wall_clock_a_slow_registration_never_holds_the_loop(tmp_path, monkeypatch):
+    """agc run's case (a clock that is not lockstep): the registration runs on the
+    worker and the loop never waits for it; frames that come in meanwhile are placed
+    with the prediction, the registration is applied when it is done, and the route
+    is still driven."""
+    import time
+
+    from ground.core.groundframe import GroundFrame
+    from ground.sim.rig import SimClock
+
+    measure = GroundFrame.measure
+
+    def slow_measure(self, *args, **kwargs):
+        time.sleep(0.03)            # wall time: several simulated frames go by
+        return measure(self, *args, **kwargs)
+
+    monkeypatch.setattr(GroundFrame, "measure", slow_measure)
+    monkeypatch.setattr(SimClock, "lockstep", False)
+    run = run_simulation("short", tmp_path, seed=1, mode="sil")
+    s = run.result.summary
+    assert run.result.waypoints_reached == run.result.waypoints_total
+    assert s["ground_frames_skipped"] > 0 and s["ground_frames_registered"] > 0
+    poses = [m for _, m in read_record(tmp_path / "record.mcap").messages("/ground/pose")]
+    assert any(m["registered"] for m in poses)
+    assert all(m["source"] == "vision" for m in poses[-50:])
