@@ -125,7 +125,7 @@ class GroundFrameParams:
     sigma_v_unknown: float = 1.5
     sigma_yaw_rate_reported: float = 0.02
     sigma_yaw_rate_unknown: float = 1.0
-    register_hz: float = 6.0
+    register_hz: float = 3.0
     register_travel_m: float = 0.10
     register_turn_deg: float = 3.0
 

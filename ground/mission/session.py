@@ -19,7 +19,7 @@ Waypoints are points on the ground, in the visual ground frame G
 (``ground.core.groundframe``): video frames with pixels are registered to a
 reference of the ground texture (the UGV masked out) and give the UAV's pose in G,
 fused with its reported velocity and yaw -- at ``ground_frame_params.register_hz``
-(6 a second by default, sooner when the UAV moves or turns; every frame when no
+(3 a second by default, sooner when the UAV moves or turns; every frame when no
 velocity is reported), the frames between carried by the reported motion (the loop
 itself, tracking and servo, needs no registration); a waypoint w is placed in the level frame
 of the frame being processed through that pose, w_level = R(-yaw_G) (w - p_G), so it

@@ -21,7 +21,7 @@ the key and its line), so a scenario's tables can be copied into a session file:
     [failsafe]          # lost_action, heartbeat_silence_s, uav_stale_s, battery_warn_pct,
     end_action = "hold" # battery_action_pct, battery_action, end_action (SessionFailsafe)
     [ground_frame]      # enabled, register_hz (0: every frame), register_travel_m,
-    register_hz = 6.0   # register_turn_deg, worker (SessionGroundFrame)
+    register_hz = 3.0   # register_turn_deg, worker (SessionGroundFrame)
 
 ``video.fixed_height`` (m) is for a run without a UAV (``--uav none``: a hand-held or
 mast-mounted camera looking down): the camera's height above the markers' plane;

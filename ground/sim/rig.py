@@ -464,6 +464,12 @@ class SimRig:
             image_hz=2.0 if self.mode == "sil" else 0.0, start_at=0.5,
             uav_output=self.uav_output,
             gimbal=self.gimbal is not None,
+            # On the lockstep clock the session waits for the ground frame's worker at
+            # the next frame anyway, and on two cores the renderer's thread already
+            # takes the spare one: measured, the worker was waited for nearly all its
+            # time and ran slower beside the renderer, so the simulator registers inline
+            # (after the tick's SETPOINT).  Real runs keep the worker.
+            ground_frame_worker=False,
             # Not told the video latency, the session estimates it (ground.core.latency);
             # against a real autopilot's reports it also takes out the tilt bias and
             # averages the attitude noise around each frame (ground.mission.session).

@@ -60,10 +60,26 @@ def test_on_the_wall_clock_a_slow_registration_never_holds_the_loop(tmp_path, mo
 
     monkeypatch.setattr(GroundFrame, "measure", slow_measure)
     monkeypatch.setattr(SimClock, "lockstep", False)
-    run = run_simulation("short", tmp_path, seed=1, mode="sil")
+    run = run_simulation("short", tmp_path, seed=1, mode="sil", ground_frame_worker=True)
     s = run.result.summary
     assert run.result.waypoints_reached == run.result.waypoints_total
     assert s["ground_frames_skipped"] > 0 and s["ground_frames_registered"] > 0
     poses = [m for _, m in read_record(tmp_path / "record.mcap").messages("/ground/pose")]
     assert any(m["registered"] for m in poses)
     assert all(m["source"] == "vision" for m in poses[-50:])
+
+
+def test_on_the_lockstep_clock_the_worker_gives_the_poses_of_inline_registration(tmp_path):
+    """The simulator's clock waits for the worker at the next frame: each registration
+    is applied to the frame it was computed for, pose for pose as when registered
+    inline at the end of the tick, and no frame is skipped."""
+    poses = {}
+    for worker in (False, True):
+        out = tmp_path / f"worker{int(worker)}"
+        run = run_simulation("short", out, seed=1, mode="sil", duration_s=8.0,
+                             ground_frame_worker=worker)
+        assert run.result.summary["ground_frames_skipped"] == 0
+        poses[worker] = [(m["t_capture"], m["x"], m["y"], m["yaw"], m["source"], m["registered"])
+                         for _, m in read_record(out / "record.mcap").messages("/ground/pose")]
+    assert len(poses[True]) > 100 and any(p[-1] for p in poses[True])
+    assert poses[True] == poses[False]
