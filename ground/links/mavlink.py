@@ -33,8 +33,9 @@ What it does, and the autopilot documentation each rule comes from:
 * **Commands.**  Every COMMAND_LONG waits ``command_timeout_s`` for its COMMAND_ACK and
   is sent again (``confirmation`` counting up, as the MAVLink command protocol says)
   up to ``command_retries`` times; MAV_RESULT_IN_PROGRESS keeps waiting.  A refusal
-  is one ``CommandRefused`` with the result's name and the vehicle's latest
-  STATUSTEXT (ArduCopter sends its "Arm: ..." / "PreArm: ..." reasons that way).  While it waits
+  is one ``CommandRefused`` with the result's name and the vehicle's STATUSTEXTs
+  about it (ArduCopter sends its "Arm: ..." / "PreArm: ..." reasons that way, just
+  AFTER the ACK: the link waits up to 0.3 s for them, see ``_refusal_text``).  While it waits
   the link keeps streaming the last target, so no wait ever opens a gap.
 * **ArduCopter** (``output="attitude"``, ``gps_denied=True``, the paper's setting):
   GUIDED_NOGPS, arm, then SET_ATTITUDE_TARGET streamed at the control rate:
@@ -227,10 +228,11 @@ def _sane(msg: Any, kind: str) -> bool:
 class CommandRefused(LinkError):
     """The autopilot answered a command with something else than MAV_RESULT_ACCEPTED."""
 
-    def __init__(self, message: str, result: int, command: int):
+    def __init__(self, message: str, result: int, command: int, text: str = ""):
         super().__init__(message)
         self.result = result
         self.command = command
+        self.text = text    # the vehicle's STATUSTEXTs about it ("" when none came)
 
 
 class _WallClock:
@@ -563,6 +565,34 @@ class MavlinkUavLink(UavLink):
                 return text
         return ""
 
+    #: How long a refusal waits for its STATUSTEXT after the COMMAND_ACK (s), and how
+    #: long after the first text for more of them.
+    REFUSAL_TEXT_WAIT_S = 0.3
+    REFUSAL_TEXT_MORE_S = 0.05
+
+    def _refusal_text(self, t_sent: float, pump: Callable[[], float] | None) -> str:
+        """The STATUSTEXTs saying why a command was refused, joined with "; ".
+
+        ArduPilot sends the reasons AFTER the COMMAND_ACK: GCS::send_textv
+        (libraries/GCS_MAVLink/GCS_Common.cpp) only queues a text, which
+        service_statustext() sends from the next update_send(), while
+        handle_command_long() sends the ACK at once -- measured on ArduCopter SITL,
+        where a refused arm's "Arm: ..." texts follow its ACK (tools/sitl_check.py).
+        So the link keeps reading (and streaming) up to ``REFUSAL_TEXT_WAIT_S`` for
+        the first text, then ``REFUSAL_TEXT_MORE_S`` for the ones sent with it."""
+        t0 = now = self._now()
+        first = None
+        while True:
+            texts = [x for t, _sev, x in self.statustexts if t >= t_sent]
+            if texts and first is None:
+                first = now
+            if (first is not None and now - first >= self.REFUSAL_TEXT_MORE_S) or \
+                    now - t0 >= self.REFUSAL_TEXT_WAIT_S:
+                break
+            now = self._pump(pump)
+        texts = [x for t, _sev, x in self.statustexts if t >= t_sent]
+        return "; ".join(dict.fromkeys(texts[-3:]))
+
     def command(self, cmd: int, *params: float, pump: Callable[[], float] | None = None,
                 timeout_s: float | None = None, retries: int | None = None) -> int:
         """COMMAND_LONG ``cmd`` with up to 7 params; returns MAV_RESULT_ACCEPTED or raises.
@@ -589,12 +619,12 @@ class MavlinkUavLink(UavLink):
                     continue
                 if ack.result == mavlink.MAV_RESULT_ACCEPTED:
                     return ack.result
-                text = self.latest_statustext(since=t_sent)
+                text = self._refusal_text(t_sent, pump)
                 raise CommandRefused(
                     f"the vehicle refused {mav_name('MAV_CMD', cmd)}: "
                     f"{mav_name('MAV_RESULT', ack.result)}"
                     + (f" ({text})" if text else " (it sent no STATUSTEXT saying why)"),
-                    ack.result, cmd)
+                    ack.result, cmd, text)
         raise LinkError(f"no COMMAND_ACK for {mav_name('MAV_CMD', cmd)} from the vehicle on "
                         f"{self.connection} after {tries} tries of {timeout:g} s")
 
@@ -637,8 +667,8 @@ class MavlinkUavLink(UavLink):
         except CommandRefused as exc:
             raise CommandRefused(f"the vehicle refused the mode {name}: "
                                  f"{mav_name('MAV_RESULT', exc.result)}"
-                                 + (f" ({t})" if (t := self.latest_statustext(self._now() - 2.0))
-                                    else ""), exc.result, exc.command) from None
+                                 + (f" ({exc.text})" if exc.text else ""),
+                                 exc.result, exc.command, exc.text) from None
         t0 = now = self._now()
         while self.custom_mode != custom:
             now = self._pump(pump)

@@ -148,6 +148,8 @@ class MavlinkVehicle:
         self.record = record
         self.target_wall: list[float] = []   # wall arrival time of every setpoint
         self.gcs_heartbeats = 0
+        self._texts_new: list[Any] = []      # queued this step (``_text``)
+        self._texts_due: list[Any] = []      # sent at the next ``emit``
         try:
             # udp_timeout: a GCS silent for 3 s is dropped from a udpin endpoint's
             # clients (else a closed one makes pymavlink stop sending to the others).
@@ -329,7 +331,13 @@ class MavlinkVehicle:
         self._send(self.conn.mav.command_ack_encode(msg.command, result))
 
     def _text(self, text: str, severity: int = mavlink.MAV_SEVERITY_CRITICAL) -> None:
-        self._send(self.conn.mav.statustext_encode(severity, text.encode()[:50]))
+        """Queue a STATUSTEXT: it goes out at the next step's ``emit``, AFTER the
+        COMMAND_ACK of the command that caused it -- as ArduPilot does: GCS::send_textv
+        (libraries/GCS_MAVLink/GCS_Common.cpp) only queues the text, sent later by
+        service_statustext() from update_send(), while handle_command_long() sends the
+        ACK at once (measured on ArduCopter SITL: the "Arm: ..." texts arrive after
+        the ACK; tools/sitl_check.py)."""
+        self._texts_new.append(self.conn.mav.statustext_encode(severity, text.encode()[:50]))
 
     def _refuse_ap(self) -> int:
         return mavlink.MAV_RESULT_FAILED if self.autopilot == ARDUPILOT else \
@@ -549,6 +557,9 @@ class MavlinkVehicle:
                 self._truth.popleft()
         if not self.heard_gcs and self.kind == "udp":
             return  # a udpin endpoint has nobody to send to yet
+        for text in self._texts_due:
+            self._send(text)
+        self._texts_due, self._texts_new = self._texts_new, []
         if t >= self._hb_due - 1e-9:
             self._send(self._heartbeat())
             self._hb_due = self._hb_due + 1.0 if self._hb_due + 1.0 > t else t + 1.0
