@@ -25,8 +25,11 @@ What it does, and the autopilot documentation each rule comes from:
 * **Streams.**  MAV_CMD_SET_MESSAGE_INTERVAL (param1 = message id, param2 = interval in
   us) for ATTITUDE at 50 Hz, LOCAL_POSITION_NED at 25 Hz, GLOBAL_POSITION_INT,
   SYS_STATUS, GPS_RAW_INT, HOME_POSITION and EKF_STATUS_REPORT (ArduPilot) or
-  ESTIMATOR_STATUS (PX4); ATTITUDE and LOCAL_POSITION_NED must then arrive within
-  ``stream_check_s`` or the link does not open.
+  ESTIMATOR_STATUS (PX4); ATTITUDE must then arrive within ``stream_check_s`` or
+  the link does not open.  LOCAL_POSITION_NED is not required to open: ArduPilot
+  sends it only once its EKF has an origin (GCS_Common.cpp send_local_position()
+  returns without sending otherwise -- at boot before the GPS fix, and never
+  without a GPS or an origin); ``start_flight`` needs it for the altitude.
 * **Time.**  Each sample's ``time_boot_ms`` is mapped onto the session clock by
   ``ground.core.clockmap.BootClockMap`` (lower envelope of arrival - boot time, offset
   and drift), so ``attitude_at(t)`` is the attitude of the instant ``t``.
@@ -145,7 +148,7 @@ STREAMS_COMMON = {mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
                   mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5}
 STREAMS = {ARDUPILOT: {**STREAMS_COMMON, mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0},
            PX4: {**STREAMS_COMMON, mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 2.0}}
-REQUIRED_STREAMS = ("ATTITUDE", "LOCAL_POSITION_NED")
+REQUIRED_STREAMS = ("ATTITUDE",)
 
 
 def mav_name(enum: str, value: int) -> str:
@@ -712,6 +715,17 @@ class MavlinkUavLink(UavLink):
                             "ArduPilot (Copter) and PX4 only")
         self._released = False
         self._read_tuning(pump)
+        t0 = now = self._now()
+        while self._fresh_position() is None:
+            # The altitude loop runs on LOCAL_POSITION_NED: without it the link could
+            # not climb to ``altitude`` or hold it.
+            now = self._pump(pump)
+            if now - t0 > self.POSITION_WAIT_S:
+                raise LinkError(
+                    f"the vehicle on {self.connection} sends no LOCAL_POSITION_NED, so the "
+                    "link has no altitude to fly to: ArduPilot sends it only once its EKF "
+                    "has an origin (a GPS fix, or SET_GPS_GLOBAL_ORIGIN with another "
+                    "position source); wait for the fix (agc uav status shows it)")
         z0 = self.latest_position.z if self.latest_position else 0.0
         yaw = self.latest_attitude.yaw if self.latest_attitude else 0.0
         if self.autopilot == PX4:
@@ -767,6 +781,7 @@ class MavlinkUavLink(UavLink):
         return int(self._now() * 1000.0) & 0xFFFFFFFF
 
     STALE_S = 0.5
+    POSITION_WAIT_S = 5.0
 
     def _fresh_position(self) -> PositionSample | None:
         """The latest position, or None once it is older than ``STALE_S``: an altitude

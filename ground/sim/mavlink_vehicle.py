@@ -12,7 +12,9 @@ vehicle and a real one:
   It answers only after it has heard the GCS (a ``udpin`` endpoint knows no peer
   before).
 * Streams only as asked with MAV_CMD_SET_MESSAGE_INTERVAL (param2 = interval in us;
-  -1 stops it), plus MAV_CMD_REQUEST_MESSAGE for one message.
+  -1 stops it), plus MAV_CMD_REQUEST_MESSAGE for one message.  An ArduPilot
+  without a position (``gps=False``: no EKF origin) sends no LOCAL_POSITION_NED and
+  no HOME_POSITION, as the real one does.
 * COMMAND_LONG -> COMMAND_ACK for every command addressed to it (target system and
   component checked); PARAM_REQUEST_READ -> PARAM_VALUE.
 * Arming (MAV_CMD_COMPONENT_ARM_DISARM): refused with MAV_RESULT_FAILED and an
@@ -513,6 +515,12 @@ class MavlinkVehicle:
             q = euler_to_quaternion(*enu_to_ned_euler(m.roll, m.pitch, m.yaw))
             pr, qr, rr = self.quad.rates
             return mav.attitude_quaternion_encode(ms, *q, pr, -qr, -rr)
+        if self.autopilot == ARDUPILOT and not self.gps and mid in (
+                mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_HOME_POSITION):
+            # ArduPilot without an EKF origin sends neither (GCS_Common.cpp:
+            # send_local_position() needs get_relative_position_NED_origin_float,
+            # send_home_position() needs home_is_set()).
+            return None
         if mid == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             x, y, z = enu_to_ned(m.x, m.y, m.z)
             vx, vy, vz = enu_to_ned(m.vx, m.vy, m.vz)

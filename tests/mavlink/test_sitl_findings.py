@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from ground.errors import LinkError
 from ground.links.mavlink import CommandRefused, mavlink
 from ground.sim.mavlink_vehicle import MavlinkVehicle
 from ground.sim.quad import Quadcopter
@@ -73,3 +74,45 @@ def test_refused_arm_names_the_text_that_came_after_the_ack(pair_factory, transp
     assert str(err.value) == ("the vehicle refused MAV_CMD_COMPONENT_ARM_DISARM: "
                               "MAV_RESULT_FAILED (Arm: Need Position Estimate)")
     assert p.clock.t - t0 < 0.5          # waited for the text, not for a timeout
+
+
+@pytest.mark.parametrize("transport", ["udp", "tcp"])
+def test_ardupilot_without_an_origin_sends_no_local_position_and_the_link_still_opens(
+        pair_factory, transport):
+    """GCS_Common.cpp send_local_position(): no EKF origin (no GPS yet), no
+    LOCAL_POSITION_NED -- the link opens on ATTITUDE and says why it cannot fly."""
+    p = pair_factory("ardupilot", transport, vehicle_options={"gps": False})
+    p.run(2.0)
+    assert p.link.rates["ATTITUDE"].count > 50
+    assert "LOCAL_POSITION_NED" not in p.link.rates and p.link.latest_position is None
+    asked = {int(m.param1) for _, m in p.received("COMMAND_LONG")
+             if m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL}
+    assert mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED in asked      # asked, not sent
+    with pytest.raises(LinkError, match="sends no LOCAL_POSITION_NED.*EKF has an origin"):
+        p.link.start_flight(p.clock.t, 3.0)
+    assert not p.vehicle.fc.armed
+
+
+def test_uav_status_on_a_vehicle_without_position(tmp_path):
+    """`agc uav status` against a live fake ArduCopter without GPS: exit 0, no position."""
+    import json
+    import threading
+
+    from click.testing import CliRunner
+
+    from ground.cli import cli
+
+    v = MavlinkVehicle(Quadcopter(), "udpin:127.0.0.1:0", "ardupilot", gps=False)
+    stop = threading.Event()
+    th = threading.Thread(target=v.run_realtime, kwargs={"stop": stop}, daemon=True)
+    th.start()
+    try:
+        r = CliRunner().invoke(cli, ["uav", "status", v.gcs_address, "--listen", "2", "--json"])
+    finally:
+        stop.set()
+        th.join(5)
+        v.close()
+    assert r.exit_code == 0, r.output
+    st = json.loads(r.output.strip().splitlines()[-1])
+    assert st["position_m"] is None and st["ekf_position_ok"] is False
+    assert st["stream_hz"]["ATTITUDE"] > 0   # measured under load: only that it streams
