@@ -579,8 +579,8 @@ class MavlinkUavLink(UavLink):
         ArduPilot sends the reasons AFTER the COMMAND_ACK: GCS::send_textv
         (libraries/GCS_MAVLink/GCS_Common.cpp) only queues a text, which
         service_statustext() sends from the next update_send(), while
-        handle_command_long() sends the ACK at once -- measured on ArduCopter SITL,
-        where a refused arm's "Arm: ..." texts follow its ACK (tools/sitl_check.py).
+        handle_command_long() sends the ACK at once, so a refused arm's "Arm: ..."
+        texts follow its ACK (tools/sitl_check.py measures the order on SITL).
         So the link keeps reading (and streaming) up to ``REFUSAL_TEXT_WAIT_S`` for
         the first text, then ``REFUSAL_TEXT_MORE_S`` for the ones sent with it."""
         t0 = now = self._now()

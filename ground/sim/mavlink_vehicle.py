@@ -337,8 +337,7 @@ class MavlinkVehicle:
         COMMAND_ACK of the command that caused it -- as ArduPilot does: GCS::send_textv
         (libraries/GCS_MAVLink/GCS_Common.cpp) only queues the text, sent later by
         service_statustext() from update_send(), while handle_command_long() sends the
-        ACK at once (measured on ArduCopter SITL: the "Arm: ..." texts arrive after
-        the ACK; tools/sitl_check.py)."""
+        ACK at once (tools/sitl_check.py measures the order on SITL)."""
         self._texts_new.append(self.conn.mav.statustext_encode(severity, text.encode()[:50]))
 
     def _refuse_ap(self) -> int:
