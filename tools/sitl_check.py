@@ -182,7 +182,10 @@ def alt_series(link: RecordingLink, t0: float) -> list[tuple[float, float]]:
 # ------------------------------------------------------------------ SITL process
 
 def start_sitl(binary: str, defaults: str, workdir: Path) -> subprocess.Popen:
-    others = [i for i in os.listdir("/sys/class/net") if i != "lo"]
+    # `ip -o link` (not /sys/class/net, which shows the host's until sysfs is remounted)
+    links = subprocess.run(["ip", "-o", "link"], capture_output=True, text=True).stdout
+    others = [ln.split(":")[1].strip() for ln in links.splitlines()
+              if ln.count(":") >= 2 and ln.split(":")[1].strip() != "lo"]
     if others:
         sys.exit(f"refusing to start SITL with network interfaces {', '.join(others)} present "
                  "(it listens on every address): run this script under `unshare -n`")
