@@ -280,12 +280,28 @@ def check_streams(tab: Table, link: RecordingLink) -> None:
         n = len(link.since(t0, name))
         got = n / span
         measured.append(f"{name} {got:.1f}/{hz:g}")
+        if name in ("LOCAL_POSITION_NED", "HOME_POSITION") and \
+                not (link.ekf_flags or 0) & mavlink.EKF_POS_HORIZ_ABS:
+            continue   # not sent before the EKF has an origin / home: measured later
         if hz >= 1.0 and abs(got - hz) > 0.15 * hz:
             ok = False
         if hz < 1.0 and n < 1:
             ok = False
     tab.add("stream rates over 5 s (measured/asked Hz)", ok, ", ".join(measured),
             "within 15 % of the asked rate")
+
+
+def check_position_streams(tab: Table, link: RecordingLink) -> None:
+    """LOCAL_POSITION_NED and HOME_POSITION once the EKF has an origin (GCS_Common.cpp
+    send_local_position / send_home_position send nothing before)."""
+    t0 = link.clock.now()
+    run_for(link, 4.0)
+    span = link.clock.now() - t0
+    lp = len(link.since(t0, "LOCAL_POSITION_NED")) / span
+    hp = len(link.since(t0, "HOME_POSITION"))
+    tab.add("position streams once the EKF has an origin", abs(lp - 25) < 0.15 * 25 and hp >= 1,
+            f"LOCAL_POSITION_NED {lp:.1f}/25 Hz, HOME_POSITION {hp} in {span:.0f} s",
+            "25 Hz +-15 %, HOME_POSITION at 0.5 Hz")
 
 
 def mav_result(r: int) -> str:
@@ -303,12 +319,14 @@ def check_clock(tab: Table, link: RecordingLink) -> None:
     rate = (mb.time_boot_ms - ma.time_boot_ms) * 1e-3 / (tb - ta)
     lat = sorted(t - link.clockmap.to_session(m.time_boot_ms * 1e-3) for t, m in atts[-500:])
     p50, p99 = lat[len(lat) // 2], lat[int(len(lat) * 0.99)]
-    ok = abs(rate - 1.0) < 2e-3 and lat[0] > -0.002 and p50 < 0.02
+    # SITL's clock lags the wall when the machine is loaded (0.994x at load 5 here):
+    # the rate is reported; the check is that the map follows it.
+    ok = abs(rate - 1.0) < 0.02 and lat[0] > -0.002 and p50 < 0.02
     tab.add("time_boot_ms mapping", ok,
             f"boot clock {rate:.5f}x wall over {tb - ta:.0f} s, drift estimate "
             f"{link.clockmap.drift * 1e6:.0f} ppm; arrival - mapped time min "
             f"{lat[0] * 1e3:.1f} ms, p50 {p50 * 1e3:.1f} ms, p99 {p99 * 1e3:.1f} ms",
-            "1.000x; mapped times never after arrival, p50 of a few ms")
+            "about 1x (SITL lags a loaded machine); mapped times never after arrival, p50 of a few ms")
 
 
 def check_early_arm(tab: Table, link: RecordingLink) -> None:
@@ -323,10 +341,15 @@ def check_early_arm(tab: Table, link: RecordingLink) -> None:
         run_for(link, 1.0)
         texts = [(t, m.text) for t, m in link.since(t0, "STATUSTEXT")]
         t_ack = acks[0][0] if acks else math.nan
+        idx = {id(m): i for i, (_t, m) in enumerate(link.log)}
+        ack_i = idx.get(id(acks[0][1]), -1) if acks else -1
+        texts_i = [idx.get(id(m), -1) for _t, m in link.since(t0, "STATUSTEXT")]
+        arrival = ("ACK first, then the texts" if texts_i and min(texts_i) > ack_i
+                   else "a text before the ACK" if texts_i else "no text")
         order = ", ".join(f"{(t - t_ack) * 1e3:+.0f} ms {x!r}" for t, x in texts[:4])
         has_text = "no STATUSTEXT" not in str(exc) and ("Arm" in str(exc))
         tab.add("arm before the EKF is ready: refused with the reason", has_text,
-                f"{exc}  (texts relative to the ACK: {order})",
+                f"{exc}  (arrival order: {arrival}; texts relative to the ACK: {order})",
                 "CommandRefused naming MAV_RESULT and the 'Arm: ...'/'PreArm: ...' STATUSTEXT")
         return
     except LinkError as exc:
@@ -684,7 +707,10 @@ def main(argv=None) -> int:
                 link.read_param(name)
             tab.add("parameters read (PARAM_REQUEST_READ)", "GUID_TIMEOUT" in link.params,
                     ", ".join(f"{k} {v:g}" for k, v in sorted(link.params.items())), "answered")
-            if wait_ekf(tab, link, boot_t) and check_takeoff(tab, link, a.alt):
+            ekf_ok = wait_ekf(tab, link, boot_t)
+            if ekf_ok:
+                check_position_streams(tab, link)
+            if ekf_ok and check_takeoff(tab, link, a.alt):
                 check_velocity(tab, link, a.alt)
                 check_nogps(tab, link, a.alt)
                 check_takeover(tab, link, a.pilot_conn)
