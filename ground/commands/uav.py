@@ -68,9 +68,22 @@ def status_of(link) -> dict:
         "position_m": [round(c, 3) for c in (pos.x, pos.y, pos.z)] if pos else None,
         "stream_hz": {k: round(m.hz, 1) for k, m in sorted(link.rates.items())
                       if m.count >= 3 and k not in ("COMMAND_ACK", "PARAM_VALUE", "STATUSTEXT")},
+        "clock_source": link.clock_source,
+        "timesync_rtt_ms": round(link.time.timesync.rtt_min_s * 1e3, 2)
+        if link.time.timesync.ready else None,
+        "timesync_answered": f"{link.time.answered}/{link.time.sent}",
         "other_systems": sorted(link.others),
         "statustext": link.latest_statustext(),
     }
+
+
+def _clock_row(st: dict) -> str:
+    """How the vehicle's time_boot_ms is mapped onto this station's clock."""
+    if st["clock_source"] == "timesync":
+        return (f"TIMESYNC ({st['timesync_answered']} answered, best round trip "
+                f"{st['timesync_rtt_ms']:g} ms)")
+    return (f"{st['clock_source']} (TIMESYNC unanswered: {st['timesync_answered']}; a delay "
+            "every message shares is not seen)")
 
 
 def _open(conn: str, timeout: float, system_id: int | None):
@@ -124,6 +137,7 @@ def status(conn: str, timeout: float, system_id: int | None, listen_s: float, as
             ("GPS fix", st["gps_fix"] or "n/a"),
             ("EKF position", {True: "ok", False: "NOT ok", None: "n/a"}[st["ekf_position_ok"]]),
             ("battery", bat),
+            ("clock", _clock_row(st)),
             ("streams", ", ".join(f"{k} {v:g} Hz" for k, v in st["stream_hz"].items()) or "none")]
     if st["other_systems"]:
         rows.append(("also talking", ", ".join(map(str, st["other_systems"]))))

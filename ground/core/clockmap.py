@@ -13,12 +13,44 @@ envelope.  ``to_session(b)`` is then the session time of the remote instant ``b`
 the time the sample was *taken*, not when it happened to arrive.  A remote clock
 that jumps back by more than ``reboot_s`` (the autopilot rebooted) restarts the fit.
 
+The envelope cannot see a delay every message shares: an autopilot that sends each
+reading 30 ms after the instant it stamps it, or a radio with a fixed 20 ms latency,
+shifts the whole envelope by that much.  ``TimesyncClockMap`` measures the offset
+instead from MAVLink TIMESYNC round trips (https://mavlink.io/en/services/timesync.html):
+the ground sends a request stamped ``ts1`` on its clock, the vehicle answers with its
+own clock ``tc1`` at the moment it received it, and on the reply's arrival ``r``
+
+    offset = (ts1 + r) / 2 - tc1,   rtt = r - ts1,
+
+exact when the two legs take equally long; the error is half their difference, at most
+rtt / 2.  A queue on either leg biases a sample, so (as PX4's lib/timesync drops
+samples over MAX_RTT_SAMPLE = 10 ms, and the MAVLink guide asks for samples
+"filtered/averaged") the map keeps only the fastest: per ``bucket_s`` of remote time,
+the shortest uplink and the shortest downlink seen (the minimum-RTT sample has both
+short), fits offset and drift through them, and ignores answers slower than
+``max_rtt_s``.  The same ``offset``/``to_session`` interface
+as ``BootClockMap``, so the link uses whichever is ready.
+
 Pure arithmetic, no I/O; times in seconds.
 """
 
 from __future__ import annotations
 
 import math
+
+
+def _line_fit(pts: list[tuple[float, float]]) -> tuple[float, float]:
+    """(intercept, slope) of the least-squares line y = a + s x through (x, y) points;
+    slope 0 below three points (two buckets say too little about a drift)."""
+    n = len(pts)
+    slope = 0.0
+    mx = sum(p[0] for p in pts) / n
+    my = sum(p[1] for p in pts) / n
+    if n >= 3:
+        sxx = sum((p[0] - mx) ** 2 for p in pts)
+        if sxx > 0:
+            slope = sum((p[0] - mx) * (p[1] - my) for p in pts) / sxx
+    return my - slope * mx, slope
 
 
 class BootClockMap:
@@ -71,14 +103,7 @@ class BootClockMap:
 
     def _fit(self) -> None:
         pts = list(self._buckets.values())
-        n = len(pts)
-        slope = 0.0
-        if n >= 3:
-            mb = sum(p[0] for p in pts) / n
-            mo = sum(p[1] for p in pts) / n
-            sbb = sum((p[0] - mb) ** 2 for p in pts)
-            if sbb > 0:
-                slope = sum((p[0] - mb) * (p[1] - mo) for p in pts) / sbb
+        _, slope = _line_fit(pts)
         # Lower the line onto the envelope: no minimum may lie below it.
         self.drift = slope
         self.a = min(p[1] - slope * p[0] for p in pts)
@@ -88,6 +113,79 @@ class BootClockMap:
         if not self.ready:
             raise ValueError("no sample yet: the offset is unknown")
         return self.a + self.drift * remote_s
+
+    def to_session(self, remote_s: float) -> float:
+        """Session time (s) of the remote instant ``remote_s``."""
+        return remote_s + self.offset(remote_s)
+
+
+class TimesyncClockMap:
+    """Offset + drift of ``session = remote + offset`` from TIMESYNC round trips.
+
+    ``update(ts1_s, tc1_s, recv_s)``: one answered request -- ``ts1_s`` when it was sent
+    and ``recv_s`` when the answer came (session clock), ``tc1_s`` the vehicle's clock
+    when it received it (s, converted from the message's nanoseconds).  Returns
+    whether the sample was used.  See the module docstring for the filter.
+
+    Each answer bounds the offset on both sides: the request took ``up >= 0`` to get
+    there and the answer ``down >= 0`` to come back, so ``ts1 - tc1 <= offset <= recv -
+    tc1``.  The shortest uplink tightens the lower bound and the shortest downlink the
+    upper one, each a lower envelope of its own (``BootClockMap``: minima per bucket,
+    offset and drift); the estimate is their middle, exact when the fastest legs each
+    way take equally long.  The minimum-RTT sample gives one such interval; the
+    envelopes take the best leg of every sample, so a queue on either leg alone costs
+    nothing.
+    """
+
+    __slots__ = ("max_rtt_s", "_down", "_up", "samples", "rtt_min_s")
+
+    def __init__(self, bucket_s: float = 2.0, window_s: float = 60.0, max_rtt_s: float = 0.5,
+                 reboot_s: float = 1.0):
+        if not max_rtt_s > 0:
+            raise ValueError("max_rtt_s must be > 0")
+        self.max_rtt_s = float(max_rtt_s)
+        self._down = BootClockMap(bucket_s, window_s, reboot_s)  # recv - tc1 = offset + down
+        self._up = BootClockMap(bucket_s, window_s, reboot_s)    # tc1 - ts1 = up - offset
+        self.samples = 0
+        self.rtt_min_s = math.nan
+
+    def reset(self) -> None:
+        self._down.reset()
+        self._up.reset()
+        self.samples = 0
+        self.rtt_min_s = math.nan
+
+    @property
+    def ready(self) -> bool:
+        return self.samples > 0
+
+    @property
+    def drift(self) -> float:
+        return 0.5 * (self._down.drift - self._up.drift)
+
+    def update(self, ts1_s: float, tc1_s: float, recv_s: float) -> bool:
+        rtt = float(recv_s) - float(ts1_s)
+        if not (0.0 <= rtt <= self.max_rtt_s) or not math.isfinite(tc1_s):
+            return False  # an answer to a lost request, or queued far too long
+        b = float(tc1_s)
+        if b < self._down._last_b - self._down.reboot_s:
+            self.reset()  # the vehicle's clock went back: a reboot
+        self._down.update(b, float(recv_s))
+        self._up.update(b, 2.0 * b - float(ts1_s))
+        self.samples += 1
+        self.rtt_min_s = rtt if not rtt >= self.rtt_min_s else self.rtt_min_s
+        return True
+
+    def bounds(self, remote_s: float) -> tuple[float, float]:
+        """(lowest, highest) offset the round trips allow at ``remote_s``."""
+        return -self._up.offset(remote_s), self._down.offset(remote_s)
+
+    def offset(self, remote_s: float) -> float:
+        """Estimated ``session - remote`` at remote time ``remote_s`` (s)."""
+        if not self.ready:
+            raise ValueError("no TIMESYNC answer yet: the offset is unknown")
+        lo, hi = self.bounds(remote_s)
+        return 0.5 * (lo + hi)
 
     def to_session(self, remote_s: float) -> float:
         """Session time (s) of the remote instant ``remote_s``."""

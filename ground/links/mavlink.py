@@ -31,8 +31,10 @@ What it does, and the autopilot documentation each rule comes from:
   returns without sending otherwise -- at boot before the GPS fix, and never
   without a GPS or an origin); ``start_flight`` needs it for the altitude.
 * **Time.**  Each sample's ``time_boot_ms`` is mapped onto the session clock by
-  ``ground.core.clockmap.BootClockMap`` (lower envelope of arrival - boot time, offset
-  and drift), so ``attitude_at(t)`` is the attitude of the instant ``t``.
+  ``ground.links.mavlink_time.LinkClock``: MAVLink TIMESYNC round trips (both
+  autopilots answer them; minimum-RTT filter, offset and drift) or, when the vehicle
+  never answers, the lower envelope of arrival - boot time (``clock_source`` says
+  which), so ``attitude_at(t)`` is the attitude of the instant ``t``.
 * **Commands.**  Every COMMAND_LONG waits ``command_timeout_s`` for its COMMAND_ACK and
   is sent again (``confirmation`` counting up, as the MAVLink command protocol says)
   up to ``command_retries`` times; MAV_RESULT_IN_PROGRESS keeps waiting.  A refusal
@@ -85,9 +87,9 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from ground.core.clockmap import BootClockMap
 from ground.core.frames import wrap_angle
 from ground.errors import LinkError
+from ground.links.mavlink_time import LinkClock
 from ground.links.uav import (ACTIONS, AttitudeSample, AttitudeTarget, PositionSample,
                               UavHealth, UavLink, VelocityTarget)
 
@@ -300,7 +302,8 @@ class MavlinkUavLink(UavLink):
                  command_timeout_s: float = 0.5, command_retries: int = 3,
                  stream_check_s: float = 3.0, stream_hz: float = 50.0,
                  altitude_gain: float = 1.0, history_s: float = 2.0,
-                 heartbeat_period_s: float = 1.0, request_streams: bool = True):
+                 heartbeat_period_s: float = 1.0, request_streams: bool = True,
+                 timesync: bool = True):
         super().__init__(history_s)
         if output not in OUTPUTS:
             raise LinkError(f"unknown UAV output {output!r}: use one of {', '.join(OUTPUTS)}")
@@ -324,7 +327,7 @@ class MavlinkUavLink(UavLink):
         self.armed = False
         self.others: set[int] = set()
         self.rejected: dict[str, int] = {}  # samples dropped as not finite, by message
-        self.clockmap = BootClockMap()
+        self.time = LinkClock(enabled=timesync)
         self.rates: dict[str, _RateMeter] = {}
         self.statustexts: list[tuple[float, int, str]] = []
         self.acks: dict[int, Any] = {}
@@ -409,11 +412,36 @@ class MavlinkUavLink(UavLink):
         now = (pump or self.clock.pump)()
         self._read(now)
         self._keepalive(now)
+        self._timesync_tick(now)
         return now
 
     # -- receiving --------------------------------------------------------------------
     def poll(self, now: float) -> int:
-        return self._read(now)
+        n = self._read(now)
+        self._timesync_tick(now)
+        return n
+
+    # -- time ---------------------------------------------------------------------------
+    @property
+    def clockmap(self) -> Any:
+        """The clock map placing the vehicle's samples now (``clock_source`` says which)."""
+        return self.time.active
+
+    @property
+    def clock_source(self) -> str:
+        """"timesync", "arrival-time fit" or "none yet" (``ground.links.mavlink_time``)."""
+        return self.time.source
+
+    def _timesync_tick(self, now: float) -> None:
+        if self.target_system is not None:
+            self.time.tick(now, lambda ts1: self._send(self.conn.mav.timesync_encode(0, ts1)))
+
+    def _timesync(self, msg: Any, now: float) -> None:
+        if msg.tc1 == 0:
+            # The vehicle asks (ArduPilot's send_timesync): answer as a peer would.
+            self._send(self.conn.mav.timesync_encode(int(round(now * 1e9)), msg.ts1))
+        else:
+            self.time.answer(msg.tc1, msg.ts1, now)
 
     def receive_until(self, packets: int, now: float, timeout_s: float = 1.0) -> None:
         """Read until ``packets`` packets have arrived in total (wall ``timeout_s``):
@@ -489,7 +517,9 @@ class MavlinkUavLink(UavLink):
             vx, vy, vz = ned_to_enu(msg.vx, msg.vy, msg.vz)
             self._push_position(PositionSample(t, x, y, z, vx, vy, vz))
             return 1
-        if kind == "COMMAND_ACK":
+        if kind == "TIMESYNC":
+            self._timesync(msg, now)
+        elif kind == "COMMAND_ACK":
             self.acks[msg.command] = msg
         elif kind == "STATUSTEXT":
             self.statustexts.append((now, msg.severity, msg.text))
@@ -525,9 +555,7 @@ class MavlinkUavLink(UavLink):
         meter.hit(now)
 
     def _stamp(self, time_boot_ms: int, now: float) -> float:
-        b = time_boot_ms * 1e-3
-        self.clockmap.update(b, now)
-        return self.clockmap.to_session(b)
+        return self.time.stamp(time_boot_ms * 1e-3, now)
 
     # -- opening ----------------------------------------------------------------------
     def _wait_vehicle(self, timeout_s: float) -> None:

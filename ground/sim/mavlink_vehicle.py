@@ -41,6 +41,16 @@ vehicle and a real one:
 * ``time_boot_ms`` is the simulated time since the vehicle "booted" ``boot_s`` before
   the simulation started, on a clock ``clock_drift`` fast (a crystal's tens of ppm),
   so the ground must really map it onto its own clock.
+* TIMESYNC (``timesync``, on by default) answered as ArduPilot's
+  ``GCS_MAVLINK::handle_timesync`` (GCS_Common.cpp) does: a message with ``tc1 == 0``
+  is a request, answered with ``tc1`` = the vehicle's clock when it *received* it, in
+  ns with us resolution (``micros64() * 1000``), and ``ts1`` echoed; ``tc1 != 0``
+  (an answer to someone's request) is ignored.  PX4 answers alike
+  (mavlink_timesync.cpp, ``hrt_absolute_time() * 1000``) and also fills TIMESYNC's
+  MAVLink 2 extension fields target_system / target_component, which pymavlink's
+  message set does not carry; see ``ground.links.mavlink_time``.
+* ``link_delay_s``: a transport delay each way (a telemetry radio's latency): what
+  the GCS sends is handled, and what the vehicle sends leaves, that much later.
 
 The flight itself is ``ground.sim.autopilot.SimFlightController`` on the quadcopter,
 the same outer loops as the in-process ``SimUavLink``.  Every measurement the vehicle
@@ -104,7 +114,7 @@ class MavlinkVehicle:
                  home_lla: tuple[float, float, float] = (43.5600, 1.4700, 150.0),
                  params: dict[str, float] | None = None,
                  offboard_loss_mode: str = "AUTO.LOITER", record: bool = False,
-                 sensing: Any = None):
+                 sensing: Any = None, timesync: bool = True, link_delay_s: float = 0.0):
         if autopilot not in (ARDUPILOT, PX4):
             raise LinkError(f"unknown autopilot {autopilot!r}: use ardupilot or px4")
         if not listen.startswith(("udpin:", "tcpin:")):
@@ -152,6 +162,11 @@ class MavlinkVehicle:
         self.gcs_heartbeats = 0
         self._texts_new: list[Any] = []      # queued this step (``_text``)
         self._texts_due: list[Any] = []      # sent at the next ``emit``
+        self.timesync = bool(timesync)
+        self.link_delay = max(0.0, float(link_delay_s))
+        self._inbox: deque[tuple[float, Any]] = deque()    # (due, msg) held by link_delay_s
+        self._outbox: deque[tuple[float, Any]] = deque()
+        self.rt_t0: float | None = None   # run_realtime's monotonic start (tests)
         try:
             # udp_timeout: a GCS silent for 3 s is dropped from a udpin endpoint's
             # clients (else a closed one makes pymavlink stop sending to the others).
@@ -170,6 +185,10 @@ class MavlinkVehicle:
     def boot_ms(self, t: float) -> int:
         """The vehicle's time_boot_ms at simulated time ``t`` (s)."""
         return int(round((t + self.boot_s) * (1.0 + self.drift) * 1000.0)) & 0xFFFFFFFF
+
+    def boot_ns(self, t: float) -> int:
+        """The same clock as TIMESYNC's tc1: ns with us resolution (micros64() * 1000)."""
+        return int(round((t + self.boot_s) * (1.0 + self.drift) * 1e6)) * 1000
 
     def _measure(self, t: float) -> Measurement:
         """Everything the vehicle reports about its state at ``t``: the ONE place where
@@ -237,19 +256,30 @@ class MavlinkVehicle:
     def service(self, t: float) -> None:
         """Handle everything the GCS sent (simulated time ``t``)."""
         self.t = t
+        self._flush(t)
         while True:
             try:
                 msg = self.conn.recv_msg()
             except Exception:  # noqa: BLE001 - a GCS that went away
-                return
+                break
             if msg is None:
-                return
+                break
             if msg.get_type() == "BAD_DATA":
                 continue
             self.heard_gcs = True
             if self.record:
                 self.received.append((time.monotonic(), t, msg))
-            self._handle(msg, t)
+            if self.link_delay > 0.0:
+                self._inbox.append((t + self.link_delay, msg))
+            else:
+                self._handle(msg, t)
+        while self._inbox and self._inbox[0][0] <= t + 1e-9:
+            self._handle(self._inbox.popleft()[1], t)
+
+    def _flush(self, t: float) -> None:
+        """Put on the wire what ``link_delay_s`` held until ``t``."""
+        while self._outbox and self._outbox[0][0] <= t + 1e-9:
+            self.conn.mav.send(self._outbox.popleft()[1])
 
     def _for_me(self, msg: Any) -> bool:
         return msg.target_system in (0, self.sysid) and msg.target_component in (0, self.compid)
@@ -258,6 +288,9 @@ class MavlinkVehicle:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             self.gcs_heartbeats += 1
+        elif kind == "TIMESYNC":
+            if self.timesync and msg.tc1 == 0:
+                self._send(self.conn.mav.timesync_encode(self.boot_ns(t), msg.ts1))
         elif kind == "COMMAND_LONG":
             if self._for_me(msg):
                 self._command(msg, t)
@@ -467,7 +500,11 @@ class MavlinkVehicle:
 
     # -- sending ------------------------------------------------------------------------------
     def _send(self, msg: Any) -> None:
-        if not self.muted:
+        if self.muted:
+            return
+        if self.link_delay > 0.0:
+            self._outbox.append((self.t + self.link_delay, msg))
+        else:
             self.conn.mav.send(msg)
 
     def _heartbeat(self) -> Any:
@@ -557,6 +594,7 @@ class MavlinkVehicle:
     def emit(self, t: float) -> None:
         """Send the heartbeat and every stream due at simulated time ``t``."""
         self.t = t
+        self._flush(t)
         if self.sensing is not None:
             # The true states the late readings will describe (a second is plenty).
             self._truth.append((t, self._true_state()))
@@ -584,6 +622,9 @@ class MavlinkVehicle:
         for the coming step of ``dt`` seconds."""
         if link is not None:
             self.receive_until(link.tx_packets, t)
+            # Answers (COMMAND_ACK, TIMESYNC) reach the link at once, as the streams do
+            # in after_step: the lockstep's links have no transport delay of their own.
+            link.receive_until(self.tx_packets, t)
         else:
             self.service(t)
         self.update(dt)
@@ -602,7 +643,7 @@ class MavlinkVehicle:
         soon as it arrives (as an autopilot's MAVLink thread does)."""
         import select
 
-        t0 = time.monotonic()
+        t0 = self.rt_t0 = time.monotonic()
         t = 0.0
         while (duration_s is None or t < duration_s) and not (stop is not None and stop.is_set()):
             self.service(t)

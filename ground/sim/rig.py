@@ -404,10 +404,11 @@ class SimRig:
     def _attitude_clock_error(self, t: float) -> float | None:
         """How much later than the true instant the UAV link places an attitude reading
         of instant ``t`` (s): zero in process (stamped exactly); through MAVLink the link
-        maps time_boot_ms by the lower envelope of arrival times, so a constant delay
-        of the readings (``attitude_latency_s``) is invisible to it and shifts its
-        whole attitude timeline -- the video delay the session must find is then the
-        video latency less this."""
+        maps time_boot_ms by TIMESYNC (near zero), or, when the vehicle does not answer
+        it, by the lower envelope of arrival times, to which a constant delay of the
+        readings (``attitude_latency_s``) is invisible: it shifts the whole attitude
+        timeline, and the video delay the session must find is then the video latency
+        less this."""
         link, veh = self.uav_link, self.vehicle
         if veh is None:
             return 0.0
