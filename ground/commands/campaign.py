@@ -69,17 +69,22 @@ def _run(tasks, workers, dask_address, quiet=False):
 
 @click.command(help=SPEC_HELP)
 @click.argument("spec", type=click.Path(dir_okay=False, path_type=Path), required=False)
+@click.option("--only", "only", multiple=True, metavar="TEXT",
+              help="Run only the runs whose name contains TEXT (case-insensitive; "
+                   "repeatable), e.g. --only UAV --only GPS --only 'via MAVLink'.")
 @_engine_options
-def campaign(spec: Path | None, out: Path | None, workers: int, dask_address: str | None,
-             as_json: bool) -> None:
+def campaign(spec: Path | None, only: tuple[str, ...], out: Path | None, workers: int,
+             dask_address: str | None, as_json: bool) -> None:
     import time
 
-    from ground.sim.campaign import DEFAULT_CAMPAIGN, format_table, load_campaign, summarize, write_results
+    from ground.sim.campaign import (DEFAULT_CAMPAIGN, format_table, load_campaign, select_tasks,
+                                     summarize, write_results)
 
     spec = spec or DEFAULT_CAMPAIGN
     cs = load_campaign(spec)
+    tasks = select_tasks(cs.tasks(), only)   # a bad --only fails before any folder is made
     out = _out_dir(out, "campaign")
-    tasks = cs.tasks(out)
+    tasks = select_tasks(cs.tasks(out), only)
     click.echo(f"campaign {spec}: {len(tasks)} runs of {cs.scenario} "
                f"({'Dask ' + dask_address if dask_address else f'{workers} local workers'})", err=True)
     wall0 = time.perf_counter()

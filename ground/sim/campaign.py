@@ -51,6 +51,7 @@ from ground.sim.faults import KINDS, Fault, Outcome
 ENGINES = ("process", "dask")
 DEFAULT_CAMPAIGN = Path(__file__).with_name("campaigns") / "default.toml"
 _FAULT_KEYS = {f.name for f in fields(Fault)} | {"name"}
+MAVLINK_BASELINE = "no fault (via MAVLink)"
 
 
 @dataclass
@@ -68,14 +69,20 @@ class CampaignSpec:
 
     def tasks(self, out_dir: str | Path | None = None) -> list[dict[str, Any]]:
         """One plain, picklable task per (fault, seed): what ``run_task`` takes."""
-        runs = ([("no fault", Fault())] if self.baseline else []) + list(self.faults)
+        runs: list[tuple[str, Fault, str | None]] = \
+            [("no fault", Fault(), None)] if self.baseline else []
+        if self.baseline and self.uav_link != "mavlink" and any(f.uav for _, f in self.faults):
+            # The UAV faults fly through MAVLink with its sensing errors: their own
+            # reference run, so what a fault costs is told apart from what the errors cost.
+            runs.append((MAVLINK_BASELINE, Fault(), "mavlink"))
+        runs += [(name, fault, None) for name, fault in self.faults]
         out = []
-        for (name, fault), seed in itertools.product(runs, self.seeds):
+        for (name, fault, link), seed in itertools.product(runs, self.seeds):
             # Radio faults concern the firmware: they always run it (sil); the others
             # may use the in-process board when the spec asks for the faster mode.
             mode = "sil" if fault.radio else self.mode
             # UAV faults act on the simulated MAVLink vehicle: those runs fly through it.
-            uav = "mavlink" if fault.uav else self.uav_link
+            uav = link or ("mavlink" if fault.uav else self.uav_link)
             task = {"name": name, "fault": asdict(fault), "seed": int(seed), "mode": mode,
                     "uav_link": uav,
                     "scenario": self.scenario, "duration_s": self.duration_s,
@@ -84,6 +91,20 @@ class CampaignSpec:
                 task["out"] = str(Path(out_dir) / f"{len(out):03d}-{_slug(name)}-s{seed}")
             out.append(task)
         return out
+
+
+def select_tasks(tasks: list[dict[str, Any]], only: Iterable[str]) -> list[dict[str, Any]]:
+    """The tasks whose name contains one of ``only`` (case-insensitive); all when empty.
+    Nothing matching is one ``ConfigError`` listing the names there are."""
+    keys = [k.lower() for k in only]
+    if not keys:
+        return tasks
+    picked = [t for t in tasks if any(k in t["name"].lower() for k in keys)]
+    if not picked:
+        names = sorted({t["name"] for t in tasks})
+        raise ConfigError(f"no run of the campaign is named like {', '.join(map(repr, only))}: "
+                          f"the runs are {'; '.join(names)}")
+    return picked
 
 
 def _slug(name: str) -> str:

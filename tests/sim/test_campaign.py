@@ -157,7 +157,8 @@ def test_the_default_campaign_covers_every_fault_kind(tmp_path):
     for t in tasks:
         kind = t["fault"]["kind"]
         assert (t["mode"] == "sil") if kind in ("dropout", "corrupt", "duplicate", "delay", "reorder") else True
-        assert t["uav_link"] == ("mavlink" if kind in ("uav_silent", "gps_loss") else "sim")
+        uav = kind in ("uav_silent", "gps_loss") or t["name"] == "no fault (via MAVLink)"
+        assert t["uav_link"] == ("mavlink" if uav else "sim")
     rates = sorted(f.rate for _, f in cs.faults if f.kind == "corrupt")
     assert rates == [1e-4, 1e-3, 1e-2]
     bad = tmp_path / "bad.toml"
@@ -239,3 +240,25 @@ def test_agc_sweep_runs_each_grid_point_and_names_a_bad_key(tmp_path):
     assert isinstance(res.exception, ConfigError)
     assert "--set on scenario short" in str(res.exception) and "gains.Kx" in str(res.exception)
     assert "sweep.toml" not in str(res.exception)
+
+
+def test_uav_faults_get_their_own_mavlink_reference_and_runs_can_be_picked():
+    """The UAV faults fly through MAVLink with its sensing errors: a no-fault run through
+    the same path separates what the fault costs; --only picks runs by name."""
+    from ground.sim.campaign import MAVLINK_BASELINE, select_tasks
+
+    cs = load_campaign(DEFAULT_CAMPAIGN)
+    tasks = cs.tasks()
+    ref = [t for t in tasks if t["name"] == MAVLINK_BASELINE]
+    assert len(ref) == len(cs.seeds)
+    assert all(t["uav_link"] == "mavlink" and t["fault"]["kind"] == "none" for t in ref)
+    assert [t["uav_link"] for t in tasks if t["name"] == "no fault"] == ["sim"] * len(cs.seeds)
+    picked = select_tasks(tasks, ["via mavlink", "gps"])
+    assert {t["name"] for t in picked} == {MAVLINK_BASELINE, "GPS lost"}
+    assert select_tasks(tasks, []) == tasks
+    with pytest.raises(ConfigError, match="the runs are .*UAV heartbeat lost 3 s"):
+        select_tasks(tasks, ["lightning"])
+    # a spec that flies everything through MAVLink needs no second reference
+    mav = campaign_from_dict({"uav_link": "mavlink", "fault": [{"kind": "gps_loss"}]})
+    assert [t["name"] for t in mav.tasks()].count("no fault") == 1
+    assert not [t for t in mav.tasks() if t["name"] == MAVLINK_BASELINE]
