@@ -35,6 +35,14 @@ What it does, and the autopilot documentation each rule comes from:
   autopilots answer them; minimum-RTT filter, offset and drift) or, when the vehicle
   never answers, the lower envelope of arrival - boot time (``clock_source`` says
   which), so ``attitude_at(t)`` is the attitude of the instant ``t``.
+* **Gimbal.**  GIMBAL_DEVICE_ATTITUDE_STATUS (id 285, asked at 50 Hz, not required:
+  a vehicle without a mount sends none) is the camera's attitude for de-rotation
+  (``gimbal_attitude_at``): the quaternion's roll and pitch are earth-frame when
+  GIMBAL_DEVICE_FLAGS_ROLL_LOCK / PITCH_LOCK are set, as ArduPilot always sets them
+  (AP_Mount_Backend::get_gimbal_device_flags); its yaw is body-frame unless
+  GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME (or YAW_LOCK without _IN_VEHICLE_FRAME) says
+  otherwise.  ArduPilot stamps it with ``AP_HAL::millis()`` when sent.  The deprecated
+  MOUNT_ORIENTATION (degrees, earth frame) of older ArduPilot is read as well.
 * **Commands.**  Every COMMAND_LONG waits ``command_timeout_s`` for its COMMAND_ACK and
   is sent again (``confirmation`` counting up, as the MAVLink command protocol says)
   up to ``command_retries`` times; MAV_RESULT_IN_PROGRESS keeps waiting.  A refusal
@@ -147,7 +155,8 @@ STREAMS_COMMON = {mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
                   mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
                   mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
                   mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
-                  mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5}
+                  mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+                  mavlink.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS: 50.0}
 STREAMS = {ARDUPILOT: {**STREAMS_COMMON, mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0},
            PX4: {**STREAMS_COMMON, mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 2.0}}
 REQUIRED_STREAMS = ("ATTITUDE",)
@@ -511,6 +520,8 @@ class MavlinkUavLink(UavLink):
             r, p, y = ned_to_enu_euler(*quaternion_to_euler((msg.q1, msg.q2, msg.q3, msg.q4)))
             self._push_attitude(AttitudeSample(t, r, p, y))
             return 1
+        if kind in ("GIMBAL_DEVICE_ATTITUDE_STATUS", "MOUNT_ORIENTATION"):
+            return self._gimbal(kind, msg, now)
         if kind == "LOCAL_POSITION_NED":
             t = self._stamp(msg.time_boot_ms, now)
             x, y, z = ned_to_enu(msg.x, msg.y, msg.z)
@@ -547,6 +558,33 @@ class MavlinkUavLink(UavLink):
         elif kind == "AUTOPILOT_VERSION":
             self.version = msg
         return 0
+
+    def _gimbal(self, kind: str, msg: Any, now: float) -> int:
+        """A gimbal report -> ``_push_gimbal`` (ENU/FLU, earth-frame roll and pitch)."""
+        att = self.latest_attitude
+        body_yaw = att.yaw if att is not None else 0.0
+        if kind == "MOUNT_ORIENTATION":
+            vals = (msg.roll, msg.pitch, msg.yaw)
+            if not all(math.isfinite(v) for v in vals):
+                self.rejected[kind] = self.rejected.get(kind, 0) + 1
+                return 0
+            r, p, y = (math.radians(v) for v in vals)   # degrees, earth frame
+            roll, pitch, yaw = ned_to_enu_euler(r, p, y)
+        else:
+            q = [float(c) for c in msg.q]
+            if not all(math.isfinite(c) for c in q) or sum(c * c for c in q) < 1e-6:
+                self.rejected[kind] = self.rejected.get(kind, 0) + 1
+                return 0
+            r, p, y = quaternion_to_euler(q)
+            f = msg.flags
+            earth_yaw = bool(f & mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME) or (
+                bool(f & mavlink.GIMBAL_DEVICE_FLAGS_YAW_LOCK)
+                and not f & mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME)
+            roll, pitch, yaw = ned_to_enu_euler(r, p, y)
+            if not earth_yaw:
+                yaw = wrap_angle(body_yaw - y)   # body-frame yaw: clockwise from the nose
+        self._push_gimbal(AttitudeSample(self._stamp(msg.time_boot_ms, now), roll, pitch, yaw))
+        return 1
 
     def _rate(self, kind: str, now: float) -> None:
         meter = self.rates.get(kind)

@@ -49,6 +49,16 @@ vehicle and a real one:
   (mavlink_timesync.cpp, ``hrt_absolute_time() * 1000``) and also fills TIMESYNC's
   MAVLink 2 extension fields target_system / target_component, which pymavlink's
   message set does not carry; see ``ground.links.mavlink_time``.
+* ``gimbal`` (a ``ground.sim.sensing.Gimbal``, stepped by the rig): the camera's
+  attitude in GIMBAL_DEVICE_ATTITUDE_STATUS (id 285), streamed as asked, as
+  ArduPilot's ``AP_Mount_Backend::send_gimbal_device_attitude_status`` sends it:
+  target system and component 0, ``time_boot_ms`` = the time it is sent
+  (``AP_HAL::millis()``), flags GIMBAL_DEVICE_FLAGS_ROLL_LOCK | PITCH_LOCK ("roll
+  angle is always earth-frame", "pitch angle is always earth-frame, yaw_angle is
+  always body-frame": ``get_gimbal_device_flags``), the quaternion of (roll, pitch,
+  body-frame yaw 0: the camera looks where the airframe does) in NED/FRD, angular
+  velocities NaN (unknown).  (MOUNT_ORIENTATION, what older ArduPilot mounts sent,
+  is deprecated there; the link reads it too.)
 * ``link_delay_s``: a transport delay each way (a telemetry radio's latency): what
   the GCS sends is handled, and what the vehicle sends leaves, that much later.
 
@@ -114,7 +124,8 @@ class MavlinkVehicle:
                  home_lla: tuple[float, float, float] = (43.5600, 1.4700, 150.0),
                  params: dict[str, float] | None = None,
                  offboard_loss_mode: str = "AUTO.LOITER", record: bool = False,
-                 sensing: Any = None, timesync: bool = True, link_delay_s: float = 0.0):
+                 sensing: Any = None, timesync: bool = True, link_delay_s: float = 0.0,
+                 gimbal: Any = None):
         if autopilot not in (ARDUPILOT, PX4):
             raise LinkError(f"unknown autopilot {autopilot!r}: use ardupilot or px4")
         if not listen.startswith(("udpin:", "tcpin:")):
@@ -163,6 +174,7 @@ class MavlinkVehicle:
         self._texts_new: list[Any] = []      # queued this step (``_text``)
         self._texts_due: list[Any] = []      # sent at the next ``emit``
         self.timesync = bool(timesync)
+        self.gimbal = gimbal
         self.link_delay = max(0.0, float(link_delay_s))
         self._inbox: deque[tuple[float, Any]] = deque()    # (due, msg) held by link_delay_s
         self._outbox: deque[tuple[float, Any]] = deque()
@@ -540,6 +552,16 @@ class MavlinkVehicle:
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
                 sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid)
+        if mid == mavlink.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS:
+            if self.gimbal is None:
+                return None
+            gr, gp = self.gimbal.report()
+            nan = math.nan
+            # ENU/FLU -> NED/FRD: roll as is, pitch changes sign; yaw 0 in the body frame.
+            return mav.gimbal_device_attitude_status_encode(
+                0, 0, ms, mavlink.GIMBAL_DEVICE_FLAGS_ROLL_LOCK
+                | mavlink.GIMBAL_DEVICE_FLAGS_PITCH_LOCK, euler_to_quaternion(gr, -gp, 0.0),
+                nan, nan, nan, 0, nan, nan, 0)
         m = self._measure(t)
         if self.sensing is not None:
             ms = self.boot_ms(max(0.0, self._measured_instant(t)))

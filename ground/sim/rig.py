@@ -284,6 +284,7 @@ class SimRig:
         listen = "udpin:127.0.0.1:0" if transport == "udp" else "tcpin:127.0.0.1:0"
         vehicle_options = dict(vehicle_options)
         vehicle_options.setdefault("sensing", self.sensing)
+        vehicle_options.setdefault("gimbal", self.gimbal)
         self.vehicle = MavlinkVehicle(self.world.uav, listen, autopilot, **vehicle_options)
         opts = dict(gps_denied=output == "attitude")
         opts.update(link_options)

@@ -102,9 +102,10 @@ def test_through_mavlink_the_errors_are_on_and_the_latency_is_found_on_the_links
     data = read_record(tmp_path / "record.mcap")
     m = record_metrics(data)
     assert data.meta["sensing"] and data.meta["uav_link"] == "mavlink"  # "auto": on
-    # The vehicle sends each reading attitude_latency_s after its instant; the link's
-    # arrival-time clock map cannot see a constant delay and places attitude late.
-    assert 5.0 < m["attitude_clock_error_ms"] < 40.0
+    # The vehicle sends each reading attitude_latency_s after its instant: TIMESYNC
+    # maps its clock all the same (an arrival-time fit would place attitude that late),
+    # so the latency is found against the true timeline.
+    assert abs(m["attitude_clock_error_ms"]) < 2.0
     assert m["latency_trusted"]
-    assert m["latency_estimate_error_ms_link_timeline"] <= 10.0
+    assert m["latency_estimate_error_ms"] <= 10.0
     assert m["in_view_fraction"] >= 0.99
