@@ -181,8 +181,10 @@ class RadioFaults:
         link._read = lambda: self.downlink(read())
 
     def _on(self, t: float, direction: str) -> bool:
+        # Only a radio fault touches the radio: the others (and "none", whose window
+        # is the dataclass default) must pass every frame as sent.
         f = self.fault
-        return f.active(t) and (f.direction == "both" or f.direction == direction)
+        return f.radio and f.active(t) and (f.direction == "both" or f.direction == direction)
 
     def uplink(self, data: bytes) -> None:
         if self.dead:

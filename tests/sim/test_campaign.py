@@ -103,6 +103,21 @@ def test_dropout_silences_both_directions_only_inside_its_window():
     assert radio.last_intact_t == pytest.approx(1.9)
 
 
+@pytest.mark.parametrize("kind", ["none", "gps_loss", "uav_silent", "occlusion", "freeze"])
+def test_faults_that_are_not_the_radios_pass_every_frame(kind):
+    """A GPS loss, a silent UAV, a video fault (and the reference run, whose Fault()
+    still has a default window) must not touch the radio inside their window: the
+    board gets every frame the ground wrote, both ways."""
+    t = [0.0]
+    link, radio, judge = _radio(Fault(kind, at_s=0.5, duration_s=math.inf), t)
+    for k in range(20):
+        t[0] = 0.1 * k
+        link.rx = b"\x01\x02"
+        assert link._read() == b"\x01\x02"
+        link._write(_setpoint(1000 + k, 0))
+    assert len(link.wire) == 20 and radio.frames_dropped == 0 and radio.frames_altered == 0
+
+
 def test_corruption_delay_reorder_and_duplicates_on_the_uplink():
     t = [0.0]
     link, radio, _ = _radio(Fault("corrupt", at_s=0.0, duration_s=math.inf, rate=1.0), t)
