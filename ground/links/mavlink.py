@@ -31,10 +31,11 @@ What it does, and the autopilot documentation each rule comes from:
   returns without sending otherwise -- at boot before the GPS fix, and never
   without a GPS or an origin); ``start_flight`` needs it for the altitude.
 * **Time.**  Each sample's ``time_boot_ms`` is mapped onto the session clock by
-  ``ground.links.mavlink_time.LinkClock``: MAVLink TIMESYNC round trips (both
-  autopilots answer them; minimum-RTT filter, offset and drift) or, when the vehicle
-  never answers, the lower envelope of arrival - boot time (``clock_source`` says
-  which), so ``attitude_at(t)`` is the attitude of the instant ``t``.
+  ``ground.links.mavlink_time.LinkClock``: MAVLink TIMESYNC round trips (ArduPilot's
+  GCS_MAVLINK::handle_timesync and PX4's MavlinkTimesync answer them; only the fastest
+  leg each way is kept, offset and drift fitted) or, when the vehicle never answers,
+  the lower envelope of arrival - boot time (``clock_source`` says which), so
+  ``attitude_at(t)`` is the attitude of the instant ``t``.
 * **Gimbal.**  GIMBAL_DEVICE_ATTITUDE_STATUS (id 285, asked at 50 Hz, not required:
   a vehicle without a mount sends none) is the camera's attitude for de-rotation
   (``gimbal_attitude_at``): the quaternion's roll and pitch are earth-frame when
