@@ -7,6 +7,8 @@ A campaign file (TOML) names a scenario, the seeds, and the faults to inject::
     uav_link = "sim"            # or "mavlink"; UAV faults always fly through MAVLink
     mode = "sil"                # radio faults always run the real firmware (sil)
     duration_s = 40.0           # optional: cap each run
+    mavlink_duration_s = 90.0   # optional: the cap of the runs through MAVLink (longer:
+                                # the link's start-up and the sensing errors slow them)
     baseline = true             # also run each seed with no fault
 
     [[fault]]
@@ -66,6 +68,7 @@ class CampaignSpec:
     baseline: bool = True
     source: str = "<spec>"
     uav_link: str = "sim"
+    mavlink_duration_s: float | None = None
 
     def tasks(self, out_dir: str | Path | None = None) -> list[dict[str, Any]]:
         """One plain, picklable task per (fault, seed): what ``run_task`` takes."""
@@ -85,7 +88,9 @@ class CampaignSpec:
             uav = link or ("mavlink" if fault.uav else self.uav_link)
             task = {"name": name, "fault": asdict(fault), "seed": int(seed), "mode": mode,
                     "uav_link": uav,
-                    "scenario": self.scenario, "duration_s": self.duration_s,
+                    "scenario": self.scenario,
+                    "duration_s": (self.mavlink_duration_s or self.duration_s) if uav == "mavlink"
+                    else self.duration_s,
                     "index": len(out)}
             if out_dir is not None:
                 task["out"] = str(Path(out_dir) / f"{len(out):03d}-{_slug(name)}-s{seed}")
@@ -124,7 +129,8 @@ def campaign_from_dict(data: dict[str, Any], source: str = "<spec>") -> Campaign
     def bad(msg: str) -> ConfigError:
         return ConfigError(f"{source}: {msg}")
 
-    known = {"scenario", "seeds", "mode", "duration_s", "baseline", "fault", "uav_link"}
+    known = {"scenario", "seeds", "mode", "duration_s", "mavlink_duration_s", "baseline", "fault",
+             "uav_link"}
     for k in data:
         if k not in known:
             raise bad(f"unknown key {k!r}: the campaign keys are {', '.join(sorted(known))}")
@@ -139,9 +145,10 @@ def campaign_from_dict(data: dict[str, Any], source: str = "<spec>") -> Campaign
     if mode not in ("sil", "dynamics"):
         raise bad(f"mode {mode!r}: use sil (the real firmware in MicroPython) or dynamics")
     duration = data.get("duration_s")
-    if duration is not None and (isinstance(duration, bool) or not isinstance(duration, (int, float))
-                                 or not duration > 0):
-        raise bad("duration_s must be a number of seconds > 0")
+    mav_duration = data.get("mavlink_duration_s")
+    for key, v in (("duration_s", duration), ("mavlink_duration_s", mav_duration)):
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0):
+            raise bad(f"{key} must be a number of seconds > 0")
     uav_link = data.get("uav_link", "sim")
     if uav_link not in ("sim", "mavlink"):
         raise bad(f"uav_link {uav_link!r}: use sim (in process) or mavlink (the simulated "
@@ -177,7 +184,7 @@ def campaign_from_dict(data: dict[str, Any], source: str = "<spec>") -> Campaign
         faults.append((name, fault))
     return CampaignSpec(scenario, faults, list(seeds), mode,
                         float(duration) if duration is not None else None, baseline, source,
-                        uav_link)
+                        uav_link, float(mav_duration) if mav_duration is not None else None)
 
 
 # ----------------------------------------------------------------------------- one run

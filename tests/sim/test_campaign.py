@@ -155,6 +155,7 @@ def test_corruption_delay_reorder_and_duplicates_on_the_uplink():
     ({"fault": [{"kind": "dropout", "at_s": "soon"}]}, "fault #1: at_s must be a number"),
     ({"seeds": []}, "seeds must be a non-empty list"),
     ({"mode": "hil"}, "mode 'hil'"),
+    ({"mavlink_duration_s": -1}, "mavlink_duration_s must be a number of seconds > 0"),
     ({"faults": []}, "unknown key 'faults'"),
 ])
 def test_campaign_file_errors_name_the_key(doc, match):
@@ -268,6 +269,9 @@ def test_uav_faults_get_their_own_mavlink_reference_and_runs_can_be_picked():
     assert len(ref) == len(cs.seeds)
     assert all(t["uav_link"] == "mavlink" and t["fault"]["kind"] == "none" for t in ref)
     assert [t["uav_link"] for t in tasks if t["name"] == "no fault"] == ["sim"] * len(cs.seeds)
+    # ... with the longer cap of the runs through MAVLink, the others the scenario's own
+    assert {t["duration_s"] for t in tasks if t["uav_link"] == "mavlink"} == {90.0}
+    assert {t["duration_s"] for t in tasks if t["uav_link"] == "sim"} == {None}
     picked = select_tasks(tasks, ["via mavlink", "gps"])
     assert {t["name"] for t in picked} == {MAVLINK_BASELINE, "GPS lost"}
     assert select_tasks(tasks, []) == tasks
