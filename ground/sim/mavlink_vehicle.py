@@ -282,15 +282,20 @@ class MavlinkVehicle:
             if self.record:
                 self.received.append((time.monotonic(), t, msg))
             if self.link_delay > 0.0:
-                self._inbox.append((t + self.link_delay, msg))
+                self._inbox.append((self._delay_now(t) + self.link_delay, msg))
             else:
                 self._handle(msg, t)
-        while self._inbox and self._inbox[0][0] <= t + 1e-9:
+        while self._inbox and self._inbox[0][0] <= self._delay_now(t) + 1e-9:
             self._handle(self._inbox.popleft()[1], t)
 
+    def _delay_now(self, t: float) -> float:
+        """The clock ``link_delay_s`` runs on: simulated time in lockstep, the wall clock
+        in real time (a loaded machine's catch-up steps must not shorten a radio's delay)."""
+        return time.monotonic() if self.rt_t0 is not None else t
+
     def _flush(self, t: float) -> None:
-        """Put on the wire what ``link_delay_s`` held until ``t``."""
-        while self._outbox and self._outbox[0][0] <= t + 1e-9:
+        """Put on the wire what ``link_delay_s`` held until now."""
+        while self._outbox and self._outbox[0][0] <= self._delay_now(t) + 1e-9:
             self.conn.mav.send(self._outbox.popleft()[1])
 
     def _for_me(self, msg: Any) -> bool:
@@ -515,7 +520,7 @@ class MavlinkVehicle:
         if self.muted:
             return
         if self.link_delay > 0.0:
-            self._outbox.append((self.t + self.link_delay, msg))
+            self._outbox.append((self._delay_now(self.t) + self.link_delay, msg))
         else:
             self.conn.mav.send(msg)
 

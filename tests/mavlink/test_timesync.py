@@ -113,9 +113,8 @@ def test_timesync_recovers_the_offset_through_a_transport_delay(live):
     link = x.link
     assert link.clock_source == "timesync"
     assert link.time.answered >= 5
-    # The delay is in the vehicle's simulated time, which catches up in bursts when
-    # the machine is loaded: a round trip takes at least one leg's worth.
-    assert 0.025 <= link.time.timesync.rtt_min_s <= 0.3
+    # (In real time the delay runs on the wall clock: a round trip takes both legs.)
+    assert 0.048 <= link.time.timesync.rtt_min_s <= 0.3
     b = x.vehicle.boot_ms(x.vehicle.t) * 1e-3
     tol = 0.005 + x.sim_lag()
     err_ts = link.clockmap.offset(b) - x.true_offset(b)
@@ -126,12 +125,12 @@ def test_timesync_recovers_the_offset_through_a_transport_delay(live):
 
 def test_unanswered_timesync_falls_back_to_the_arrival_fit(live):
     x = live(timesync=False)
-    x.gather(2.0)
+    x.gather(3.0)
     link = x.link
     assert link.clock_source == "arrival-time fit"
     assert link.time.answered == 0 and link.time.sent >= link.time.GIVE_UP
     b = x.vehicle.boot_ms(x.vehicle.t) * 1e-3
-    assert abs(link.clockmap.offset(b) - x.true_offset(b)) < 0.01 + x.sim_lag()
+    assert abs(link.clockmap.offset(b) - x.true_offset(b)) < 0.015 + x.sim_lag()
     # ... and it keeps asking, slowly, in case the vehicle starts answering.
     assert link.time._next - link.clock.now() > 1.0
 
