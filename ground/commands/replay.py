@@ -12,6 +12,8 @@ from pathlib import Path
 
 import click
 
+from ground.hmi.cli import hmi_option, start_hmi
+
 
 def _progress_line(st, t_end: float) -> str:
     wp = st.waypoint
@@ -37,14 +39,24 @@ def _progress_line(st, t_end: float) -> str:
                    "d and alpha) into this MP4 file.")
 @click.option("--every", type=click.FloatRange(min=0.0, min_open=True), default=5.0,
               show_default=True, help="Print a progress line every this many session seconds.")
-def replay(record: Path, speed: float | None, fast: bool, video: Path | None, every: float) -> None:
-    """Play RECORD (a record.mcap, or the folder holding it) back in session time."""
+@hmi_option
+def replay(record: Path, speed: float | None, fast: bool, video: Path | None, every: float,
+           hmi: tuple[str, int] | None) -> None:
+    """Play RECORD (a record.mcap, or the folder holding it) back in session time.
+
+    With --hmi the record is served read-only in the operator's web HMI: the recorded
+    camera frames as they come (the record keeps JPEGs at 2 Hz by default, so the
+    video is 2 fps), the overlays from the recorded poses, the telemetry, and the route
+    as recorded; play/pause and speed in the page; Ctrl-C stops serving."""
     from ground.errors import AgcError
     from ground.infra.record import read_record
     from ground.mission.replay import REPLAY_TOPICS, paced, render_video, states
 
     if fast and speed is not None:
         raise click.UsageError("give --speed or --fast, not both")
+    if hmi is not None and (fast or video is not None):
+        raise click.UsageError("--hmi plays the record in the browser at --speed; it cannot "
+                               "be combined with --fast or --video")
     if video is not None and speed is not None:
         raise click.UsageError("--video renders as fast as it can; --speed paces the playback "
                                "without --video")
@@ -70,6 +82,9 @@ def replay(record: Path, speed: float | None, fast: bool, video: Path | None, ev
             click.echo(_progress_line(st, span[1]))
             shown["t"] = st.t
 
+    if hmi is not None:
+        _serve(data, record, hmi, speed or 1.0, show)
+        return
     if video is not None:
         # As fast as it can: the video's own timing is the record's (one frame per
         # recorded camera frame, at the recorded rate).
@@ -91,3 +106,34 @@ def replay(record: Path, speed: float | None, fast: bool, video: Path | None, ev
         click.echo(f"end of the run: {summary.get('reason', 'no summary recorded')}")
     click.echo(f"replayed {span[1] - span[0]:.2f} s in {wall:.2f} s "
                f"({(span[1] - span[0]) / wall if wall > 0 else math.inf:.1f}x real time)")
+
+
+def _serve(data, record: Path, hmi: tuple[str, int], speed: float, show) -> None:
+    """Serve ``data`` in the HMI until Ctrl-C (the last frame stays on the page after
+    the record's end)."""
+    from ground.hmi.replay import ReplayFeed
+    from ground.hmi.server import HmiServer
+
+    span = data.time_span()
+    frames = len(data.messages("/uav/camera"))
+    info = {"record": str(record), "start": span[0], "end": span[1], "frames": frames,
+            "truncated": data.recovered() if data.truncated else None}
+    server = HmiServer(*hmi, replay=info)
+    start_hmi(hmi, server)
+    feed = ReplayFeed(data, server, speed=speed)
+    if frames == 0:
+        click.echo("the record holds no camera frames (recorded without video): the HMI shows "
+                   "telemetry and the route only")
+    feed.start()
+    try:
+        while not feed.done.wait(0.2):
+            if feed.last is not None:
+                show(feed.last)
+        click.echo("end of the record: still serving the last frame; Ctrl-C to stop")
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        click.echo("stopped")
+    finally:
+        feed.stop()
+        server.close()

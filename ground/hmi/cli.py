@@ -49,14 +49,17 @@ def hmi_option(f):
              "printed with the URL, is needed to control.")(f)
 
 
-def start_hmi(addr: tuple[str, int]):
-    """Start an ``HmiServer`` on ``addr`` and print its URL; return the server."""
+def start_hmi(addr: tuple[str, int], server=None):
+    """Start an ``HmiServer`` on ``addr`` (or the one given) and print its URL; return it."""
     from ground.hmi.server import HmiServer
 
-    server = HmiServer(*addr)
+    if server is None:
+        server = HmiServer(*addr)
     url = server.start()
     click.echo(f"HMI: {url}")
     if server.token:
         click.echo("HMI: not on 127.0.0.1: control needs the access token in this URL; "
                    "viewers without it can only watch")
+    click.echo(f"HMI: MJPEG video at {url.split('?', 1)[0]}video.mjpg "
+               "(for an <img>, VLC or ffplay)")
     return server

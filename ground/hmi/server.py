@@ -15,6 +15,10 @@ Threads (ARCHITECTURE.md, "Who owns what thread"):
 Why aiohttp: one well-kept package gives the HTTP server, WebSockets and static files
 on asyncio, runs in a thread's own event loop, and needs no ASGI server beside it.
 
+Video also goes out as MJPEG (``GET /video.mjpg``, ``multipart/x-mixed-replace``) for
+an ``<img src>``, VLC or ffplay: the same JPEG bytes, newest frame only per client.
+Nothing is encoded while nobody watches (no WebSocket viewer, no MJPEG client).
+
 Wire format to the browser: text messages are JSON (``{"type": "state" | "hello" |
 "control" | "ack" | "error", ...}``); binary messages are video packets:
 ``kind`` (1 byte: 1 = UAV camera, 2 = UGV camera), the length of a JSON header
@@ -54,6 +58,7 @@ from ground.errors import AgcError
 from ground.mission.operator import OperatorCommand, OperatorError
 
 KIND_UAV, KIND_UGV = 1, 2
+MJPEG_BOUNDARY = "agcframe"
 JPEG_QUALITY = 80
 POSE_MEMORY = 300          # frames whose pose is kept for clicks (10 s at 30 fps)
 _CLIENT_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
@@ -80,7 +85,9 @@ class FrameSnapshot:
     ``image``: BGR uint8; ``pose``: the camera's pose at capture (None when the
     UAV's state was not known); ``rc``/``rh``: marker pixels or None; ``route``:
     the ground points (m); ``active``: the current waypoint's index or None;
-    ``d`` (m), ``alpha`` (rad): the last setpoint, None when none was sent.
+    ``d`` (m), ``alpha`` (rad): the last setpoint, None when none was sent;
+    ``jpeg``: the frame already encoded (``agc replay --hmi``: the record's JPEG), so
+    it is sent without decoding and encoding it again.
     """
 
     index: int
@@ -95,6 +102,7 @@ class FrameSnapshot:
     active: int | None = None
     d: float | None = None
     alpha: float | None = None
+    jpeg: bytes | None = None   # already encoded (a recorded frame): sent as it is
 
 
 def overlay(snap: FrameSnapshot) -> dict[str, Any]:
@@ -144,8 +152,13 @@ class HmiServer:
     ``start()`` binds and returns the URL to print; ``close()`` stops everything.
     """
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 8080, token: str | None = None):
+    def __init__(self, host: str = "127.0.0.1", port: int = 8080, token: str | None = None,
+                 replay: dict[str, Any] | None = None):
         self.host, self.port = host, int(port)
+        # A replay (``agc replay --hmi``): the page shows a banner and disables every
+        # control; only play/pause/speed messages go to ``set_replay_control``'s callable.
+        self.replay = replay
+        self._replay_control: Callable[[dict[str, Any]], dict[str, Any]] | None = None
         self.loopback = is_loopback(host)
         self.token = None if self.loopback else (token or secrets.token_urlsafe(16))
         self._sink: Callable[[OperatorCommand], None] | None = None
@@ -160,18 +173,32 @@ class HmiServer:
         self._encoder: threading.Thread | None = None
         self._runner: Any = None
         self._viewers: set[_Viewer] = set()
-        self._latest: dict[Any, Any] = {"state": None, KIND_UAV: None, KIND_UGV: None}
-        self._seq: dict[Any, int] = {"state": 0, KIND_UAV: 0, KIND_UGV: 0}
+        self._mjpeg: set[asyncio.Event] = set()     # one wake-up per MJPEG client
+        self._watchers = 0                          # viewers + MJPEG clients (any thread reads)
+        self._latest: dict[Any, Any] = {"state": None, KIND_UAV: None, KIND_UGV: None,
+                                        "jpeg": None}
+        self._seq: dict[Any, int] = {"state": 0, KIND_UAV: 0, KIND_UGV: 0, "jpeg": 0}
         self.controller: str | None = None
         # Figures (read by tests and the benchmark; written on the server's threads).
         self.frames_encoded = 0
         self.frames_dropped = 0
+        self.frames_unwatched = 0   # not encoded: nobody was watching
         self.encode_s = 0.0
         self.refused = 0
 
     # -- the session's side (any thread, never blocks) ------------------------------------
     def set_sink(self, post: Callable[[OperatorCommand], None]) -> None:
         self._sink = post
+
+    def set_replay_control(self, control: Callable[[dict[str, Any]], dict[str, Any]]) -> None:
+        """Where a replay's play/pause/speed messages go (returns the new replay status)."""
+        self._replay_control = control
+
+    @property
+    def watched(self) -> bool:
+        """True while a browser or an MJPEG client is connected (frames are encoded
+        only then: nobody watching costs the control loop's machine no JPEG)."""
+        return self._watchers > 0
 
     def publish_frame(self, snap: FrameSnapshot) -> None:
         with self._lock:
@@ -271,9 +298,16 @@ class HmiServer:
             with self._lock:
                 snap, self._frame_in = self._frame_in, None
                 ugv, self._ugv_in = self._ugv_in, None
+            if snap is not None and not self.watched:
+                self.frames_unwatched += 1
+                snap = None
             if snap is not None:
                 t0 = time.perf_counter()
-                ok, jpg = cv2.imencode(".jpg", snap.image, params)
+                if snap.jpeg is not None:
+                    ok, data = True, snap.jpeg
+                else:
+                    ok, jpg = cv2.imencode(".jpg", snap.image, params)
+                    data = jpg.tobytes() if ok else b""
                 header = overlay(snap)
                 self.encode_s += time.perf_counter() - t0
                 if ok:
@@ -282,7 +316,10 @@ class HmiServer:
                         while len(self._poses) > POSE_MEMORY:
                             self._poses.popitem(last=False)
                     self.frames_encoded += 1
-                    self._hand(KIND_UAV, pack(KIND_UAV, header, jpg.tobytes()))
+                    # One encode for everyone: the WebSocket packet and the MJPEG part
+                    # share the same JPEG bytes.
+                    self._hand(KIND_UAV, pack(KIND_UAV, header, data))
+                    self._hand("jpeg", data)
             if ugv is not None:
                 try:
                     img = ugv.result(timeout=2.0) if hasattr(ugv, "result") else ugv
@@ -313,6 +350,10 @@ class HmiServer:
             item = json.dumps(item, separators=(",", ":"), allow_nan=False, default=str)
         self._latest[kind] = item
         self._seq[kind] += 1
+        if kind == "jpeg":
+            for ev in self._mjpeg:
+                ev.set()
+            return
         for v in self._viewers:
             v.wake.set()
 
@@ -323,6 +364,7 @@ class HmiServer:
         static = resources.files("ground.hmi") / "static"
         app.router.add_get("/", self._index)
         app.router.add_get("/ws", self._ws)
+        app.router.add_get("/video.mjpg", self._mjpeg_stream)
         app.router.add_get("/favicon.ico", self._no_content)
         app.router.add_static("/static/", str(static), show_index=False)
         self._runner = web.AppRunner(app, access_log=None, handle_signals=False)
@@ -370,10 +412,12 @@ class HmiServer:
         authorised = self.token is None or hmac.compare_digest(given.encode(), self.token.encode())
         v = _Viewer(ws, client, authorised)
         self._viewers.add(v)
+        self._watchers += 1
         sender = asyncio.ensure_future(self._sender(v))
         try:
             await ws.send_json({"type": "hello", "client": client, "authorised": authorised,
-                                "token_required": self.token is not None})
+                                "token_required": self.token is not None,
+                                "replay": self.replay})
             await self._control_changed()
             v.wake.set()
             async for msg in ws:
@@ -383,9 +427,47 @@ class HmiServer:
                     break
         finally:
             self._viewers.discard(v)
+            self._watchers -= 1
             sender.cancel()
             await self._control_changed()
         return ws
+
+    async def _mjpeg_stream(self, request: Any) -> Any:
+        """``GET /video.mjpg``: the UAV video as ``multipart/x-mixed-replace`` (an
+        ``<img src>``, VLC or ffplay reads it), the same JPEG bytes the WebSocket
+        viewers get.  Newest frame only: while this client's socket is full (aiohttp's
+        write waits for the transport to drain), newer frames replace the one it has
+        not had yet; nothing queues, and no other client or the loop waits.  Viewing
+        follows the WebSocket's rule: anyone who reaches the address may watch (on a
+        non-loopback bind the token guards control, not the picture)."""
+        from aiohttp import web
+
+        resp = web.StreamResponse(headers={
+            "Content-Type": f"multipart/x-mixed-replace; boundary={MJPEG_BOUNDARY}",
+            "Cache-Control": "no-store", "Pragma": "no-cache"})
+        await resp.prepare(request)
+        wake = asyncio.Event()
+        self._mjpeg.add(wake)
+        self._watchers += 1
+        seen = -1
+        if self._latest["jpeg"] is not None:
+            wake.set()
+        try:
+            while not self._stop:
+                await wake.wait()
+                wake.clear()
+                if self._seq["jpeg"] == seen or self._latest["jpeg"] is None:
+                    continue
+                seen, jpeg = self._seq["jpeg"], self._latest["jpeg"]
+                head = (f"--{MJPEG_BOUNDARY}\r\nContent-Type: image/jpeg\r\n"
+                        f"Content-Length: {len(jpeg)}\r\n\r\n").encode()
+                await resp.write(head + jpeg + b"\r\n")
+        except (ConnectionError, RuntimeError, asyncio.CancelledError):
+            pass
+        finally:
+            self._mjpeg.discard(wake)
+            self._watchers -= 1
+        return resp
 
     async def _sender(self, v: _Viewer) -> None:
         try:
@@ -430,14 +512,30 @@ class HmiServer:
             await self._reply(v, None, "a message must be a JSON object")
             return
         mid, kind = msg.get("id"), msg.get("type")
-        if kind not in ("take", "drop", "cmd"):
-            await self._reply(v, mid, f"unknown message type {kind!r} (take, drop or cmd)")
+        if kind not in ("take", "drop", "cmd", "replay"):
+            await self._reply(v, mid, f"unknown message type {kind!r} (take, drop, cmd or replay)")
+            return
+        if self.replay is not None and kind != "replay":
+            self.refused += 1
+            await self._reply(v, mid, "refused: this is a replay of a record; nothing can be "
+                                      "sent to a vehicle")
             return
         if not v.authorised:
             self.refused += 1
             await self._reply(v, mid, "refused: this HMI is not on 127.0.0.1, so control needs "
                                       "the access token printed at start (open the URL with "
                                       "?token=...)")
+            return
+        if kind == "replay":
+            if self._replay_control is None:
+                await self._reply(v, mid, "refused: this is a live session, not a replay")
+                return
+            try:
+                status = self._replay_control(msg)
+            except ValueError as exc:
+                await self._reply(v, mid, str(exc))
+                return
+            await self._reply(v, mid, replay=status)
             return
         if kind == "take":
             self.controller = v.client

@@ -41,7 +41,7 @@ REPLAY_TOPICS = ("/session/meta", "/session/phase", "/session/waypoint", "/uav/p
                  "/ugv/pose_estimate", "/truth/uav/pose", "/truth/ugv/pose", "/ugv/setpoint",
                  "/uav/command", "/vision/detection", "/session/estimate", "/uav/camera",
                  "/log", "/sim/truth", "/ground/pose", "/session/latency",
-                 "/session/operator")
+                 "/session/operator", "/ugv/telemetry")
 
 
 @dataclass
@@ -53,6 +53,7 @@ class CameraView:
     jpeg: bytes
     detection: dict[str, Any] | None = None
     estimate: dict[str, Any] | None = None
+    ground: dict[str, Any] | None = None   # /ground/pose of this frame (x, y, z, yaw, source)
 
 
 @dataclass
@@ -60,6 +61,10 @@ class SessionState:
     """What the session knew at time ``t`` (s); see the module docstring.
 
     Poses are dicts ``x, y, z`` (ENU, m) and ``roll, pitch, yaw`` (rad).
+    ``telemetry``: the UGV board's last TELEMETRY (``fields``: state, wheel speeds in
+    m/s, link counters); ``route``: the waypoints (m) as the session had them (the
+    planned ones, then each "current" waypoint event at its index: clicked or moved
+    waypoints appear as they became current).
     """
 
     t: float
@@ -78,6 +83,8 @@ class SessionState:
     view: CameraView | None = None
     logs: list[str] = field(default_factory=list)
     messages: int = 0
+    telemetry: dict[str, Any] | None = None
+    route: list[tuple[float, float]] = field(default_factory=list)
 
 
 def _pose(m: dict[str, Any]) -> dict[str, float]:
@@ -94,10 +101,11 @@ def states(data: RecordData, step_s: float = 0.05) -> Iterator[SessionState]:
     if span is None:
         return
     by_capture = {topic: {round(m["t_capture"], 6): m for _, m in data.messages(topic)}
-                  for topic in ("/vision/detection", "/session/estimate")}
+                  for topic in ("/vision/detection", "/session/estimate", "/ground/pose")}
     streams = [[(t, topic, m) for t, m in data.messages(topic)] for topic in REPLAY_TOPICS]
     merged = heapq.merge(*streams, key=lambda x: x[0])
-    s = SessionState(t=span[0], waypoints_total=int(data.meta.get("waypoints_total", 0)))
+    s = SessionState(t=span[0], waypoints_total=int(data.meta.get("waypoints_total", 0)),
+                     route=[(float(x), float(y)) for x, y in data.meta.get("waypoints", [])])
     k = 0
     pending = next(merged, None)
     while True:
@@ -112,6 +120,14 @@ def states(data: RecordData, step_s: float = 0.05) -> Iterator[SessionState]:
             elif topic == "/session/waypoint":
                 if m.get("event") == "current":
                     s.waypoint = m
+                    i = int(m.get("index", len(s.route)))
+                    if m.get("x") is not None and 0 <= i <= len(s.route):
+                        s.route = list(s.route)
+                        pt = (float(m["x"]), float(m["y"]))
+                        if i == len(s.route):
+                            s.route.append(pt)
+                        else:
+                            s.route[i] = pt
                 elif m.get("event") == "reached":
                     s.waypoints_reached += 1
             elif topic == "/uav/pose":
@@ -130,13 +146,16 @@ def states(data: RecordData, step_s: float = 0.05) -> Iterator[SessionState]:
                 s.detection = m
             elif topic == "/session/estimate":
                 s.estimate = m
+            elif topic == "/ugv/telemetry":
+                s.telemetry = m
             elif topic == "/log":
                 logs.append(m.get("message", ""))
             elif topic == "/uav/camera":
                 key = round(t, 6)
                 view = CameraView(t, base64.b64decode(m["data"]),
                                   by_capture["/vision/detection"].get(key),
-                                  by_capture["/session/estimate"].get(key))
+                                  by_capture["/session/estimate"].get(key),
+                                  by_capture["/ground/pose"].get(key))
             pending = next(merged, None)
         yield SessionState(**{**s.__dict__, "t": t_state, "view": view, "logs": logs})
         if pending is None and t_state >= span[1] - 1e-9:

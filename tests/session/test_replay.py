@@ -28,7 +28,7 @@ def test_states_follow_the_session_and_pair_each_frame_with_its_detection(sil_re
     assert seq[0].t == span[0] and seq[-1].t >= span[1] - 1e-9
     assert all(b.t - a.t == pytest.approx(0.1) for a, b in zip(seq, seq[1:]))
     assert sum(s.messages for s in seq[-1:]) == sum(
-        len(data.messages(t)) for t in data.topics if t != "/ugv/wire" and t != "/ugv/telemetry")
+        len(data.messages(t)) for t in data.topics if t != "/ugv/wire")
     views = [s.view for s in seq if s.view is not None]
     assert len(views) == len(data.messages("/uav/camera"))
     assert all(v.jpeg[:2] == b"\xff\xd8" for v in views)

@@ -22,6 +22,7 @@
   const canvas = $("uav"), ctx = canvas.getContext("2d");
   const ugvCanvas = $("ugvcam"), ugvCtx = ugvCanvas.getContext("2d");
   let ws = null, msgId = 0, you = false, held = false, authorised = false, state = null;
+  let replay = null;   // the record's description when this is `agc replay --hmi`
   let frame = null, image = null, decoding = false, pending = null;
   let drag = null, press = null;
 
@@ -57,10 +58,18 @@
     if (m.type === "state") { state = window.agcState = m; renderState(); }
     else if (m.type === "hello") {
       authorised = m.authorised;
-      if (!authorised) say("watching only: control needs the access token printed at start (the URL with ?token=…)");
+      replay = m.replay || null;
+      if (replay) {
+        document.body.classList.add("replay");
+        $("replaybar").hidden = false;
+        $("replayinfo").textContent = `${replay.record} · ${(replay.end - replay.start).toFixed(1)} s · ${replay.frames} frames` +
+          (replay.truncated ? ` · TRUNCATED (${replay.truncated})` : "");
+        document.title = "agc — replay";
+        say("replay: waypoints, E-STOP and start/stop are disabled");
+      } else if (!authorised) say("watching only: control needs the access token printed at start (the URL with ?token=…)");
       updateControls();
     } else if (m.type === "control") { you = m.you; held = m.held; $("control").dataset.viewers = m.viewers; updateControls(); }
-    else if (m.type === "ack") { stats.acks[m.id] = m; if (m.op) say(`${m.op}: ok`); }
+    else if (m.type === "ack") { stats.acks[m.id] = m; if (m.op) say(`${m.op}: ok`); if (m.replay) renderReplay(m.replay); }
     else if (m.type === "error") { stats.errors.push(m); say(m.message); }
   }
 
@@ -204,6 +213,7 @@
     }
     if (!press || ev.target !== canvas) { press = null; return; }
     const p = press; press = null;
+    if (replay) { say("replay: waypoints cannot be added"); return; }
     if (!you) { say("take control to add waypoints"); return; }
     const go = (tt) => cmd("add", { frame: p.frame, u: p.u, v: p.v }, tt);
     if (confirmed) { go(t); return; }
@@ -222,7 +232,21 @@
   });
 
   // ---------------------------------------------------------------- buttons and keys
-  function estop(t) { cmd("estop", {}, t); }
+  function estop(t) { if (replay) { say("replay: there is no vehicle to stop"); return; } cmd("estop", {}, t); }
+  function renderReplay(r) {
+    $("rp-play").textContent = r.ended ? "ended" : (r.playing ? "Pause" : "Play");
+    $("rp-play").disabled = !!r.ended;
+    const sel = $("rp-speed");
+    if (document.activeElement !== sel && Number(sel.value) !== r.speed) {
+      if (![...sel.options].some((o) => Number(o.value) === r.speed)) sel.add(new Option(`${r.speed}×`, String(r.speed)));
+      sel.value = String(r.speed);
+    }
+  }
+  $("rp-play").addEventListener("click", () => {
+    const playing = state && state.replay ? state.replay.playing : true;
+    send({ type: "replay", op: playing ? "pause" : "play" });
+  });
+  $("rp-speed").addEventListener("change", () => send({ type: "replay", op: "speed", speed: Number($("rp-speed").value) }));
   $("estop").addEventListener("click", (ev) => estop(evTime(ev)));
   $("release").addEventListener("click", (ev) => cmd("release", {}, evTime(ev)));
   document.querySelectorAll("#buttons button").forEach((b) => {
@@ -246,10 +270,11 @@
   function updateControls() {
     setBadge($("control"), you ? "you have control" : (held ? "another viewer has control" : "watching"), you ? "you" : "");
     $("take").hidden = you; $("drop").hidden = !you;
-    $("take").disabled = !authorised;
-    $("estop").disabled = !authorised;
+    $("take").disabled = !authorised || !!replay;
+    $("estop").disabled = !authorised || !!replay;
     const estopped = state && state.hold === "estop";
-    document.querySelectorAll("#buttons button").forEach((b) => { b.disabled = !you || !!(state && state.ended); });
+    document.querySelectorAll("#buttons button").forEach((b) => { b.disabled = !you || !!replay || !!(state && state.ended); });
+    if (replay) setBadge($("control"), "replay (read-only)", "");
     $("release").hidden = !estopped; $("release").disabled = !you;
     renderRoute();
   }
@@ -272,6 +297,7 @@
   }
   function renderState() {
     const s = state;
+    if (s.replay) renderReplay(s.replay);
     let phase = s.phase + (s.hold ? ` · ${s.hold}` : "") + (s.uav_task ? ` · ${s.uav_task}` : "");
     setBadge($("phase"), phase, s.hold === "estop" ? "off" : "");
     $("estopbanner").hidden = s.hold !== "estop";
