@@ -119,6 +119,8 @@ class ReplayFeed:
             self.clock.set(speed=sp)
         else:
             raise ValueError(f"unknown replay op {op!r} (play, pause or speed)")
+        if self.last is not None:   # every page shows the new status at once, paused too
+            self.server.publish_state(self.state(self.last))
         return self.status()
 
     def start(self) -> None:

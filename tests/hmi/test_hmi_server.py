@@ -121,7 +121,7 @@ def test_a_viewer_that_does_not_read_neither_blocks_the_publisher_nor_the_others
         got = [f["index"] for f in frames]
         assert got and got[-1] == n - 1                  # the reading viewer got the newest
         assert got == sorted(got)                        # in order, older ones skipped
-        assert server.frames_encoded + server.frames_dropped == n
+        assert server.frames_encoded + server.frames_dropped + server.frames_unwatched == n
         # The overlay is computed for the frame it goes with.
         u, v = frames[-1]["route"][0]
         assert pixel_to_ground(CAM, POSE, u, v) == pytest.approx((1.5, 2.5), abs=1e-3)
