@@ -23,6 +23,29 @@ on 127.0.0.1 and drives two Chromium viewers (Playwright, /usr/bin/chromium):
     (``loop_jitter_ms_p99_baseline``) in a run of the same scenario without any HMI,
     in the same invocation; ``loop_jitter_ms_p99_delta`` is the difference.
 
+What ``loop_jitter_ms_p99`` measures, exactly: the simulator paces its clock to the
+wall clock from one origin fixed at its first wait (``SimClock._pace``) and the
+session's loop never skips a tick, so a tick's lateness is *accumulated*: once the
+simulation (session + UAV camera renderer + MicroPython board, ~1.3 cores) got less
+CPU than real time needs, every later tick stays that late.  It is the run's real-time
+deficit over the window, not a tick-to-tick scatter.  Beside it:
+
+``loop_period_jitter_ms_p99``
+    p99 of |tick start - previous tick start - 1/50 s|: the scatter of the period
+    itself, which does not accumulate;
+``realtime_factor``
+    simulated seconds per wall second over the window (1.0: kept real time);
+``cpu_s``
+    CPU seconds over the window per component, from /proc: the loop's own thread
+    (session), the renderer, the MicroPython board, the HMI's JPEG encoder and asyncio
+    threads, OpenCV's worker threads, the Chromium processes and Playwright's driver;
+    with ``load_average`` (1 min) -- where the time goes.
+
+``--priority N`` (default 10, 0 = skip) runs the HMI part a second time with the
+simulation under SCHED_FIFO N (its thread, the renderer and the MicroPython process it
+starts inherit it; the HMI's threads and the browsers stay SCHED_OTHER), the deployment
+option `agc run` has as ``--rt-priority`` (figures ``..._fifo``).
+
 Both clocks (the browser's and Python's ``time.time``) are the same host's wall clock.
 Targets (issue 10): click_to_setpoint_ms_p50 <= 100, estop_to_wheels_stopped_ms_p50
 <= 100, hmi_video_fps >= 25 with loop_jitter_ms_p99_delta <= 1.  Nothing here is
@@ -73,6 +96,99 @@ def _p(values: list[float], q: float) -> float | None:
 def jitter_ms(late_s: list[float]) -> float | None:
     """p99 of the ticks' lateness (s) against their schedule, in ms."""
     return _p([1e3 * x for x in late_s], 0.99)
+
+
+def period_jitter_ms(late_s: list[float]) -> float | None:
+    """p99 of how much each tick's period differs from the nominal one, in ms (the
+    change of lateness from one tick to the next: it does not accumulate)."""
+    return _p([1e3 * abs(b - a) for a, b in zip(late_s, late_s[1:])], 0.99)
+
+
+def _ticks_per_s() -> float:
+    import os
+
+    return float(os.sysconf("SC_CLK_TCK"))
+
+
+def _proc_cpu(path: str) -> float:
+    """utime + stime (s) of /proc/PID/stat or /proc/PID/task/TID/stat."""
+    with open(path) as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / _ticks_per_s()
+
+
+def cpu_snapshot() -> dict[str, float]:
+    """CPU seconds so far per component: this process's threads by role (Python
+    threads by name, the rest are OpenCV's workers), and every descendant process by
+    its command (micropython, chromium, the Playwright driver)."""
+    import os
+
+    out: dict[str, float] = {}
+
+    def add(k: str, v: float) -> None:
+        out[k] = out.get(k, 0.0) + v
+
+    names = {t.native_id: t.name for t in threading.enumerate()}
+    me = os.getpid()
+    for tid in os.listdir(f"/proc/{me}/task"):
+        try:
+            cpu = _proc_cpu(f"/proc/{me}/task/{tid}/stat")
+        except (OSError, ValueError, IndexError):
+            continue
+        name = names.get(int(tid), "")
+        if name == "agc-loop":
+            role = "loop (session thread)"
+        elif name.startswith("agc-render"):
+            role = "renderer"
+        elif name == "agc-hmi-jpeg":
+            role = "hmi jpeg encoder"
+        elif name == "agc-hmi":
+            role = "hmi asyncio"
+        elif int(tid) == me:
+            role = "bench main thread"
+        elif name:
+            role = "other python threads"
+        else:
+            role = "opencv/native threads"
+        add(role, cpu)
+    parent: dict[int, int] = {}
+    comm: dict[int, str] = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as f:
+                text = f.read()
+            comm[int(d)] = text[text.index("(") + 1:text.rindex(")")]
+            parent[int(d)] = int(text.rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError):
+            continue
+    for pid in comm:
+        q, seen = pid, 0
+        while q in parent and q != me and seen < 64:
+            q, seen = parent[q], seen + 1
+        if q != me or pid == me:
+            continue
+        c = comm[pid]
+        role = ("micropython board" if "micropython" in c else
+                "chromium" if "chrom" in c else "playwright driver" if c == "node" else
+                f"other: {c}")
+        try:
+            add(role, _proc_cpu(f"/proc/{pid}/stat"))
+        except (OSError, ValueError, IndexError):
+            continue
+    return out
+
+
+def cpu_delta(a: dict[str, float], b: dict[str, float]) -> dict[str, float]:
+    return {k: round(b.get(k, 0.0) - a.get(k, 0.0), 2) for k in sorted(set(a) | set(b))
+            if round(b.get(k, 0.0) - a.get(k, 0.0), 2) > 0}
+
+
+def _load1() -> float:
+    import os
+
+    return round(os.getloadavg()[0], 2)
 
 
 class _Probe:
@@ -129,7 +245,9 @@ class _Probe:
         self.ready.set()
 
 
-def _run_sim(sc: Any, probe: _Probe, result: dict, attach_more=None, **over: Any) -> None:
+def _run_sim(sc: Any, probe: _Probe, result: dict, attach_more=None, priority: int = 0,
+             **over: Any) -> None:
+    from ground.bench.radio import _RealTime
     from ground.sim.rig import run_simulation
 
     def attach(rig, session):
@@ -138,8 +256,10 @@ def _run_sim(sc: Any, probe: _Probe, result: dict, attach_more=None, **over: Any
             attach_more(rig, session)
 
     try:
-        result["run"] = run_simulation(sc, None, mode="sil", realtime=True, record=False,
-                                       attach=attach, **over)
+        with _RealTime(priority) as rt:
+            result["policy"] = rt.policy
+            result["run"] = run_simulation(sc, None, mode="sil", realtime=True, record=False,
+                                           attach=attach, **over)
     except BaseException as exc:  # noqa: BLE001 - reported by the main thread
         result["error"] = exc
     finally:
@@ -154,54 +274,38 @@ def _wait(pred, timeout: float, what: str) -> None:
         time.sleep(0.02)
 
 
-@click.command()
-@click.option("--samples", type=click.IntRange(min=1), default=10, show_default=True,
-              help="Clicks and E-STOPs timed.")
-@click.option("--seconds", type=click.FloatRange(min=1.0), default=10.0, show_default=True,
-              help="Seconds of video counted at the two viewers (and of loop timing).")
-@click.option("--size", type=click.Choice(["1280x720", "640x480"]), default="1280x720",
-              show_default=True, help="The UAV camera's resolution.")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object as the last line.")
-def bench_hmi(samples: int, seconds: float, size: str, as_json: bool) -> None:
-    """Click and E-STOP latencies, video rate at two viewers, loop jitter with and without."""
-    from pathlib import Path
+def _window(probe: _Probe, seconds: float) -> dict[str, Any]:
+    """Loop timing and CPU over ``seconds`` of a running simulation."""
+    n0, t0, st0 = len(probe.ticks), time.monotonic(), probe.rig.world.t
+    cpu0 = cpu_snapshot()
+    time.sleep(seconds)
+    cpu1 = cpu_snapshot()
+    dt = time.monotonic() - t0
+    ticks = probe.ticks[n0:]
+    return {"ticks": ticks, "dt": dt, "rtf": (probe.rig.world.t - st0) / dt,
+            "cpu": cpu_delta(cpu0, cpu1), "load": _load1()}
 
+
+def _figures(win: dict[str, Any], suffix: str) -> dict[str, Any]:
+    return {f"loop_jitter_ms_p99{suffix}": round(jitter_ms(win["ticks"]), 3),
+            f"loop_period_jitter_ms_p99{suffix}": round(period_jitter_ms(win["ticks"]), 3),
+            f"realtime_factor{suffix}": round(win["rtf"], 3),
+            f"cpu_s{suffix}": win["cpu"], f"load_average{suffix}": win["load"]}
+
+
+def _with_viewers(p: Any, w: int, h: int, seconds: float, priority: int, out: dict[str, Any],
+                  suffix: str, latencies=None) -> None:
+    """The simulation with the HMI and two Chromium viewers: video rate, loop timing and
+    CPU over ``seconds``; then ``latencies(page, probe, server)`` when given."""
     from ground.hmi.bridge import HmiBridge
     from ground.hmi.server import HmiServer
     from ground.mission.operator import OperatorCommand
 
-    if not Path(CHROMIUM).exists():
-        raise click.ClickException(f"{CHROMIUM} is missing: apt-get install -y chromium")
-    from playwright.sync_api import sync_playwright
-
-    w, h = (int(v) for v in size.split("x"))
-
-    # 1. The baseline: the same run, no HMI at all.
-    base = _Probe()
-    res: dict = {}
-    th = threading.Thread(target=_run_sim, args=(bench_scenario(w, h), base, res),
-                          kwargs=dict(waypoints=[], open_route=True, duration_s=3600.0), daemon=True)
-    th.start()
-    base.ready.wait(60)
-    _wait(lambda: "error" in res or (base.session is not None and base.session.phase == "track"),
-          60, "the baseline run to track")
-    n0 = len(base.ticks)
-    time.sleep(seconds)
-    base_ticks = base.ticks[n0:]
-    base.session.post(OperatorCommand("stop"))
-    th.join(30)
-    if "error" in res:
-        raise res["error"]
-    jit_base = jitter_ms(base_ticks)
-    click.echo(f"baseline (no HMI): {len(base_ticks)} ticks, loop jitter p99 "
-               f"{jit_base:.2f} ms")
-
-    # 2. The same with the HMI and two viewers.
     server = HmiServer("127.0.0.1", 0)
     url = server.start()
     bridge = HmiBridge(server)
     probe = _Probe()
-    res = {}
+    res: dict = {}
 
     def hook(rig, session):
         bridge.ugv_view = rig.render_ugv_view
@@ -209,121 +313,184 @@ def bench_hmi(samples: int, seconds: float, size: str, as_json: bool) -> None:
 
     th = threading.Thread(target=_run_sim, args=(bench_scenario(w, h), probe, res),
                           kwargs=dict(waypoints=[], open_route=True, duration_s=3600.0,
-                                      attach_more=hook), daemon=True)
+                                      attach_more=hook, priority=priority),
+                          name="agc-loop", daemon=True)
     th.start()
-    out: dict[str, Any] = {"size": size}
+    browser = None
     try:
-        with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-            pages = []
-            for _ in range(2):
-                ctx = browser.new_context(viewport={"width": 1700, "height": 1000})
-                pg = ctx.new_page()
-                pg.goto(url)
-                pages.append(pg)
-            a = pages[0]
-            a.wait_for_function("window.agcState && window.agcState.phase === 'track' && "
-                                "agcStats.shown > 5", timeout=60000)
-            a.click("#take")
-            a.wait_for_function("document.getElementById('control').textContent === "
-                                "'you have control'", timeout=5000)
-
-            # Video rate at both viewers, and the loop's timing meanwhile.
-            shown0 = [pg.evaluate("agcStats.shown") for pg in pages]
-            frames0, n0, t0 = probe.session.frames, len(probe.ticks), time.monotonic()
-            time.sleep(seconds)
-            dt = time.monotonic() - t0
-            shown1 = [pg.evaluate("agcStats.shown") for pg in pages]
-            fps = [(b - a_) / dt for a_, b in zip(shown0, shown1)]
-            src_fps = (probe.session.frames - frames0) / dt
-            jit = jitter_ms(probe.ticks[n0:])
-            out.update(hmi_video_fps=round(min(fps), 1), hmi_video_fps_viewers=[round(f, 1) for f in fps],
-                       video_source_fps=round(src_fps, 1), loop_jitter_ms_p99=round(jit, 3),
-                       loop_jitter_ms_p99_baseline=round(jit_base, 3),
-                       loop_jitter_ms_p99_delta=round(jit - jit_base, 3))
-            click.echo(f"video {size}: two viewers drew {fps[0]:.1f} and {fps[1]:.1f} fps "
-                       f"(the camera gave {src_fps:.1f} fps); loop jitter p99 {jit:.2f} ms "
-                       f"(baseline {jit_base:.2f} ms)")
-
-            box = a.locator("#uav").bounding_box()
-
-            def page_xy(u: float, v: float) -> tuple[float, float]:
-                return box["x"] + u * box["width"] / w, box["y"] + v * box["height"] / h
-
-            def sent(op: str) -> float:
-                return a.evaluate(f"agcStats.sent.filter(s => s.op === '{op}').slice(-1)[0].t_ms") / 1e3
-
-            def route_len() -> int:
-                # Read from the session (a list's length is safe to read across
-                # threads): the page's view of it lags by its own state rate.
-                return len(probe.session.route)
-
-            # The first click asks for confirmation: confirm once, then delete it.
-            a.mouse.click(*page_xy(w / 2, h / 2 - h / 5))
-            a.click("#confirm-yes")
-            _wait(lambda: route_len() == 1, 20, "the first waypoint")
-
-            def delete_all() -> None:
-                while route_len() > 0:
-                    probe.session.post(OperatorCommand("delete", index=0))
-                    _wait(lambda: route_len() == 0, 20, "the route emptied")
-
-            delete_all()
-            time.sleep(0.5)
-
-            # Click -> first SETPOINT to the new waypoint.
-            c2s = []
-            for i in range(samples):
-                ang = 2 * math.pi * i / samples
-                u, v = w / 2 + 0.15 * w * math.cos(ang), h / 2 + 0.15 * h * math.sin(ang)
-                k = len(probe.setpoints)
-                a.mouse.click(*page_xy(u, v))
-                _wait(lambda: len(probe.setpoints) > k, 20, "a SETPOINT after the click")
-                t_click = sent("add")
-                wp = probe.session.wp_id
-                t_sp = next(t for t, wid in probe.setpoints[k:] if wid == wp)
-                c2s.append((t_sp - t_click) * 1e3)
-                delete_all()     # not timed: straight to the session
-                time.sleep(0.3)
-            out["click_to_setpoint_ms_p50"] = round(statistics.median(c2s), 1)
-            out["click_to_setpoint_ms_samples"] = [round(x, 1) for x in c2s]
-            click.echo(f"click -> first SETPOINT to it: median {statistics.median(c2s):.1f} ms "
-                       f"(min {min(c2s):.1f}, max {max(c2s):.1f}, {len(c2s)} clicks)")
-
-            # E-STOP button -> the firmware's wheels at 0.
-            e2w = []
-            for i in range(samples):
-                ang = 2 * math.pi * i / samples
-                a.mouse.click(*page_xy(w / 2 + 0.35 * w * math.cos(ang), h / 2 + 0.35 * h * math.sin(ang)))
-                _wait(lambda: route_len() == 1, 20, "a waypoint to drive to")
-                _wait(lambda: probe.wheels and (abs(probe.wheels[-1][1]) > 50 or abs(probe.wheels[-1][2]) > 50),
-                      20, "the wheels turning")
-                time.sleep(0.2)
-                k = len(probe.wheels)
-                a.click("#estop")
-                _wait(lambda: any(l_ == 0 and r_ == 0 for _, l_, r_ in probe.wheels[k:]), 20,
-                      "the wheels stopped")
-                t_click = sent("estop")
-                t_stop = next(t for t, l_, r_ in probe.wheels[k:] if l_ == 0 and r_ == 0)
-                e2w.append((t_stop - t_click) * 1e3)
-                a.click("#release")
-                _wait(lambda: probe.session.hold == "paused", 20, "released")
-                delete_all()
-                a.click("#buttons button[data-op=resume]")
-                _wait(lambda: probe.session.hold is None, 20, "resumed")
-            out["estop_to_wheels_stopped_ms_p50"] = round(statistics.median(e2w), 1)
-            out["estop_to_wheels_stopped_ms_samples"] = [round(x, 1) for x in e2w]
-            click.echo(f"E-STOP button -> firmware wheels at 0: median {statistics.median(e2w):.1f} ms "
-                       f"(min {min(e2w):.1f}, max {max(e2w):.1f}, {len(e2w)} stops)")
-            out["hmi_encode_ms_mean"] = round(1e3 * server.encode_s / max(1, server.frames_encoded), 2)
-            out["hmi_frames_dropped_before_encoding"] = server.frames_dropped
-            browser.close()
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        pages = []
+        for _ in range(2):
+            ctx = browser.new_context(viewport={"width": 1700, "height": 1000})
+            pg = ctx.new_page()
+            pg.goto(url)
+            pages.append(pg)
+        a = pages[0]
+        a.wait_for_function("window.agcState && window.agcState.phase === 'track' && "
+                            "agcStats.shown > 5", timeout=60000)
+        a.click("#take")
+        a.wait_for_function("document.getElementById('control').textContent === "
+                            "'you have control'", timeout=5000)
+        shown0 = [pg.evaluate("agcStats.shown") for pg in pages]
+        frames0, t0 = probe.session.frames, time.monotonic()
+        win = _window(probe, seconds)
+        dt = time.monotonic() - t0
+        shown1 = [pg.evaluate("agcStats.shown") for pg in pages]
+        fps = [(b - a_) / dt for a_, b in zip(shown0, shown1)]
+        src_fps = (probe.session.frames - frames0) / dt
+        out.update({f"hmi_video_fps{suffix}": round(min(fps), 1),
+                    f"hmi_video_fps_viewers{suffix}": [round(f, 1) for f in fps],
+                    f"video_source_fps{suffix}": round(src_fps, 1),
+                    f"loop_policy{suffix}": res.get("policy"), **_figures(win, suffix)})
+        click.echo(f"video {w}x{h} ({res.get('policy')}): two viewers drew {fps[0]:.1f} and "
+                   f"{fps[1]:.1f} fps (the camera gave {src_fps:.1f} fps); loop lateness p99 "
+                   f"{jitter_ms(win['ticks']):.2f} ms, period jitter p99 "
+                   f"{period_jitter_ms(win['ticks']):.2f} ms, real-time factor {win['rtf']:.3f}, "
+                   f"load {win['load']}")
+        click.echo(f"  CPU s over {win['dt']:.1f} s: " +
+                   ", ".join(f"{k} {v:.2f}" for k, v in win["cpu"].items()))
+        if latencies is not None:
+            latencies(a, probe, server)
+        out[f"hmi_encode_ms_mean{suffix}"] = round(1e3 * server.encode_s / max(1, server.frames_encoded), 2)
+        out[f"hmi_frames_dropped_before_encoding{suffix}"] = server.frames_dropped
     finally:
+        if browser is not None:
+            browser.close()
         if probe.session is not None:
             probe.session.post(OperatorCommand("stop"))
         th.join(30)
         server.close()
     if "error" in res:
         raise res["error"]
+
+
+@click.command()
+@click.option("--samples", type=click.IntRange(min=1), default=10, show_default=True,
+              help="Clicks and E-STOPs timed.")
+@click.option("--seconds", type=click.FloatRange(min=1.0), default=10.0, show_default=True,
+              help="Seconds of video counted at the two viewers (and of loop timing).")
+@click.option("--size", type=click.Choice(["1280x720", "640x480"]), default="1280x720",
+              show_default=True, help="The UAV camera's resolution.")
+@click.option("--priority", type=click.IntRange(0, 99), default=10, show_default=True,
+              help="Also run the viewers' part with the simulation under SCHED_FIFO at this "
+                   "priority (figures *_fifo); 0 = skip that run.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object as the last line.")
+def bench_hmi(samples: int, seconds: float, size: str, priority: int, as_json: bool) -> None:
+    """Click and E-STOP latencies, video rate at two viewers, loop jitter with and without."""
+    from pathlib import Path
+
+    from ground.mission.operator import OperatorCommand
+
+    if not Path(CHROMIUM).exists():
+        raise click.ClickException(f"{CHROMIUM} is missing: apt-get install -y chromium")
+    from playwright.sync_api import sync_playwright
+
+    w, h = (int(v) for v in size.split("x"))
+    out: dict[str, Any] = {"size": size}
+
+    # 1. The baseline: the same run, no HMI at all.
+    base = _Probe()
+    res: dict = {}
+    th = threading.Thread(target=_run_sim, args=(bench_scenario(w, h), base, res),
+                          kwargs=dict(waypoints=[], open_route=True, duration_s=3600.0),
+                          name="agc-loop", daemon=True)
+    th.start()
+    base.ready.wait(60)
+    _wait(lambda: "error" in res or (base.session is not None and base.session.phase == "track"),
+          60, "the baseline run to track")
+    win = _window(base, seconds)
+    base.session.post(OperatorCommand("stop"))
+    th.join(30)
+    if "error" in res:
+        raise res["error"]
+    out.update(_figures(win, "_baseline"))
+    jit_base = jitter_ms(win["ticks"])
+    click.echo(f"baseline (no HMI): {len(win['ticks'])} ticks, loop lateness p99 {jit_base:.2f} ms, "
+               f"period jitter p99 {period_jitter_ms(win['ticks']):.2f} ms, real-time factor "
+               f"{win['rtf']:.3f}, load {win['load']}")
+    click.echo(f"  CPU s over {win['dt']:.1f} s: " +
+               ", ".join(f"{k} {v:.2f}" for k, v in win["cpu"].items()))
+
+    def latencies(a: Any, probe: _Probe, server: Any) -> None:
+        box = a.locator("#uav").bounding_box()
+
+        def page_xy(u: float, v: float) -> tuple[float, float]:
+            return box["x"] + u * box["width"] / w, box["y"] + v * box["height"] / h
+
+        def sent(op: str) -> float:
+            return a.evaluate(f"agcStats.sent.filter(s => s.op === '{op}').slice(-1)[0].t_ms") / 1e3
+
+        def route_len() -> int:
+            # Read from the session (a list's length is safe to read across
+            # threads): the page's view of it lags by its own state rate.
+            return len(probe.session.route)
+
+        # The first click asks for confirmation: confirm once, then delete it.
+        a.mouse.click(*page_xy(w / 2, h / 2 - h / 5))
+        a.click("#confirm-yes")
+        _wait(lambda: route_len() == 1, 20, "the first waypoint")
+
+        def delete_all() -> None:
+            while route_len() > 0:
+                probe.session.post(OperatorCommand("delete", index=0))
+                _wait(lambda: route_len() == 0, 20, "the route emptied")
+
+        delete_all()
+        time.sleep(0.5)
+
+        # Click -> first SETPOINT to the new waypoint.
+        c2s = []
+        for i in range(samples):
+            ang = 2 * math.pi * i / samples
+            u, v = w / 2 + 0.15 * w * math.cos(ang), h / 2 + 0.15 * h * math.sin(ang)
+            k = len(probe.setpoints)
+            a.mouse.click(*page_xy(u, v))
+            _wait(lambda: len(probe.setpoints) > k, 20, "a SETPOINT after the click")
+            t_click = sent("add")
+            wp = probe.session.wp_id
+            t_sp = next(t for t, wid in probe.setpoints[k:] if wid == wp)
+            c2s.append((t_sp - t_click) * 1e3)
+            delete_all()     # not timed: straight to the session
+            time.sleep(0.3)
+        out["click_to_setpoint_ms_p50"] = round(statistics.median(c2s), 1)
+        out["click_to_setpoint_ms_samples"] = [round(x, 1) for x in c2s]
+        click.echo(f"click -> first SETPOINT to it: median {statistics.median(c2s):.1f} ms "
+                   f"(min {min(c2s):.1f}, max {max(c2s):.1f}, {len(c2s)} clicks)")
+
+        # E-STOP button -> the firmware's wheels at 0.
+        e2w = []
+        for i in range(samples):
+            ang = 2 * math.pi * i / samples
+            a.mouse.click(*page_xy(w / 2 + 0.35 * w * math.cos(ang), h / 2 + 0.35 * h * math.sin(ang)))
+            _wait(lambda: route_len() == 1, 20, "a waypoint to drive to")
+            _wait(lambda: probe.wheels and (abs(probe.wheels[-1][1]) > 50 or abs(probe.wheels[-1][2]) > 50),
+                  20, "the wheels turning")
+            time.sleep(0.2)
+            k = len(probe.wheels)
+            a.click("#estop")
+            _wait(lambda: any(l_ == 0 and r_ == 0 for _, l_, r_ in probe.wheels[k:]), 20,
+                  "the wheels stopped")
+            t_click = sent("estop")
+            t_stop = next(t for t, l_, r_ in probe.wheels[k:] if l_ == 0 and r_ == 0)
+            e2w.append((t_stop - t_click) * 1e3)
+            a.click("#release")
+            _wait(lambda: probe.session.hold == "paused", 20, "released")
+            delete_all()
+            a.click("#buttons button[data-op=resume]")
+            _wait(lambda: probe.session.hold is None, 20, "resumed")
+        out["estop_to_wheels_stopped_ms_p50"] = round(statistics.median(e2w), 1)
+        out["estop_to_wheels_stopped_ms_samples"] = [round(x, 1) for x in e2w]
+        click.echo(f"E-STOP button -> firmware wheels at 0: median {statistics.median(e2w):.1f} ms "
+                   f"(min {min(e2w):.1f}, max {max(e2w):.1f}, {len(e2w)} stops)")
+
+    # 2. The same with the HMI and two viewers (SCHED_OTHER, as before), with the
+    # latencies; 3. the viewers again with the simulation under SCHED_FIFO.
+    with sync_playwright() as p:
+        _with_viewers(p, w, h, seconds, 0, out, "", latencies)
+        out["loop_jitter_ms_p99_delta"] = round(out["loop_jitter_ms_p99"] - jit_base, 3)
+        if priority > 0:
+            _with_viewers(p, w, h, seconds, priority, out, "_fifo")
+            out["loop_jitter_ms_p99_delta_fifo"] = round(out["loop_jitter_ms_p99_fifo"] - jit_base, 3)
+    out["loop_jitter_ms_p99_baseline"] = round(jit_base, 3)
     if as_json:
         click.echo(json.dumps(out))

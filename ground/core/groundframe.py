@@ -49,8 +49,13 @@ by vision, per axis).  It also tracks the offset between G and the reported ENU 
 pose falls back to the reported position through that offset (``source="reported"``;
 without any report, to the prediction, ``source="predicted"``), and an event says so;
 when it succeeds again another event says that.  Clicked waypoints (``to_ground``)
-and waypoint files (ENU metres, which are G at initialisation) live in G, so they
-stay on the ground point while the UAV drifts, turns and follows the UGV.
+and waypoint files live in G, so they stay on the ground point while the UAV drifts,
+turns and follows the UGV.  A waypoint file's metres are east/north of the UGV's start
+(``ground.mission.waypoints``); ``agc run`` places them at the start measured in the
+reported ENU frame at pre-flight, ``agc sim`` at the scenario's ``ugv.start``, and the
+session takes those ENU points as G points -- G is the reported ENU frame at its
+initialisation, so a GPS error at that instant shifts the whole route with it, and
+a GPS wander after it moves nothing.
 """
 
 from __future__ import annotations

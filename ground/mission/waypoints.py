@@ -4,9 +4,14 @@ One entry point, ``load_route(path, *, max_radius_m, home=None) -> Route``, read
 formats (told apart by their content, not their name), one reader each:
 
 ``csv``  -- metres, two columns ``x,y`` (or ``east,north``), a header line optional,
-    ``#`` comments and blank lines ignored.  The points are in the session's ground
-    frame: x east, y north, origin at the UGV's start position (where the UGV stands
-    when the session starts), metres.
+    ``#`` comments and blank lines ignored.  The points are metres east (x) and north
+    (y) of the UGV's start position, where the UGV stands when the session starts:
+    ``agc run`` measures it in the pre-flight check from the video, through the UAV's
+    reported position and yaw (ENU); ``agc sim`` takes the scenario's ``ugv.start``.
+    The session then holds each waypoint in its visual ground frame
+    (``ground.core.groundframe``), which is aligned with the UAV's reported ENU
+    position and yaw when it is set up (the first good frame): from then on a waypoint
+    stays on its ground point while the reported position wanders.
 ``wpl``  -- the ``QGC WPL 110`` text file that QGroundControl and Mission Planner save
     (``.waypoints`` / ``.txt``): the line ``QGC WPL 110``, then one mission item a line,
     12 tab-separated columns: index, current, frame, command, param1..param4, latitude,
