@@ -247,7 +247,7 @@ class _Probe:
 
 def _run_sim(sc: Any, probe: _Probe, result: dict, attach_more=None, priority: int = 0,
              **over: Any) -> None:
-    from ground.bench.radio import _RealTime
+    from ground.infra.realtime import RealTimePriority
     from ground.sim.rig import run_simulation
 
     def attach(rig, session):
@@ -256,7 +256,7 @@ def _run_sim(sc: Any, probe: _Probe, result: dict, attach_more=None, priority: i
             attach_more(rig, session)
 
     try:
-        with _RealTime(priority) as rt:
+        with RealTimePriority(priority) as rt:
             result["policy"] = rt.policy
             result["run"] = run_simulation(sc, None, mode="sil", realtime=True, record=False,
                                            attach=attach, **over)

@@ -53,6 +53,8 @@ from __future__ import annotations
 
 import json
 import os
+
+from ground.infra.realtime import RealTimePriority
 import random
 import statistics
 import subprocess
@@ -140,32 +142,6 @@ def _diff(a: int, b: int) -> int:
 
 def _stopped(o) -> bool:
     return o.left_mm_s == 0 and o.right_mm_s == 0 and o.left_duty == 0 and o.right_duty == 0
-
-
-class _RealTime:
-    """SCHED_FIFO for this thread (and so for the firmware process it starts and the
-    reader thread that timestamps its outputs): the unix board is a real-time board the
-    way a Linux controller would run it, and the measurement is not the shared
-    machine's scheduling.  Without the permission it stays SCHED_OTHER and says so."""
-
-    def __init__(self, priority: int):
-        self.priority = priority
-        self.policy = "SCHED_OTHER"
-        self._old = None
-
-    def __enter__(self) -> "_RealTime":
-        if self.priority > 0 and hasattr(os, "sched_setscheduler"):
-            try:
-                self._old = (os.sched_getscheduler(0), os.sched_getparam(0))
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
-                self.policy = f"SCHED_FIFO {self.priority}"
-            except OSError:
-                self._old = None
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._old is not None:
-            os.sched_setscheduler(0, self._old[0], self._old[1])
 
 
 def failsafe_trials(trials: int, seed: int = 1) -> dict[str, list[float]]:
@@ -316,7 +292,11 @@ def bench_failsafe(trials: int, hours: float, ber: float, crc3: bool, rt_priorit
                    as_json: bool) -> None:
     """Failsafe and e-stop from the wire to the PWM duty (real time); latches from noise."""
     res: dict = {"trials": trials, "timeout_ms": 100}
-    with _RealTime(rt_priority) as rt:
+    # SCHED_FIFO for the trials' thread (and so for the firmware process it starts and
+    # the reader thread that timestamps its outputs): the unix board is a real-time
+    # board the way a Linux controller would run it, and the measurement is not the
+    # shared machine's scheduling.  Without the permission it stays SCHED_OTHER.
+    with RealTimePriority(rt_priority) as rt:
         tr = failsafe_trials(trials)
     res["scheduling"] = rt.policy
     for k in ("failsafe", "estop", "start", "failsafe_board", "estop_board"):

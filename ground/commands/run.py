@@ -73,8 +73,12 @@ def _status_line(every_s: float = 2.0):
               help="Refuse a route with a waypoint farther than this (m) from its origin (the "
                    "UGV's start for CSV, the file's home for QGC WPL / .plan).")
 @hmi_option
+@click.option("--rt-priority", type=click.IntRange(0, 99), default=0, show_default=True,
+              help="Run the control loop under SCHED_FIFO at this priority (1..99; needs root, "
+                   "CAP_SYS_NICE or `ulimit -r`), ahead of the HMI's threads and of a browser "
+                   "on the same machine; 0 = the ordinary scheduler.")
 def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, out, check_only,
-        quiet, key_path, max_radius, hmi):
+        quiet, key_path, max_radius, hmi, rt_priority):
     """Run a real session: track the UGV in SRC and drive it over PORT along the route.
 
     Prints a pre-flight checklist first (video, calibration, colours, UGV HELLO, UAV)
@@ -121,9 +125,18 @@ def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, 
 
             server = start_hmi(hmi)
             bridge = HmiBridge(server)
+        from ground.infra.realtime import RealTimePriority
+
         try:
-            done = rr.run(out_dir, on_tick=None if quiet else _status_line(),
-                          attach=bridge.attach if bridge else None, open_route=hmi is not None)
+            # The loop's thread only: the HMI's threads (started above) keep SCHED_OTHER.
+            with RealTimePriority(rt_priority) as rt:
+                if rt.error:
+                    click.echo(f"agc: warning: {rt.error}; the loop runs SCHED_OTHER", err=True)
+                elif rt_priority:
+                    click.echo(f"control loop: {rt.policy}")
+                done = rr.run(out_dir, on_tick=None if quiet else _status_line(),
+                              attach=bridge.attach if bridge else None,
+                              open_route=hmi is not None)
         except KeyboardInterrupt:
             interrupted = True
         except PreflightFailed:

@@ -1,0 +1,40 @@
+"""ground.infra.realtime: SCHED_FIFO for the calling thread inside the block, the old
+policy back after it, inherited by a thread started inside and not by one started
+before (the HMI's threads keep the ordinary scheduler)."""
+
+from __future__ import annotations
+
+import os
+import threading
+
+import pytest
+
+from ground.infra.realtime import RealTimePriority
+
+
+def _policy_of_new_thread() -> int:
+    got = []
+    t = threading.Thread(target=lambda: got.append(os.sched_getscheduler(0)))
+    t.start()
+    t.join()
+    return got[0]
+
+
+def test_fifo_inside_the_block_inherited_by_new_threads_and_restored_after():
+    before = os.sched_getscheduler(0)
+    with RealTimePriority(5) as rt:
+        if rt.error:
+            pytest.fail(f"this test needs SCHED_FIFO (CI runs as root): {rt.error}")
+        assert rt.policy == "SCHED_FIFO 5"
+        assert os.sched_getscheduler(0) == os.SCHED_FIFO
+        assert os.sched_getparam(0).sched_priority == 5
+        assert _policy_of_new_thread() == os.SCHED_FIFO
+    assert os.sched_getscheduler(0) == before
+    assert _policy_of_new_thread() == before
+
+
+def test_priority_zero_changes_nothing():
+    before = os.sched_getscheduler(0)
+    with RealTimePriority(0) as rt:
+        assert rt.policy == "SCHED_OTHER" and rt.error is None
+        assert os.sched_getscheduler(0) == before
