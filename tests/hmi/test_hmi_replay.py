@@ -78,13 +78,22 @@ def test_replay_page_shows_the_recorded_frames_and_telemetry_read_only(browser, 
     recorded = {base64.b64decode(m["data"]) for _, m in rec.messages("/uav/camera")}
     phases = {m["phase"] for _, m in rec.messages("/session/phase")}
     assert len(recorded) >= 10
-    rp = Replay(sim_record, "--speed", "2")
+    rp = Replay(sim_record, "--speed", "1")
     try:
         page = browser.new_context(viewport={"width": 1400, "height": 900}).new_page()
         page.goto(rp.url)
         page.wait_for_selector("#replaybar:not([hidden])", timeout=10000)
-        wait_for(page, "agcStats.shown >= 3 && window.agcState && window.agcState.phase === 'track'",
-                 30, "recorded frames and the tracking phase on the page")
+        wait_for(page, "agcStats.shown >= 2 && agcStats.frame.rc !== null && window.agcState "
+                       "&& window.agcState.phase === 'track'",
+                 30, "recorded frames with their markers and the tracking phase on the page")
+        # Pause: the replay's clock stands still (and the page with it, for the checks).
+        page.click("#rp-play")
+        wait_for(page, "window.agcState.replay && !window.agcState.replay.playing", 5, "paused")
+        t0 = page.evaluate("window.agcState.t")
+        shown = page.evaluate("agcStats.shown")
+        page.wait_for_timeout(1000)
+        assert page.evaluate("window.agcState.t") - t0 < 0.2
+        assert page.evaluate("agcStats.shown") == shown
         # The telemetry panel shows the record's session: a recorded phase, the route.
         rows = dict(page.evaluate("[...document.querySelectorAll('#telemetry tr')]"
                                   ".map(r => [r.cells[0].textContent, r.cells[1].textContent])"))
@@ -92,8 +101,6 @@ def test_replay_page_shows_the_recorded_frames_and_telemetry_read_only(browser, 
         assert re.match(r"\d+/\d+ \(reached \d+\)", rows["waypoint"])
         assert rows["altitude"].endswith(" m") and rows["altitude"] != "—"
         assert page.locator("#wplist li").count() == len(rec.meta["waypoints"])
-        # Frames at the browser are the record's frames with their overlay: the markers.
-        wait_for(page, "agcStats.frame && agcStats.frame.rc !== null", 10, "a frame with markers")
         # The vehicle controls are disabled, and a click on the video sends nothing.
         assert page.locator("#estop").is_disabled() and page.locator("#take").is_disabled()
         assert all(page.locator(f"#buttons button[data-op={op}]").is_disabled()
@@ -103,20 +110,16 @@ def test_replay_page_shows_the_recorded_frames_and_telemetry_read_only(browser, 
         page.keyboard.press("Space")
         assert not [s for s in page.evaluate("agcStats.sent") if s["type"] == "cmd"]
         page.screenshot(path=str(SCREENSHOTS / "hmi-replay.png"))
-
-        # Play/pause: paused, the replay's clock stands still; played, it moves on.
+        # Play again: the clock and the frames move on.
         page.click("#rp-play")
-        wait_for(page, "window.agcState.replay && !window.agcState.replay.playing", 5, "paused")
-        t0 = page.evaluate("window.agcState.t")
-        page.wait_for_timeout(1000)
-        assert page.evaluate("window.agcState.t") - t0 < 0.2
-        page.click("#rp-play")
-        wait_for(page, f"window.agcState.t > {t0} + 0.5", 5, "playing again")
+        wait_for(page, f"window.agcState.t > {t0} + 0.5 && agcStats.shown > {shown}", 10,
+                 "playing again")
 
-        # The same frames over MJPEG, byte for byte the record's JPEGs.
+        # The same frames over MJPEG, byte for byte the record's JPEGs (a client that
+        # comes late gets the newest frame at once).
         reader = MjpegReader(rp.port)
         try:
-            assert _wait(lambda: len(reader.parts) >= 2, 20)
+            assert _wait(lambda: len(reader.parts) >= 1, 20)
         finally:
             reader.close()
         assert all(p in recorded for p in reader.parts)
