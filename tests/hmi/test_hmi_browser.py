@@ -125,6 +125,7 @@ def test_click_drives_the_ugv_there_two_viewers_reload_and_space_bar_estop(brows
     a = open_hmi(browser, run.url)
     wait_for(a, "window.agcState && window.agcState.phase === 'track' && agcStats.shown > 5",
              20, "tracking and video")
+    assert a.locator("#replaybar").is_hidden()      # a live session: no REPLAY banner
     take_control(a)
     cam_w, cam_h = a.evaluate("[agcStats.frame.w, agcStats.frame.h]")
     # A point about 0.9 m ahead of the nadir (image top = the UAV's nose), and left.
