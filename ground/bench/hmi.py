@@ -330,7 +330,13 @@ def _with_viewers(p: Any, w: int, h: int, seconds: float, priority: int, out: di
                             "agcStats.shown > 5", timeout=60000)
         a.click("#take")
         a.wait_for_function("document.getElementById('control').textContent === "
-                            "'you have control'", timeout=5000)
+                            "'you have control'", timeout=30000)
+        # Start the window once the loop has caught up with its schedule (the browsers'
+        # start-up may have put it behind), or after 15 s if it cannot: the window then
+        # shows the steady state, not the recovery from the launch.
+        end = time.monotonic() + 15.0
+        while time.monotonic() < end and not (probe.ticks and probe.ticks[-1] < 0.05):
+            time.sleep(0.1)
         shown0 = [pg.evaluate("agcStats.shown") for pg in pages]
         frames0, t0 = probe.session.frames, time.monotonic()
         win = _window(probe, seconds)
