@@ -274,6 +274,15 @@ def _wait(pred, timeout: float, what: str) -> None:
         time.sleep(0.02)
 
 
+def _caught_up(probe: _Probe, timeout_s: float = 15.0) -> None:
+    """Wait until the loop is within 50 ms of its schedule (start-up -- a browser's
+    launch -- may have put it behind), or ``timeout_s`` if it cannot catch up: a window
+    then shows the steady state, not the recovery."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end and not (probe.ticks and probe.ticks[-1] < 0.05):
+        time.sleep(0.1)
+
+
 def _window(probe: _Probe, seconds: float) -> dict[str, Any]:
     """Loop timing and CPU over ``seconds`` of a running simulation."""
     n0, t0, st0 = len(probe.ticks), time.monotonic(), probe.rig.world.t
@@ -331,12 +340,7 @@ def _with_viewers(p: Any, w: int, h: int, seconds: float, priority: int, out: di
         a.click("#take")
         a.wait_for_function("document.getElementById('control').textContent === "
                             "'you have control'", timeout=30000)
-        # Start the window once the loop has caught up with its schedule (the browsers'
-        # start-up may have put it behind), or after 15 s if it cannot: the window then
-        # shows the steady state, not the recovery from the launch.
-        end = time.monotonic() + 15.0
-        while time.monotonic() < end and not (probe.ticks and probe.ticks[-1] < 0.05):
-            time.sleep(0.1)
+        _caught_up(probe)
         shown0 = [pg.evaluate("agcStats.shown") for pg in pages]
         frames0, t0 = probe.session.frames, time.monotonic()
         win = _window(probe, seconds)
@@ -404,6 +408,7 @@ def bench_hmi(samples: int, seconds: float, size: str, priority: int, as_json: b
     base.ready.wait(60)
     _wait(lambda: "error" in res or (base.session is not None and base.session.phase == "track"),
           60, "the baseline run to track")
+    _caught_up(base)
     win = _window(base, seconds)
     base.session.post(OperatorCommand("stop"))
     th.join(30)
