@@ -28,7 +28,9 @@ wall clock from one origin fixed at its first wait (``SimClock._pace``) and the
 session's loop never skips a tick, so a tick's lateness is *accumulated*: once the
 simulation (session + UAV camera renderer + MicroPython board, ~1.3 cores) got less
 CPU than real time needs, every later tick stays that late.  It is the run's real-time
-deficit over the window, not a tick-to-tick scatter.  Beside it:
+deficit over the window, not a tick-to-tick scatter.  Each window starts once the loop
+is within 50 ms of its schedule (at most 15 s of waiting), so a backlog from start-up
+or the browsers' launch is not counted as the steady state's.  Beside it:
 
 ``loop_period_jitter_ms_p99``
     p99 of |tick start - previous tick start - 1/50 s|: the scatter of the period
