@@ -367,7 +367,10 @@ class HmiServer:
         app.router.add_get("/video.mjpg", self._mjpeg_stream)
         app.router.add_get("/favicon.ico", self._no_content)
         app.router.add_static("/static/", str(static), show_index=False)
-        self._runner = web.AppRunner(app, access_log=None, handle_signals=False)
+        # shutdown_timeout: at close, a streaming client (MJPEG) that stopped reading
+        # would otherwise hold the shutdown for aiohttp's default 60 s.
+        self._runner = web.AppRunner(app, access_log=None, handle_signals=False,
+                                     shutdown_timeout=1.0)
         await self._runner.setup()
         site = web.TCPSite(self._runner, self.host, self.port, reuse_address=True)
         await site.start()
@@ -375,6 +378,8 @@ class HmiServer:
             self.port = site._server.sockets[0].getsockname()[1]  # type: ignore[union-attr]
 
     async def _shutdown(self) -> None:
+        for ev in list(self._mjpeg):
+            ev.set()            # each MJPEG handler sees _stop and returns
         for v in list(self._viewers):
             try:
                 await v.ws.close()

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import http.client
+import json
 import socket
 import struct
 import threading
@@ -55,6 +56,10 @@ class MjpegReader:
 
     def close(self) -> None:
         self.stop = True
+        try:   # wake the reading thread at once (a plain close waits for its timeout)
+            self.conn.sock.shutdown(socket.SHUT_RDWR)
+        except (OSError, AttributeError):
+            pass
         self.conn.close()
 
 
@@ -71,7 +76,8 @@ def _ws_last_jpeg(port: int, out: list, stop: threading.Event) -> None:
                         continue
                     if msg.type == aiohttp.WSMsgType.BINARY and msg.data[0] == 1:
                         n = struct.unpack(">I", msg.data[1:5])[0]
-                        out.append(bytes(msg.data[5 + n:]))
+                        header = json.loads(msg.data[5:5 + n])
+                        out.append((header["index"], bytes(msg.data[5 + n:])))
                     elif msg.type in (aiohttp.WSMsgType.CLOSED, aiohttp.WSMsgType.ERROR):
                         return
 
@@ -112,10 +118,11 @@ def test_mjpeg_parts_are_the_frames_shared_with_websocket_and_a_stuck_client_sta
                 cv2.putText(img.image, str(i), (20, 80), cv2.FONT_HERSHEY_SIMPLEX, 3, (0, 0, 0), 8)
                 server.publish_frame(img)      # returns at once: one slot
                 time.sleep(1 / 30)
-            newest = None
-            assert _wait(lambda: server.frames_encoded + server.frames_dropped == n)
-            assert _wait(lambda: len(reader.parts) > 0 and len(ws_jpegs) > 0
-                         and reader.parts[-1] == ws_jpegs[-1])
+            # The last frame published is always sent (nothing replaces it): the WebSocket
+            # viewer gets frame n-1, and the MJPEG reader the very same bytes.
+            assert _wait(lambda: ws_jpegs and ws_jpegs[-1][0] == n - 1), "no frame n-1 by WebSocket"
+            assert _wait(lambda: reader.parts and reader.parts[-1] == ws_jpegs[-1][1]), \
+                "the MJPEG reader did not get frame n-1's JPEG"
             newest = reader.parts[-1]
         finally:
             stop.set()
@@ -130,7 +137,7 @@ def test_mjpeg_parts_are_the_frames_shared_with_websocket_and_a_stuck_client_sta
             assert img is not None and img.shape == (720, 1280, 3)
         # The newest frame reached the reading clients although one client reads nothing:
         # the same bytes on both (one encode per frame, shared), frame n-1's.
-        assert newest == ws_jpegs[-1]
+        assert newest == ws_jpegs[-1][1]
         assert server.frames_unwatched == 0
         assert server.frames_encoded <= n      # once per frame, whatever the clients
 
