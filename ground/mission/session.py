@@ -63,7 +63,7 @@ driving):
 * no fresh UAV attitude for ``uav_stale_s`` (0.5 s) while tracking -> STOP to the UGV
   and a level hold, until the attitude stream is back;
 * the vehicle's heartbeat silent for ``heartbeat_silence_s`` (2 s) -> STOP to the UGV
-  and the session *pauses* (phase ``paused``, STOP every tick, the UAV still asked to
+  and the session *pauses* (phase ``paused``, the UGV held stopped, the UAV still asked to
   hold level); when heartbeats return it resumes at ``acquire`` (same waypoint);
 * the UGV lost in the video -> at once the UAV holds level at zero velocity (the
   brake), the UGV gets STOP; after ``lost_abort_s`` the ``lost_action``: "abort"
@@ -709,8 +709,7 @@ class Session:
         if not self._uav_failsafes(t):
             return False
         if self.phase == PAUSED:
-            self.ugv.send_stop(pm.STOP_ESTOP if self.hold == HELD_ESTOP else pm.STOP_NOW)
-            self._setpoint_record(t, math.nan, math.nan, stop=True)
+            self._hold_ugv(t, pm.STOP_ESTOP if self.hold == HELD_ESTOP else pm.STOP_NOW)
             self._hover(t, "paused")
         elif self.uav_task is not None and self.phase in (ACQUIRE, TRACK):
             if not self._uav_task(t):
@@ -877,7 +876,7 @@ class Session:
 
     def _hold_ugv(self, t: float, mode: int) -> None:
         """Keep the UGV stopped while it waits (operator hold, no waypoint, E-STOP,
-        land/RTL, the UGV out of sight, a stale UAV attitude): STOP at once when the reason starts, then repeated at 0.8 x the
+        land/RTL, the UGV out of sight, a stale UAV attitude, a pause): STOP at once when the reason starts, then repeated at 0.8 x the
         board's link timeout -- often enough that the board never times out, not at
         50 Hz (the board ACKs every STOP, and its ACKs would fill the 9600-baud uplink)."""
         every = 0.8 * self.cfg.link_timeout if self.cfg.link_timeout > 0 else 0.08

@@ -33,7 +33,7 @@ def fly(event=None, *, autopilot="ardupilot", duration=30.0, vehicle_options=Non
         ugv = rig.world.ugv
         log.append({"t": t, "phase": s.phase, "wheels": (ugv.cmd_left, ugv.cmd_right),
                     "targets": len(rig.vehicle.target_wall), "mode": rig.vehicle.mode,
-                    "z": rig.world.uav.z})
+                    "z": rig.world.uav.z, "stops": s.ugv.tx_counts.get("STOP", 0)})
         if event is not None and state["fired"] is None and s.phase == TRACK and \
                 t - s.t_phase > 2.0:
             state["fired"] = t
@@ -84,6 +84,10 @@ def test_heartbeat_silence_pauses_and_stops_the_ugv_then_resumes():
     after = [r for r in log if r["t"] > paused[-1]["t"]]
     assert after and after[0]["phase"] in ("acquire", "track")  # resumed when heard again
     assert 3.0 <= paused[-1]["t"] - t_ev <= 4.1   # the first heartbeat after the silence
+    # Held with a STOP every 0.8 x the link timeout, not one per tick (each is ACKed).
+    held_s = paused[-1]["t"] - paused[0]["t"]
+    every = 0.8 * s.cfg.link_timeout
+    assert paused[-1]["stops"] - paused[0]["stops"] <= held_s / every + 2
     assert err is None
 
 
