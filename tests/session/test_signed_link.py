@@ -70,10 +70,13 @@ def test_the_handshake_refuses_a_signing_mismatch_in_either_direction():
         with pytest.raises(LinkError, match="agc flash --key"):
             _handshake(fw, key)
     with FirmwareProcess(key=key) as fw:
+        before = time.time() - EPOCH_2015
         link, peer, _ = _handshake(fw, key)
+        after = time.time() - EPOCH_2015
         link.close()
-        # the board accepted our signed HELLO: its floor is our clock, rounded up to a second
-        assert peer.keyed and 0 <= peer.sign_floor_s - (time.time() - EPOCH_2015) <= 2
+        # the board accepted our signed HELLO: its floor is our clock when the HELLO was
+        # signed (between before and after), rounded up to a second
+        assert peer.keyed and before <= peer.sign_floor_s <= after + 2
 
 
 def test_a_forged_setpoint_on_the_pty_does_not_move_the_real_firmware():
