@@ -23,9 +23,6 @@ loop (signing allocates too), so the tick figures are the board's own.
 
 import gc
 import time
-from array import array
-
-import micropython
 
 import app as app_mod
 import config
@@ -36,6 +33,8 @@ from protocol import messages as pm
 from protocol.codec import Decoder, Encoder, crc16
 from protocol import sign
 from protocol.sign import Auth
+
+from benchtick import allocated, gc_off, timed_ticks, warm
 
 KEY = bytes([(37 * i + 11) & 0xFF for i in range(32)])
 TS0 = 376000000 * 100000
@@ -59,18 +58,6 @@ class _ListUart:
         return len(buf)
 
 
-def _allocated():
-    if hasattr(micropython, "mem_total"):
-        return getattr(micropython, "mem_total")()
-    return gc.mem_alloc()
-
-
-def _gc_off():
-    gc.collect()
-    if not hasattr(micropython, "mem_total"):
-        gc.disable()
-
-
 def _frames(n, signed, ts0=TS0):
     enc = Encoder()
     auth = Auth(KEY)
@@ -84,19 +71,8 @@ def _frames(n, signed, ts0=TS0):
 
 
 def _ticks(a, n, t):
-    times = array("I", bytes(4 * n))
-    _gc_off()
-    a0 = _allocated()
-    i = 0
-    while i < n:
-        t0 = time.ticks_us()
-        a.tick(t)
-        times[i] = time.ticks_diff(time.ticks_us(), t0)
-        t += 20
-        i += 1
-    used = _allocated() - a0
-    gc.enable()
-    s = sorted(times)
+    """(median tick us, bytes allocated per tick, next t) over ``n`` timed ticks."""
+    s, used, t = timed_ticks(a, n, t)
     return s[n // 2], used / n, t
 
 
@@ -116,8 +92,8 @@ def _fix_crc(f):
 
 def _verify_once(auth, fr, n):
     """(us, bytes allocated) of n calls of auth.check on the authentic frame fr."""
-    _gc_off()
-    a0 = _allocated()
+    gc_off()
+    a0 = allocated()
     t0 = time.ticks_us()
     i = 0
     while i < n:
@@ -127,7 +103,7 @@ def _verify_once(auth, fr, n):
             raise AssertionError("an authentic frame was rejected")
         i += 1
     us = time.ticks_diff(time.ticks_us(), t0)
-    used = _allocated() - a0
+    used = allocated() - a0
     gc.enable()
     return us, used
 
@@ -158,10 +134,7 @@ def main(ticks=2000, attempts=10000, warmup=50):
     print("BENCH hashlib_verify_alloc_bytes %.1f" % hper)
     # ticks: keyed board with fresh signed SETPOINTs; baselines unkeyed/unsigned and keyed idle
     a = _board(_frames(warmup + ticks, True), Auth(KEY))
-    t = 0
-    for _ in range(warmup):
-        a.tick(t)
-        t += 20
+    t = warm(a, warmup)
     med, per, t = _ticks(a, ticks, t)
     ok = a.safety.state == pm.ST_DRIVING and a.dec.counters[pm.C_OK] == warmup + ticks
     print("BENCH signed_tick_us_median %d" % med)
@@ -173,18 +146,12 @@ def main(ticks=2000, attempts=10000, warmup=50):
     med, per, t = _ticks(a, min(ticks, 500), t)
     print("BENCH keyed_idle_tick_alloc_bytes %.1f" % per)
     h = _board(_frames(warmup + ticks, True), Auth(KEY, 0, sign.HashlibMac))  # the engine before
-    t = 0
-    for _ in range(warmup):
-        h.tick(t)
-        t += 20
+    t = warm(h, warmup)
     med, per, t = _ticks(h, ticks, t)
     print("BENCH hashlib_signed_tick_us_median %d" % med)
     print("BENCH hashlib_signed_tick_alloc_bytes %.1f" % per)
     b = _board(_frames(warmup + ticks, False), None)
-    t = 0
-    for _ in range(warmup):
-        b.tick(t)
-        t += 20
+    t = warm(b, warmup)
     med, per, t = _ticks(b, ticks, t)
     print("BENCH unsigned_tick_us_median %d" % med)
     print("BENCH unsigned_tick_alloc_bytes %.1f" % per)

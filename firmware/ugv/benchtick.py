@@ -43,7 +43,7 @@ class _CycleUart:
         return len(buf)
 
 
-def _allocated():
+def allocated():
     if hasattr(micropython, "mem_total"):
         return getattr(micropython, "mem_total")()  # a build option (MICROPY_MEM_STATS)
     return gc.mem_alloc()
@@ -58,7 +58,7 @@ def _frames():
     return out
 
 
-def _gc_off():
+def gc_off():
     # mem_total counts every allocation even when the collector runs; without it the
     # collector must stay off so that gc.mem_alloc only grows
     gc.collect()
@@ -66,16 +66,42 @@ def _gc_off():
         gc.disable()
 
 
+def warm(a, n, t=0):
+    """Run ``n`` untimed 20 ms ticks of App ``a`` from ``t`` (ms); returns the next t."""
+    for _ in range(n):
+        a.tick(t)
+        t += 20
+    return t
+
+
+def timed_ticks(a, n, t):
+    """Run ``n`` 20 ms ticks of App ``a`` from ``t`` (ms), each timed, with the heap
+    counted around them: returns (sorted tick times in us, bytes allocated, next t)."""
+    times = array("I", bytes(4 * n))
+    gc_off()
+    a0 = allocated()
+    i = 0
+    while i < n:
+        t0 = time.ticks_us()
+        a.tick(t)
+        times[i] = time.ticks_diff(time.ticks_us(), t0)
+        t += 20
+        i += 1
+    used = allocated() - a0
+    gc.enable()
+    return sorted(times), used, t
+
+
 def _per_call(fn, n):
-    _gc_off()
-    a0 = _allocated()
+    gc_off()
+    a0 = allocated()
     t0 = time.ticks_us()
     i = 0
     while i < n:
         fn(i)
         i += 1
     us = time.ticks_diff(time.ticks_us(), t0)
-    used = _allocated() - a0
+    used = allocated() - a0
     gc.enable()
     return us / n, used / n
 
@@ -85,24 +111,9 @@ def main(ticks=10000, warmup=200):
     left, right = hw.motors(board, cfg, unixhw.SimPWM, unixhw.SimPin)
     uart = _CycleUart(_frames())
     a = app_mod.App(cfg, pm.ROLE_UNIX, uart, left, right, unixhw.SimWDT())
-    t = 0
-    for _ in range(warmup):
-        a.tick(t)
-        t += 20
-    times = array("I", bytes(4 * ticks))
-    _gc_off()
-    a0 = _allocated()
-    i = 0
-    while i < ticks:
-        t0 = time.ticks_us()
-        a.tick(t)
-        times[i] = time.ticks_diff(time.ticks_us(), t0)
-        t += 20
-        i += 1
-    used = _allocated() - a0
-    gc.enable()
+    t = warm(a, warmup)
+    s, used, t = timed_ticks(a, ticks, t)
     ok = a.safety.state == pm.ST_DRIVING and a.dec.counters[pm.C_CRC] == 0
-    s = sorted(times)
     print("BENCH ticks %d" % ticks)
     print("BENCH tick_us_median %d" % s[ticks // 2])
     print("BENCH tick_us_p99 %d" % s[(ticks * 99) // 100])

@@ -57,22 +57,31 @@ def law_error(d_step: int = 257, a_step: int = 131) -> tuple[float, dict[str, fl
     return max(per.values()), per
 
 
-def tick_bench(ticks: int) -> dict[str, float]:
-    code = ("import sys\nsys.path.append(%r)\nsys.path.append(%r)\nimport benchtick\nbenchtick.main(%d)\n"
-            % (str(repo_root()), str(firmware_dir()), ticks))
+def run_mpy_bench(call: str, heap: str, timeout_s: float, what: str, lower: str) -> dict[str, float]:
+    """Run ``call`` (e.g. ``benchtick.main(1000)``; its module in firmware/ugv/) under the
+    real micropython with a ``heap`` (e.g. "8M") and gather its ``BENCH key value`` lines.
+    ``what`` names the benchmark and ``lower`` the option that shortens it, for the errors."""
+    module = call.split(".", 1)[0]
+    code = ("import sys\nsys.path.append(%r)\nsys.path.append(%r)\nimport %s\n%s\n"
+            % (str(repo_root()), str(firmware_dir()), module, call))
     try:
-        r = subprocess.run([micropython_command(), "-X", "heapsize=8M", "-c", code], capture_output=True,
-                           text=True, timeout=600)
+        r = subprocess.run([micropython_command(), "-X", f"heapsize={heap}", "-c", code], capture_output=True,
+                           text=True, timeout=timeout_s)
     except subprocess.TimeoutExpired:
-        raise AgcError("the tick benchmark took over 10 minutes under micropython; lower --ticks") from None
+        raise AgcError(f"the {what} benchmark took over {timeout_s / 60:g} minutes under micropython; "
+                       f"lower {lower}") from None
     if r.returncode != 0:
-        raise AgcError(f"the tick benchmark failed under micropython: {r.stderr.strip()[-400:]}")
+        raise AgcError(f"the {what} benchmark failed under micropython: {(r.stderr or r.stdout).strip()[-400:]}")
     out = {}
     for line in r.stdout.splitlines():
         if line.startswith("BENCH "):
             _, key, val = line.split()
             out[key] = float(val) if "." in val else int(val)
     return out
+
+
+def tick_bench(ticks: int) -> dict[str, float]:
+    return run_mpy_bench(f"benchtick.main({ticks})", "8M", 600, "tick", "--ticks")
 
 
 def mpy_sizes() -> dict[str, int]:

@@ -57,15 +57,14 @@ import os
 from ground.infra.realtime import RealTimePriority
 import random
 import statistics
-import subprocess
 import threading
 import time
 
 import click
 
 from ground.errors import AgcError
-from ground.infra.firmware_files import firmware_dir, load_firmware_module, repo_root
-from ground.infra.sil import FirmwareProcess, micropython_command
+from ground.infra.firmware_files import load_firmware_module
+from ground.infra.sil import FirmwareProcess
 from protocol import messages as pm
 from protocol.codec import Decoder, Encoder, _crc
 from protocol.sign import Auth
@@ -448,21 +447,9 @@ def forgery_run(attempts: int, seed: int = 3) -> dict[str, int]:
 
 
 def mpy_signing(ticks: int, attempts: int) -> dict[str, float]:
-    code = ("import sys\nsys.path.append(%r)\nsys.path.append(%r)\nimport benchsign\nbenchsign.main(%d, %d)\n"
-            % (str(repo_root()), str(firmware_dir()), ticks, attempts))
-    try:
-        r = subprocess.run([micropython_command(), "-X", "heapsize=16M", "-c", code], capture_output=True,
-                           text=True, timeout=900)
-    except subprocess.TimeoutExpired:
-        raise AgcError("the signing benchmark took over 15 minutes under micropython; lower --mpy-attempts") from None
-    if r.returncode != 0:
-        raise AgcError(f"the signing benchmark failed under micropython: {(r.stderr or r.stdout).strip()[-400:]}")
-    out = {}
-    for line in r.stdout.splitlines():
-        if line.startswith("BENCH "):
-            _, key, val = line.split()
-            out[key] = float(val) if "." in val else int(val)
-    return out
+    from ground.bench.firmware import run_mpy_bench
+
+    return run_mpy_bench(f"benchsign.main({ticks}, {attempts})", "16M", 900, "signing", "--mpy-attempts")
 
 
 def link_loads() -> dict[str, float]:

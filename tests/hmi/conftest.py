@@ -47,16 +47,12 @@ def browser():
         b.close()
 
 
-class SimHmi:
-    """`agc sim SCENARIO --hmi ADDR ...` running; ``url`` as printed; ``out`` its folder."""
+class HmiProcess:
+    """An agc command serving the HMI (``cmd``), its output gathered in ``lines`` and the
+    URL it printed in ``url``; ``what`` names it in the errors."""
 
-    def __init__(self, tmp: Path, *args: str, addr: str = "127.0.0.1:0", scenario: str | None = None):
-        self.out = tmp / "run"
-        if scenario is None:
-            scenario = str(tmp / "fast.toml")
-            Path(scenario).write_text(FAST)
-        cmd = [sys.executable, "-m", "ground.cli", "sim", scenario, "--hmi", addr,
-               "--out", str(self.out), *args]
+    def __init__(self, cmd: list[str], what: str, wait_s: float = 30.0):
+        self.what = what
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         self.lines: list[str] = []
         self.url = ""
@@ -73,9 +69,9 @@ class SimHmi:
 
         self._pump = threading.Thread(target=pump, daemon=True)
         self._pump.start()
-        if not got.wait(30) or not self.url:
+        if not got.wait(wait_s) or not self.url:
             self.proc.kill()
-            raise AssertionError("agc sim --hmi printed no URL:\n" + "\n".join(self.lines))
+            raise AssertionError(f"{what} printed no URL:\n" + "\n".join(self.lines))
 
     def local_url(self, with_token: bool = True) -> str:
         """The URL through 127.0.0.1 (the server may be bound to 0.0.0.0)."""
@@ -91,9 +87,10 @@ class SimHmi:
             return self.proc.wait(timeout)
         except subprocess.TimeoutExpired:
             self.close()
-            raise AssertionError("agc sim did not end:\n" + "\n".join(self.lines[-20:]))
+            raise AssertionError(f"{self.what} did not end:\n" + "\n".join(self.lines[-20:]))
 
-    def close(self) -> None:
+    def close(self) -> int:
+        """Ctrl-C (SIGINT) it, as a user stops it; its exit code."""
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
             try:
@@ -101,6 +98,19 @@ class SimHmi:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(5)
+        return self.proc.returncode
+
+
+class SimHmi(HmiProcess):
+    """`agc sim SCENARIO --hmi ADDR ...` running; ``url`` as printed; ``out`` its folder."""
+
+    def __init__(self, tmp: Path, *args: str, addr: str = "127.0.0.1:0", scenario: str | None = None):
+        self.out = tmp / "run"
+        if scenario is None:
+            scenario = str(tmp / "fast.toml")
+            Path(scenario).write_text(FAST)
+        super().__init__([sys.executable, "-m", "ground.cli", "sim", scenario, "--hmi", addr,
+                          "--out", str(self.out), *args], "agc sim --hmi")
 
 
 @pytest.fixture

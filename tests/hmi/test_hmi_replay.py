@@ -7,7 +7,6 @@ from __future__ import annotations
 import asyncio
 import base64
 import re
-import signal
 import subprocess
 import sys
 import threading
@@ -20,7 +19,7 @@ from ground.cli import cli
 from ground.errors import AgcError
 from ground.infra.record import read_record
 
-from .conftest import FAST, SCREENSHOTS, click_image, wait_for
+from .conftest import FAST, SCREENSHOTS, HmiProcess, click_image, wait_for
 from .test_hmi_mjpeg import MjpegReader, _wait
 from .test_hmi_server import _viewer
 
@@ -40,37 +39,10 @@ def sim_record(tmp_path_factory) -> Path:
     return out / "record.mcap"
 
 
-class Replay:
-    def __init__(self, record: Path, *args: str):
-        self.proc = subprocess.Popen([sys.executable, "-m", "ground.cli", "replay", str(record),
-                                      "--hmi", "127.0.0.1:0", *args],
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        self.lines: list[str] = []
-        self.url = ""
-        got = threading.Event()
-
-        def pump() -> None:
-            for line in self.proc.stdout:
-                self.lines.append(line.rstrip())
-                m = re.match(r"HMI: (http://\S+)", line)
-                if m and not self.url:
-                    self.url = m.group(1)
-                    got.set()
-            got.set()
-
-        threading.Thread(target=pump, daemon=True).start()
-        if not got.wait(60) or not self.url:
-            self.proc.kill()
-            raise AssertionError("agc replay --hmi printed no URL:\n" + "\n".join(self.lines))
-        self.port = int(re.match(r"http://127\.0\.0\.1:(\d+)/", self.url).group(1))
-
-    def close(self) -> int:
-        self.proc.send_signal(signal.SIGINT)
-        try:
-            return self.proc.wait(15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            return self.proc.wait(5)
+def replay_hmi(record: Path, *args: str) -> HmiProcess:
+    """`agc replay RECORD --hmi 127.0.0.1:0 ...` running."""
+    return HmiProcess([sys.executable, "-m", "ground.cli", "replay", str(record), "--hmi",
+                       "127.0.0.1:0", *args], "agc replay --hmi", wait_s=60)
 
 
 def test_replay_page_shows_the_recorded_frames_and_telemetry_read_only(browser, sim_record):
@@ -78,7 +50,7 @@ def test_replay_page_shows_the_recorded_frames_and_telemetry_read_only(browser, 
     recorded = {base64.b64decode(m["data"]) for _, m in rec.messages("/uav/camera")}
     phases = {m["phase"] for _, m in rec.messages("/session/phase")}
     assert len(recorded) >= 10
-    rp = Replay(sim_record, "--speed", "1")
+    rp = replay_hmi(sim_record, "--speed", "1")
     try:
         page = browser.new_context(viewport={"width": 1400, "height": 900}).new_page()
         page.goto(rp.url)
