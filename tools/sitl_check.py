@@ -258,7 +258,7 @@ def check_run_preflight(tab: Table, conn: str, tmp: Path) -> None:
 
 
 def check_streams(tab: Table, link: RecordingLink) -> None:
-    from ground.links.mavlink import STREAMS
+    from ground.links.mavlink import OPTIONAL_STREAMS, STREAMS
 
     results = {}
     for mid, hz in STREAMS["ardupilot"].items():
@@ -283,6 +283,9 @@ def check_streams(tab: Table, link: RecordingLink) -> None:
         if name in ("LOCAL_POSITION_NED", "HOME_POSITION") and \
                 not (link.ekf_flags or 0) & mavlink.EKF_POS_HORIZ_ABS:
             continue   # not sent before the EKF has an origin / home: measured later
+        if name in OPTIONAL_STREAMS and n == 0:
+            measured[-1] += " (no such hardware)"
+            continue   # SITL's default copter has no mount / rangefinder: none is sent
         if hz >= 1.0 and abs(got - hz) > 0.15 * hz:
             ok = False
         if hz < 1.0 and n < 1:

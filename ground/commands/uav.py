@@ -54,6 +54,7 @@ def status_of(link) -> dict:
     ekf = link.ekf_flags
     att = link.latest_attitude
     pos = link.latest_position
+    alt = link.fresh_altitude()
     return {
         "connection": link.connection, "system_id": link.target_system,
         "autopilot": link.autopilot, "version": _version(link.version),
@@ -66,6 +67,10 @@ def status_of(link) -> dict:
         "attitude_deg": [round(math.degrees(a), 2) for a in (att.roll, att.pitch, att.yaw)]
         if att else None,
         "position_m": [round(c, 3) for c in (pos.x, pos.y, pos.z)] if pos else None,
+        "altitude_source": link.altitude_source,
+        "altitude_m": round(alt.z, 3) if alt is not None else None,
+        "ground_pressure_hpa": round(link.ground_pressure_hpa, 2)
+        if link.ground_pressure_hpa is not None else None,
         "stream_hz": {k: round(m.hz, 1) for k, m in sorted(link.rates.items())
                       if m.count >= 3 and k not in ("COMMAND_ACK", "PARAM_VALUE", "STATUSTEXT")},
         "clock_source": link.clock_source,
@@ -84,6 +89,19 @@ def _clock_row(st: dict) -> str:
                 f"{st['timesync_rtt_ms']:g} ms)")
     return (f"{st['clock_source']} (TIMESYNC unanswered: {st['timesync_answered']}; a delay "
             "every message shares is not seen)")
+
+
+def _altitude_row(st: dict) -> str:
+    """Where the link's altitude comes from (``ground.links.mavlink``, "Altitude")."""
+    src = st["altitude_source"]
+    if src == "none":
+        return ("none: no LOCAL_POSITION_NED (no EKF origin), no downward DISTANCE_SENSOR "
+                "in range, no SCALED_PRESSURE -- the link could not take off")
+    what = {"LOCAL_POSITION_NED": "the EKF's height above its origin",
+            "DISTANCE_SENSOR": "downward rangefinder, tilt-corrected",
+            "SCALED_PRESSURE": f"barometer above {st['ground_pressure_hpa']} hPa, the ground "
+                               "pressure before arming"}[src]
+    return f"{st['altitude_m']:.2f} m from {src} ({what})"
 
 
 def _open(conn: str, timeout: float, system_id: int | None):
@@ -137,6 +155,7 @@ def status(conn: str, timeout: float, system_id: int | None, listen_s: float, as
             ("GPS fix", st["gps_fix"] or "n/a"),
             ("EKF position", {True: "ok", False: "NOT ok", None: "n/a"}[st["ekf_position_ok"]]),
             ("battery", bat),
+            ("altitude", _altitude_row(st)),
             ("clock", _clock_row(st)),
             ("streams", ", ".join(f"{k} {v:g} Hz" for k, v in st["stream_hz"].items()) or "none")]
     if st["other_systems"]:
@@ -169,7 +188,10 @@ def monitor(conn: str, timeout: float, system_id: int | None, duration: float | 
             att, pos = link.latest_attitude, link.latest_position
             a = "att n/a" if att is None else \
                 "roll {:6.1f} pitch {:6.1f} yaw {:6.1f}".format(*(math.degrees(v) for v in (att.roll, att.pitch, att.yaw)))
+            alt = link.fresh_altitude()
             p = "pos n/a" if pos is None else f"x {pos.x:7.2f} y {pos.y:7.2f} z {pos.z:6.2f}"
+            if pos is None and alt is not None:
+                p += f" alt {alt.z:6.2f} ({alt.source})"
             r = link.rates
             hz_att = r["ATTITUDE"].hz if "ATTITUDE" in r else 0.0
             hz_pos = r["LOCAL_POSITION_NED"].hz if "LOCAL_POSITION_NED" in r else 0.0

@@ -29,7 +29,48 @@ What it does, and the autopilot documentation each rule comes from:
   the link does not open.  LOCAL_POSITION_NED is not required to open: ArduPilot
   sends it only once its EKF has an origin (GCS_Common.cpp send_local_position()
   returns without sending otherwise -- at boot before the GPS fix, and never
-  without a GPS or an origin); ``start_flight`` needs it for the altitude.
+  without a GPS or an origin); see "Altitude" for what stands in for it.
+* **Altitude** (what the climb loop and the hold close on), the first FRESH one of
+  ``altitude_sources`` (default ``ALTITUDE_SOURCES``; ``altitude_source`` says which
+  is in use, ``agc uav status`` prints it):
+
+  1. LOCAL_POSITION_NED ``-z``: the EKF's height above its origin; sent only with
+     an origin (above).
+  2. DISTANCE_SENSOR from a downward rangefinder (orientation
+     MAV_SENSOR_ROTATION_PITCH_270, as RNGFND1_ORIENT 25 sends it): GCS_Common.cpp
+     send_distance_sensor() sends ``distance()`` in cm with the sensor's min / max
+     whether or not the reading is in range (measured on SITL: 0 cm with
+     min_distance 20 on the ground), so a reading outside [min, max] or with
+     signal_quality 1 ("invalid") is dropped; the rest is tilt-corrected with the
+     latest ATTITUDE (``rangefinder_height``).  It measures to whatever is below:
+     over the UGV it reads the height above the robot, which is why it is no
+     higher in the order.
+  3. SCALED_PRESSURE ``press_abs`` (hPa; GCS_Common.cpp send_scaled_pressure_instance
+     sends AP_Baro::get_pressure() of the primary baro with or without an origin),
+     as the hypsometric height (``baro_height``) above ``ground_pressure_hpa``: the
+     mean pressure of the last second before arming, frozen when the arm command
+     goes out (or when a HEARTBEAT first says armed) and let go at disarm -- the
+     same reference ArduCopter takes: AP_Arming_Copter::arm() calls
+     ahrs.resetHeightDatum() without a home, and NavEKF3_core::resetHeightDatum
+     calls baro().update_calibration().  It drifts with the weather (about 1 hPa,
+     8 m, in hours) and the baro's own drift; the link opened on a vehicle already
+     flying has no reference, so no baro altitude.
+
+  Not used: VFR_HUD.alt (GCS_MAVLINK::vfr_hud_alt() is
+  global_position_current_loc.alt, which AP_AHRS::get_location never fills
+  without an origin: 0 on SITL), GLOBAL_POSITION_INT.relative_alt (without a home
+  AP_AHRS::get_relative_position_D_home falls back to the baro's own altitude --
+  the same number as 3, under a meaning that changes once a home is set) and AHRS2
+  (the DCM backup's position, lat/lng 0 without GPS).  Each source's samples are
+  stamped with the vehicle's ``time_boot_ms`` mapped as below (AP_HAL::millis() at
+  sending for SCALED_PRESSURE and DISTANCE_SENSOR); one older than ``STALE_S`` is
+  never used, and with none fresh the climb command is 0 (thrust 0.5: ArduCopter
+  holds its own altitude estimate).  The session's pinhole altitude from the
+  markers' spacing is not a source here: it is the height above the UGV's marker
+  plane, it exists only while both markers are detected (an altitude lost with the
+  UGV, just when the hold matters most), and it arrives at the video rate with a
+  latency the session estimates; the session already uses it where the link
+  reports no altitude (``Session.frame_pose``).
 * **Time.**  Each sample's ``time_boot_ms`` is mapped onto the session clock by
   ``ground.links.mavlink_time.LinkClock``: MAVLink TIMESYNC round trips (ArduPilot's
   GCS_MAVLINK::handle_timesync and PX4's MavlinkTimesync answer them; only the fastest
@@ -157,10 +198,19 @@ STREAMS_COMMON = {mavlink.MAVLINK_MSG_ID_ATTITUDE: 50.0,
                   mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
                   mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
                   mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
-                  mavlink.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS: 50.0}
+                  mavlink.MAVLINK_MSG_ID_GIMBAL_DEVICE_ATTITUDE_STATUS: 50.0,
+                  # The altitude without an EKF origin (``ALTITUDE_SOURCES``).
+                  mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: 20.0,
+                  mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE: 20.0}
 STREAMS = {ARDUPILOT: {**STREAMS_COMMON, mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 2.0},
            PX4: {**STREAMS_COMMON, mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 2.0}}
 REQUIRED_STREAMS = ("ATTITUDE",)
+# Asked for, but a vehicle without the hardware sends none: no mount, no rangefinder.
+OPTIONAL_STREAMS = ("GIMBAL_DEVICE_ATTITUDE_STATUS", "DISTANCE_SENSOR")
+
+# Where the altitude the link climbs to and holds comes from, in order of preference
+# (``MavlinkUavLink(altitude_sources=...)``); module docstring, "Altitude".
+ALTITUDE_SOURCES = ("LOCAL_POSITION_NED", "DISTANCE_SENSOR", "SCALED_PRESSURE")
 
 
 def mav_name(enum: str, value: int) -> str:
@@ -219,6 +269,42 @@ def quaternion_to_euler(q) -> tuple[float, float, float]:
     pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
     yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+# ------------------------------------------------------------------ altitude (pure)
+
+def pressure_altitude(press_hpa: float) -> float:
+    """Geopotential altitude (m) of a static pressure (hPa) in the 1976 standard
+    atmosphere's troposphere: 44330.77 (1 - (p / 1013.25) ** 0.190263).  What
+    ArduPilot's AP_Baro::get_altitude_difference computes (as the difference of two
+    get_altitude_from_pressure(), AP_Baro_atmosphere.cpp) whenever
+    AP_BARO_1976_STANDARD_ATMOSPHERE_ENABLED (SITL, and boards with a double EKF);
+    boards without it use the same law with the ground temperature
+    (get_altitude_difference_simple).  A day 15 K off the standard scales a height
+    by 5 %."""
+    return 44330.77 * (1.0 - (float(press_hpa) / 1013.25) ** 0.190263)
+
+
+def baro_height(press_hpa: float, ground_hpa: float) -> float:
+    """Height (m, up) of ``press_hpa`` above the point where ``ground_hpa`` was read."""
+    return pressure_altitude(press_hpa) - pressure_altitude(ground_hpa)
+
+
+def rangefinder_height(distance_m: float, roll: float, pitch: float) -> float:
+    """Height (m) of a downward rangefinder's reading on a tilted airframe, over flat
+    ground: the beam is along body down, so the vertical is d cos(roll) cos(pitch)."""
+    return float(distance_m) * math.cos(roll) * math.cos(pitch)
+
+
+@dataclass(frozen=True)
+class AltitudeReading:
+    """The UAV's height (m above the take-off ground, up) and climb rate (m/s, up) at
+    session time ``t`` (s), and the message it came from (``ALTITUDE_SOURCES``)."""
+
+    t: float
+    z: float
+    vz: float
+    source: str
 
 
 # The fields of the state messages the link keeps, which must be finite to be used.
@@ -313,7 +399,8 @@ class MavlinkUavLink(UavLink):
                  stream_check_s: float = 3.0, stream_hz: float = 50.0,
                  altitude_gain: float = 1.0, history_s: float = 2.0,
                  heartbeat_period_s: float = 1.0, request_streams: bool = True,
-                 timesync: bool = True):
+                 timesync: bool = True,
+                 altitude_sources: tuple[str, ...] | list[str] = ALTITUDE_SOURCES):
         super().__init__(history_s)
         if output not in OUTPUTS:
             raise LinkError(f"unknown UAV output {output!r}: use one of {', '.join(OUTPUTS)}")
@@ -327,6 +414,17 @@ class MavlinkUavLink(UavLink):
         self.command_retries = max(1, int(command_retries))
         self.stream_period = 1.0 / float(stream_hz)
         self.altitude_gain = float(altitude_gain)
+        bad = [x for x in altitude_sources if x not in ALTITUDE_SOURCES]
+        if bad or not altitude_sources:
+            raise LinkError(f"unknown altitude source {', '.join(bad) or '(none given)'}: use "
+                            f"some of {', '.join(ALTITUDE_SOURCES)}, in order of preference")
+        self.altitude_sources = tuple(altitude_sources)
+        self._altitudes: dict[str, AltitudeReading] = {}
+        self.ground_pressure_hpa: float | None = None
+        self.pressure_hpa: float | None = None
+        self._ground_window: list[tuple[float, float]] = []   # (t, hPa) while disarmed
+        self._ground_frozen = False
+        self.rangefinder_rejected = 0
         self.target_system = target_system
         self.target_component = mavlink.MAV_COMP_ID_AUTOPILOT1
         self.autopilot: str | None = None
@@ -497,7 +595,12 @@ class MavlinkUavLink(UavLink):
             self.base_mode = msg.base_mode
             self.custom_mode = msg.custom_mode
             self.system_status = msg.system_status
-            self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            if armed and not self.armed:
+                self._ground_frozen = True    # armed by us or by someone else
+            elif self.armed and not armed:
+                self._release_ground_pressure()
+            self.armed = armed
             self._hb_t = now
             self._rate(kind, now)
             return 0
@@ -528,7 +631,12 @@ class MavlinkUavLink(UavLink):
             x, y, z = ned_to_enu(msg.x, msg.y, msg.z)
             vx, vy, vz = ned_to_enu(msg.vx, msg.vy, msg.vz)
             self._push_position(PositionSample(t, x, y, z, vx, vy, vz))
+            self._altitudes[kind] = AltitudeReading(t, z, vz, kind)
             return 1
+        if kind == "SCALED_PRESSURE":
+            return self._pressure(msg, now)
+        if kind == "DISTANCE_SENSOR":
+            return self._rangefinder(msg, now)
         if kind == "TIMESYNC":
             self._timesync(msg, now)
         elif kind == "COMMAND_ACK":
@@ -559,6 +667,86 @@ class MavlinkUavLink(UavLink):
         elif kind == "AUTOPILOT_VERSION":
             self.version = msg
         return 0
+
+    # -- altitude -----------------------------------------------------------------------
+    GROUND_WINDOW_S = 1.0     # the ground pressure is the mean over this long before arming
+    BARO_VZ_TAU_S = 0.3       # the baro climb rate's low-pass (s)
+
+    def _pressure(self, msg: Any, now: float) -> int:
+        """SCALED_PRESSURE: the ground reference while disarmed, a height once armed."""
+        p = float(msg.press_abs)
+        if not (math.isfinite(p) and 100.0 < p < 1200.0):
+            self.rejected["SCALED_PRESSURE"] = self.rejected.get("SCALED_PRESSURE", 0) + 1
+            return 0
+        t = self._stamp(msg.time_boot_ms, now)
+        self.pressure_hpa = p
+        if not self._ground_frozen:
+            w = self._ground_window
+            w.append((t, p))
+            while w and w[0][0] < t - self.GROUND_WINDOW_S:
+                w.pop(0)
+            self.ground_pressure_hpa = sum(v for _t, v in w) / len(w)
+        if self.ground_pressure_hpa is None:
+            return 0
+        z = baro_height(p, self.ground_pressure_hpa)
+        prev = self._altitudes.get("SCALED_PRESSURE")
+        vz = 0.0
+        if prev is not None and t > prev.t and t - prev.t < 1.0:
+            # A first-order low-pass of the difference quotient (noise +-5 cm at 20 Hz
+            # would otherwise be +-1 m/s).
+            a = (t - prev.t) / (self.BARO_VZ_TAU_S + (t - prev.t))
+            vz = prev.vz + a * ((z - prev.z) / (t - prev.t) - prev.vz)
+        self._altitudes["SCALED_PRESSURE"] = AltitudeReading(t, z, vz, "SCALED_PRESSURE")
+        return 1
+
+    def _release_ground_pressure(self) -> None:
+        """Disarmed: the next flight takes a new ground pressure (as ArduCopter does)."""
+        self._ground_frozen = False
+        self._ground_window.clear()
+
+    def _rangefinder(self, msg: Any, now: float) -> int:
+        """DISTANCE_SENSOR: a downward reading in range, tilt-corrected (module docstring)."""
+        if msg.orientation != mavlink.MAV_SENSOR_ROTATION_PITCH_270:
+            return 0
+        d_cm = int(msg.current_distance)
+        if not msg.min_distance <= d_cm <= msg.max_distance or msg.signal_quality == 1:
+            self.rangefinder_rejected += 1
+            return 0
+        att = self.latest_attitude
+        roll, pitch = (att.roll, att.pitch) if att is not None else (0.0, 0.0)
+        t = self._stamp(msg.time_boot_ms, now)
+        z = rangefinder_height(d_cm * 0.01, roll, pitch)
+        prev = self._altitudes.get("DISTANCE_SENSOR")
+        vz = (z - prev.z) / (t - prev.t) if prev is not None and 0.0 < t - prev.t < 0.5 else 0.0
+        self._altitudes["DISTANCE_SENSOR"] = AltitudeReading(t, z, vz, "DISTANCE_SENSOR")
+        return 1
+
+    def altitude_reading(self, source: str) -> AltitudeReading | None:
+        """The latest reading of one source (fresh or not)."""
+        return self._altitudes.get(source)
+
+    def fresh_altitude(self) -> AltitudeReading | None:
+        """The first of ``altitude_sources`` with a reading no older than ``STALE_S``
+        (None when every one is stale or absent): an altitude loop closed on a stale
+        altitude would climb or sink without end."""
+        now = self._now()
+        for src in self.altitude_sources:
+            r = self._altitudes.get(src)
+            if r is not None and now - r.t <= self.STALE_S:
+                return r
+        return None
+
+    @property
+    def altitude_source(self) -> str:
+        """The message the altitude comes from now, or "none"."""
+        r = self.fresh_altitude()
+        return r.source if r is not None else "none"
+
+    @property
+    def latest_altitude(self) -> AltitudeReading | None:
+        """The newest reading of any source (fresh or not)."""
+        rs = [r for r in self._altitudes.values() if r.source in self.altitude_sources]
+        return max(rs, key=lambda r: r.t) if rs else None
 
     def _gimbal(self, kind: str, msg: Any, now: float) -> int:
         """A gimbal report -> ``_push_gimbal`` (ENU/FLU, earth-frame roll and pitch)."""
@@ -748,8 +936,17 @@ class MavlinkUavLink(UavLink):
         self._commanded_mode = custom
 
     def arm(self, pump: Callable[[], float] | None = None) -> None:
-        """Arm (MAV_CMD_COMPONENT_ARM_DISARM, param1 = 1); refusals carry the "Arm: ..." text."""
-        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, pump=pump)
+        """Arm (MAV_CMD_COMPONENT_ARM_DISARM, param1 = 1); refusals carry the "Arm: ..." text.
+
+        The ground pressure (the baro altitude's zero) is frozen as the command goes
+        out, before the motors spin up, and let go again if the arming is refused."""
+        self._ground_frozen = True
+        try:
+            self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, pump=pump)
+        except BaseException:
+            if not self.armed:
+                self._release_ground_pressure()
+            raise
         t0 = now = self._now()
         while not self.armed:
             now = self._pump(pump)
@@ -783,17 +980,14 @@ class MavlinkUavLink(UavLink):
         self._released = False
         self._read_tuning(pump)
         t0 = now = self._now()
-        while self._fresh_position() is None:
-            # The altitude loop runs on LOCAL_POSITION_NED: without it the link could
-            # not climb to ``altitude`` or hold it.
+        while self.fresh_altitude() is None:
+            # The altitude loop needs one of ``altitude_sources``: without any the
+            # link could not climb to ``altitude`` or hold it.
             now = self._pump(pump)
             if now - t0 > self.POSITION_WAIT_S:
-                raise LinkError(
-                    f"the vehicle on {self.connection} sends no LOCAL_POSITION_NED, so the "
-                    "link has no altitude to fly to: ArduPilot sends it only once its EKF "
-                    "has an origin (a GPS fix, or SET_GPS_GLOBAL_ORIGIN with another "
-                    "position source); wait for the fix (agc uav status shows it)")
-        z0 = self.latest_position.z if self.latest_position else 0.0
+                raise LinkError(self._no_altitude_text())
+        alt = self.fresh_altitude()
+        z0 = alt.z if alt is not None else 0.0
         yaw = self.latest_attitude.yaw if self.latest_attitude else 0.0
         if self.autopilot == PX4:
             # The setpoint stream first: PX4 enters OFFBOARD only after > 1 s of it.
@@ -823,6 +1017,19 @@ class MavlinkUavLink(UavLink):
                      float(altitude), pump=pump)
         self._takeoff_z = 0.9 * float(altitude)
 
+    def _no_altitude_text(self) -> str:
+        why = {"LOCAL_POSITION_NED": "no LOCAL_POSITION_NED (ArduPilot sends it only once its "
+                                     "EKF has an origin: a GPS fix, or SET_GPS_GLOBAL_ORIGIN)",
+               "DISTANCE_SENSOR": "no downward DISTANCE_SENSOR in range (RNGFND1_ORIENT 25)",
+               "SCALED_PRESSURE": "no SCALED_PRESSURE" + (
+                   "" if self.pressure_hpa is None else
+                   " reference (the link opened on a vehicle already armed: land, disarm "
+                   "and start again so it reads the ground pressure)")}
+        return (f"the vehicle on {self.connection} reports no altitude the link could climb "
+                f"to or hold, after {self.POSITION_WAIT_S:g} s: "
+                + "; ".join(why[s] for s in self.altitude_sources)
+                + "; agc uav status shows the altitude source")
+
     def action(self, name: str, t: float, pump: Any = None) -> None:
         if name not in ACTIONS:
             raise LinkError(f"unknown UAV action {name!r}: use one of {', '.join(ACTIONS)}")
@@ -850,18 +1057,10 @@ class MavlinkUavLink(UavLink):
     STALE_S = 0.5
     POSITION_WAIT_S = 5.0
 
-    def _fresh_position(self) -> PositionSample | None:
-        """The latest position, or None once it is older than ``STALE_S``: an altitude
-        loop closed on a stale altitude would climb or sink without end."""
-        pos = self.latest_position
-        if pos is None or self._now() - pos.t > self.STALE_S:
-            return None
-        return pos
-
     def _altitude_climb(self, z_d: float) -> float:
         """Climb rate (m/s, up) toward z_d from the reported altitude, within the limits
         (0, hold, without a fresh altitude)."""
-        pos = self._fresh_position()
+        pos = self.fresh_altitude()
         if pos is None:
             return 0.0
         return max(-self.climb_down, min(self.climb_up, self.altitude_gain * (z_d - pos.z)))
@@ -874,12 +1073,13 @@ class MavlinkUavLink(UavLink):
             if climb >= 0.0:
                 return 0.5 + 0.5 * climb / self.climb_up
             return 0.5 + 0.5 * climb / self.climb_down
-        pos = self._fresh_position()
+        pos = self.fresh_altitude()
         now = self._now()
         if pos is None:
             # No fresh altitude: hover thrust when flying, nothing on the ground.
-            return self.hover_thrust if self.armed and self.latest_position is not None \
-                and self.latest_position.z > 0.05 else 0.0
+            last = self.latest_altitude
+            return self.hover_thrust if self.armed and last is not None and last.z > 0.05 \
+                else 0.0
         err = z_d - pos.z
         if self._z_int_t is not None and self.armed and pos.z > 0.05:
             dt = min(0.1, max(0.0, now - self._z_int_t))
@@ -893,7 +1093,7 @@ class MavlinkUavLink(UavLink):
         if self._released:
             return True
         if self._takeoff_z is not None:
-            pos = self.latest_position
+            pos = self.fresh_altitude()
             if pos is None or pos.z < self._takeoff_z:
                 return True  # a target now would end ArduCopter's NAV_TAKEOFF
             self._takeoff_z = None

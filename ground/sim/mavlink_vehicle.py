@@ -12,9 +12,30 @@ vehicle and a real one:
   It answers only after it has heard the GCS (a ``udpin`` endpoint knows no peer
   before).
 * Streams only as asked with MAV_CMD_SET_MESSAGE_INTERVAL (param2 = interval in us;
-  -1 stops it), plus MAV_CMD_REQUEST_MESSAGE for one message.  An ArduPilot
-  without a position (``gps=False``: no EKF origin) sends no LOCAL_POSITION_NED and
-  no HOME_POSITION, as the real one does.
+  -1 stops it), plus MAV_CMD_REQUEST_MESSAGE for one message.
+* GPS-denied ArduPilot (``gps=False``: no GPS, so no EKF origin), as ArduCopter 4.7
+  SITL with GPS1_TYPE 0 was measured to behave (tools/sitl_check.py --gps-denied):
+  no LOCAL_POSITION_NED and no HOME_POSITION (GCS_Common.cpp send_local_position()
+  needs an origin, send_home_position() a home); GLOBAL_POSITION_INT still streams,
+  lat / lon / alt 0 and vx / vy 0 (the EKF in constant-position mode), vz the
+  vertical velocity, relative_alt the barometer's height above its zero -- taken at
+  arming, as AP_AHRS::get_relative_position_D_home falls back to
+  AP::baro().get_altitude() without a home, and AP_Arming_Copter::arm() re-zeroes
+  the baro through resetHeightDatum(); GPS_RAW_INT fix 0 with zero position;
+  EKF_STATUS_REPORT flags 0xA7 (attitude, velocities, absolute vertical position,
+  constant-position mode).
+* SCALED_PRESSURE (either autopilot, any GPS): ``press_abs`` (hPa) of the
+  barometer's altitude above sea level (``home_lla`` altitude + the reading's z:
+  the same barometer as LOCAL_POSITION_NED's z, so the sensing model's drift and
+  noise are in it) in the 1976 standard atmosphere (``pressure_at_altitude``, the
+  inverse of ``ground.links.mavlink.pressure_altitude``: AP_Baro's SITL backend
+  makes its pressure from the same table), ``temperature`` 0.01 degC of the baro
+  die (``baro_temperature_c``).
+* ``rangefinder_max_m`` (None: no rangefinder): DISTANCE_SENSOR as ArduPilot's
+  send_distance_sensor() sends it for a downward sensor (orientation 25 =
+  MAV_SENSOR_ROTATION_PITCH_270, min 20 cm, max ``rangefinder_max_m``): the true
+  slant range to flat ground through the tilt, sent whether or not it is in range
+  (SITL sends 0 cm on the ground, below its 20 cm minimum).
 * COMMAND_LONG -> COMMAND_ACK for every command addressed to it (target system and
   component checked); PARAM_REQUEST_READ -> PARAM_VALUE.
 * Arming (MAV_CMD_COMPONENT_ARM_DISARM): refused with MAV_RESULT_FAILED and an
@@ -96,6 +117,12 @@ NEEDS_POSITION = {ARDUPILOT: {"GUIDED", "LOITER", "RTL", "BRAKE", "AUTO"},
                   PX4: {"AUTO.LOITER", "AUTO.RTL", "AUTO.MISSION", "POSCTL"}}
 
 
+def pressure_at_altitude(alt_m: float) -> float:
+    """Static pressure (hPa) at a geopotential altitude (m) in the 1976 standard
+    atmosphere's troposphere; the inverse of ``ground.links.mavlink.pressure_altitude``."""
+    return 1013.25 * (1.0 - float(alt_m) / 44330.77) ** (1.0 / 0.190263)
+
+
 @dataclass
 class Measurement:
     """What the vehicle's estimator reports at one instant (ENU/FLU, SI; lat/lon in deg)."""
@@ -125,7 +152,8 @@ class MavlinkVehicle:
                  params: dict[str, float] | None = None,
                  offboard_loss_mode: str = "AUTO.LOITER", record: bool = False,
                  sensing: Any = None, timesync: bool = True, link_delay_s: float = 0.0,
-                 gimbal: Any = None):
+                 gimbal: Any = None, rangefinder_max_m: float | None = None,
+                 baro_temperature_c: float = 28.5):
         if autopilot not in (ARDUPILOT, PX4):
             raise LinkError(f"unknown autopilot {autopilot!r}: use ardupilot or px4")
         if not listen.startswith(("udpin:", "tcpin:")):
@@ -142,6 +170,9 @@ class MavlinkVehicle:
         self.boot_s = float(boot_s)
         self.drift = float(clock_drift)
         self.gps = bool(gps)
+        self.rangefinder_max_m = None if rangefinder_max_m is None else float(rangefinder_max_m)
+        self.baro_temperature_c = float(baro_temperature_c)
+        self._baro_zero = 0.0     # the baro height ArduCopter calls 0 (at boot, then at arming)
         self.prearm_failure = prearm_failure
         self.battery_pct = float(battery_pct)
         self.battery_drain = float(battery_drain_pct_s)
@@ -415,7 +446,7 @@ class MavlinkVehicle:
             if out is not None:
                 self._send(out)
         elif c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            self._arm(msg, msg.param1 >= 0.5)
+            self._arm(msg, msg.param1 >= 0.5, t)
         elif c == mavlink.MAV_CMD_DO_SET_MODE:
             self._set_mode_cmd(msg, t)
         elif c == mavlink.MAV_CMD_NAV_TAKEOFF and self.autopilot == ARDUPILOT:
@@ -434,7 +465,7 @@ class MavlinkVehicle:
         else:
             self._ack(msg, mavlink.MAV_RESULT_UNSUPPORTED)
 
-    def _arm(self, msg: Any, arm: bool) -> None:
+    def _arm(self, msg: Any, arm: bool, t: float) -> None:
         if not arm:
             self.fc.armed = False
             self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
@@ -452,6 +483,9 @@ class MavlinkVehicle:
             return
         self.fc.armed = True
         self.fc.z_target = max(0.0, self.quad.z)
+        # AP_Arming_Copter::arm(): without a home, resetHeightDatum() re-zeroes the baro.
+        self._baro_zero = self._measure(t).z if self.autopilot == ARDUPILOT and not self.gps \
+            else self._baro_zero
         self._ack(msg, mavlink.MAV_RESULT_ACCEPTED)
 
     def _set_mode_cmd(self, msg: Any, t: float) -> None:
@@ -537,10 +571,13 @@ class MavlinkVehicle:
                                               self.modes[self.mode], state)
 
     def _ekf_flags(self) -> int:
-        f = mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_VERT | mavlink.EKF_POS_VERT_ABS
+        f = mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_VERT | mavlink.EKF_POS_VERT_ABS \
+            | mavlink.EKF_VELOCITY_HORIZ
         if self.gps:
-            f |= (mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_POS_HORIZ_REL | mavlink.EKF_POS_HORIZ_ABS
+            f |= (mavlink.EKF_POS_HORIZ_REL | mavlink.EKF_POS_HORIZ_ABS
                   | mavlink.EKF_PRED_POS_HORIZ_REL | mavlink.EKF_PRED_POS_HORIZ_ABS)
+        else:
+            f |= mavlink.EKF_CONST_POS_MODE   # 0xA7, as SITL without a GPS reports
         return f
 
     def _message(self, mid: int, t: float) -> Any:
@@ -588,6 +625,27 @@ class MavlinkVehicle:
             x, y, z = enu_to_ned(m.x, m.y, m.z)
             vx, vy, vz = enu_to_ned(m.vx, m.vy, m.vz)
             return mav.local_position_ned_encode(ms, x, y, z, vx, vy, vz)
+        if mid == mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE:
+            return mav.scaled_pressure_encode(
+                ms, pressure_at_altitude(self.home_lla[2] + m.z), 0.0,
+                int(round(self.baro_temperature_c * 100)), 0)
+        if mid == mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR:
+            if self.rangefinder_max_m is None:
+                return None
+            q = self.quad
+            tilt = max(1e-3, math.cos(q.phi) * math.cos(q.theta))
+            d_cm = int(round(min(655.35, max(0.0, q.z) / tilt) * 100))
+            return mav.distance_sensor_encode(
+                ms, 20, int(round(self.rangefinder_max_m * 100)), d_cm,
+                mavlink.MAV_DISTANCE_SENSOR_UNKNOWN, 0, mavlink.MAV_SENSOR_ROTATION_PITCH_270,
+                0, 0.0, 0.0, [0.0] * 4, 0)
+        if mid == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT and \
+                self.autopilot == ARDUPILOT and not self.gps:
+            _, _, yaw = enu_to_ned_euler(0.0, 0.0, m.yaw)
+            hdg = int(round(math.degrees(yaw) % 360.0 * 100)) % 36000
+            return mav.global_position_int_encode(
+                ms, 0, 0, 0, int(round((m.z - self._baro_zero) * 1000)), 0, 0,
+                int(round(-m.vz * 100)), hdg)
         if mid == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             vn, ve, vd = enu_to_ned(m.vx, m.vy, m.vz)
             _, _, yaw = enu_to_ned_euler(0.0, 0.0, m.yaw)
@@ -602,7 +660,10 @@ class MavlinkVehicle:
             return mav.sys_status_encode(sensors, sensors, sensors, 200, int(volts * 1000), 1500,
                                          pct, 0, 0, 0, 0, 0, 0)
         if mid == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
-            fix = mavlink.GPS_FIX_TYPE_3D_FIX if self.gps else mavlink.GPS_FIX_TYPE_NO_GPS
+            if not self.gps:
+                return mav.gps_raw_int_encode(0, mavlink.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, 65535,
+                                              65535, 0, 0, 0)
+            fix = mavlink.GPS_FIX_TYPE_3D_FIX
             return mav.gps_raw_int_encode(int((t + self.boot_s) * 1e6), fix, int(m.lat * 1e7),
                                           int(m.lon * 1e7), int(m.alt_msl * 1000), 80, 120, 0,
                                           0, 12 if self.gps else 0)

@@ -88,7 +88,9 @@ def test_ardupilot_without_an_origin_sends_no_local_position_and_the_link_still_
     asked = {int(m.param1) for _, m in p.received("COMMAND_LONG")
              if m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL}
     assert mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED in asked      # asked, not sent
-    with pytest.raises(LinkError, match="sends no LOCAL_POSITION_NED.*EKF has an origin"):
+    # A link told to fly on LOCAL_POSITION_NED alone says why it cannot.
+    p.link.altitude_sources = ("LOCAL_POSITION_NED",)
+    with pytest.raises(LinkError, match="no LOCAL_POSITION_NED.*EKF has an origin"):
         p.link.start_flight(p.clock.t, 3.0)
     assert not p.vehicle.fc.armed
 
