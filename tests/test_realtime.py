@@ -38,3 +38,20 @@ def test_priority_zero_changes_nothing():
     with RealTimePriority(0) as rt:
         assert rt.policy == "SCHED_OTHER" and rt.error is None
         assert os.sched_getscheduler(0) == before
+
+
+def test_hmi_threads_run_one_priority_below_the_loop_when_asked():
+    """``HmiServer.set_realtime``: its asyncio and JPEG threads under SCHED_FIFO (so a
+    browser cannot preempt them while they hold the interpreter lock the loop needs);
+    threads of other owners untouched."""
+    from ground.hmi.server import HmiServer
+
+    with HmiServer("127.0.0.1", 0) as server:
+        server.start()
+        err = server.set_realtime(4)
+        if err:
+            pytest.fail(f"this test needs SCHED_FIFO (CI runs as root): {err}")
+        for th in (server._thread, server._encoder):
+            assert os.sched_getscheduler(th.native_id) == os.SCHED_FIFO
+            assert os.sched_getparam(th.native_id).sched_priority == 4
+        assert os.sched_getscheduler(0) != os.SCHED_FIFO     # the caller's own: unchanged

@@ -15,7 +15,10 @@ on 127.0.0.1 and drives two Chromium viewers (Playwright, /usr/bin/chromium):
     received them); median over ``--samples`` stops (released in between).
 ``hmi_video_fps``
     frames decoded and drawn per second by the slower of two viewers at once, over
-    ``--seconds`` s (the camera's rate, ``video_source_fps``, is the ceiling).
+    ``--seconds`` s (the camera's rate, ``video_source_fps``, is the ceiling), as each
+    page counts them itself and reports to the server; the two viewers are plain
+    headless Chromium processes with no DevTools client attached (``_Browsers`` says
+    why), the latencies below are measured with Playwright while two viewers watch.
 ``loop_jitter_ms_p99``
     the control loop's timing as ``agc bench session`` defines it: how late each 50 Hz
     tick starts against its schedule (the real-time clock's wall origin + the tick's
@@ -45,8 +48,8 @@ or the browsers' launch is not counted as the steady state's.  Beside it:
 
 ``--priority N`` (default 10, 0 = skip) runs the HMI part a second time with the
 simulation under SCHED_FIFO N (its thread, the renderer and the MicroPython process it
-starts inherit it; the HMI's threads and the browsers stay SCHED_OTHER), the deployment
-option `agc run` has as ``--rt-priority`` (figures ``..._fifo``).
+starts inherit it; the HMI's threads run at N - 1, the browsers stay SCHED_OTHER), the
+deployment option `agc run` has as ``--rt-priority`` (figures ``..._fifo``).
 
 Both clocks (the browser's and Python's ``time.time``) are the same host's wall clock.
 Targets (issue 10): click_to_setpoint_ms_p50 <= 100, estop_to_wheels_stopped_ms_p50
@@ -304,10 +307,81 @@ def _figures(win: dict[str, Any], suffix: str) -> dict[str, Any]:
             f"cpu_s{suffix}": win["cpu"], f"load_average{suffix}": win["load"]}
 
 
+class _Browsers:
+    """``n`` operators' browsers on ``url``: plain headless Chromium processes, each with
+    its own profile, and no DevTools client attached -- as an operator's browser is.
+
+    Why not Playwright for the video rate: a page under Playwright has CDP's Network
+    domain enabled, and Chromium then copies every WebSocket frame's payload to the
+    driver (``Network.webSocketFrameReceived``); with two 1280x720 viewers that cost
+    Chromium 12.3 CPU s and the driver 1.1 s per 10 s, against 9.9 s for the same page
+    left alone (this machine, quiet) -- CPU the control loop shares on a 2-core
+    machine, paid by the instrument and not by the HMI.  Each page reports its own
+    received/drawn counts to the server every second (``HmiServer.viewer_stats``)."""
+
+    def __init__(self, url: str, n: int = 2):
+        import subprocess
+        import tempfile
+
+        self.procs: list[Any] = []
+        self.dirs: list[Any] = []
+        for _ in range(n):
+            d = tempfile.TemporaryDirectory(prefix="agc-bench-chromium-")
+            self.dirs.append(d)
+            self.procs.append(subprocess.Popen(
+                [CHROMIUM, *CHROMIUM_ARGS, f"--user-data-dir={d.name}", "--window-size=1700,1000",
+                 url], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL, start_new_session=True))
+
+    def close_one(self) -> None:
+        if self.procs:
+            self._stop(self.procs.pop())
+
+    @staticmethod
+    def _stop(proc: Any) -> None:
+        import os
+        import signal
+        import subprocess
+
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)   # the wrapper script and its children
+            proc.wait(10)
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            proc.wait(10)
+
+    def close(self) -> None:
+        while self.procs:
+            self.close_one()
+        for d in self.dirs:
+            d.cleanup()
+
+
+def _reports(server: Any, after: float, n: int, timeout_s: float = 10.0) -> dict[str, tuple[int, float]]:
+    """Each viewer's first ``stats`` report received after monotonic ``after``:
+    {client: (frames drawn, report time)}, for ``n`` viewers."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        got = {v["client"]: (v["shown"], v["t"]) for v in server.viewer_stats()
+               if v["t"] is not None and v["t"] > after}
+        if len(got) >= n:
+            return got
+        if time.monotonic() > deadline:
+            raise click.ClickException(f"bench hmi: {n} viewers' reports did not come "
+                                       f"(got {len(got)})")
+        time.sleep(0.05)
+
+
 def _with_viewers(p: Any, w: int, h: int, seconds: float, priority: int, out: dict[str, Any],
                   suffix: str, latencies=None) -> None:
-    """The simulation with the HMI and two Chromium viewers: video rate, loop timing and
-    CPU over ``seconds``; then ``latencies(page, probe, server)`` when given."""
+    """The simulation with the HMI and two operators' browsers (``_Browsers``): video
+    rate, loop timing and CPU over ``seconds``; then, when ``latencies`` is given, one
+    browser makes way for a Playwright page that takes control and runs
+    ``latencies(page, probe, server)`` (two viewers still watch).  Under ``priority``,
+    the HMI's threads run one below the loop, as ``agc run --rt-priority`` does."""
     from ground.hmi.bridge import HmiBridge
     from ground.hmi.server import HmiServer
     from ground.mission.operator import OperatorCommand
@@ -327,47 +401,58 @@ def _with_viewers(p: Any, w: int, h: int, seconds: float, priority: int, out: di
                                       attach_more=hook, priority=priority),
                           name="agc-loop", daemon=True)
     th.start()
-    browser = None
+    browsers = browser = None
     try:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        pages = []
-        for _ in range(2):
-            ctx = browser.new_context(viewport={"width": 1700, "height": 1000})
-            pg = ctx.new_page()
-            pg.goto(url)
-            pages.append(pg)
-        a = pages[0]
-        a.wait_for_function("window.agcState && window.agcState.phase === 'track' && "
-                            "agcStats.shown > 5", timeout=60000)
-        a.click("#take")
-        a.wait_for_function("document.getElementById('control').textContent === "
-                            "'you have control'", timeout=30000)
+        probe.ready.wait(60)
+        if "error" in res:
+            raise res["error"]
+        hmi_policy = "SCHED_OTHER"
+        if priority >= 2 and res.get("policy", "").startswith("SCHED_FIFO"):
+            err = server.set_realtime(priority - 1)
+            hmi_policy = err or f"SCHED_FIFO {priority - 1}"
+        browsers = _Browsers(url, 2)
+        _wait(lambda: "error" in res or (probe.session is not None and probe.session.phase == "track"
+                                         and len(server.viewer_stats()) >= 2
+                                         and all(v["shown"] > 5 for v in server.viewer_stats())),
+              60, "two viewers drawing the tracked UGV")
         _caught_up(probe)
-        shown0 = [pg.evaluate("agcStats.shown") for pg in pages]
+        r0 = _reports(server, time.monotonic(), 2)
         frames0, t0 = probe.session.frames, time.monotonic()
         win = _window(probe, seconds)
         dt = time.monotonic() - t0
-        shown1 = [pg.evaluate("agcStats.shown") for pg in pages]
-        fps = [(b - a_) / dt for a_, b in zip(shown0, shown1)]
+        r1 = _reports(server, time.monotonic(), 2)
+        fps = [(r1[c][0] - r0[c][0]) / (r1[c][1] - r0[c][1]) for c in r0 if c in r1]
         src_fps = (probe.session.frames - frames0) / dt
         out.update({f"hmi_video_fps{suffix}": round(min(fps), 1),
                     f"hmi_video_fps_viewers{suffix}": [round(f, 1) for f in fps],
                     f"video_source_fps{suffix}": round(src_fps, 1),
-                    f"loop_policy{suffix}": res.get("policy"), **_figures(win, suffix)})
-        click.echo(f"video {w}x{h} ({res.get('policy')}): two viewers drew {fps[0]:.1f} and "
-                   f"{fps[1]:.1f} fps (the camera gave {src_fps:.1f} fps); loop lateness p99 "
-                   f"{jitter_ms(win['ticks']):.2f} ms, period jitter p99 "
+                    f"loop_policy{suffix}": res.get("policy"),
+                    f"hmi_threads_policy{suffix}": hmi_policy, **_figures(win, suffix)})
+        click.echo(f"video {w}x{h} ({res.get('policy')}; HMI threads {hmi_policy}): two viewers "
+                   f"drew {fps[0]:.1f} and {fps[1]:.1f} fps (the camera gave {src_fps:.1f} fps); "
+                   f"loop lateness p99 {jitter_ms(win['ticks']):.2f} ms, period jitter p99 "
                    f"{period_jitter_ms(win['ticks']):.2f} ms, real-time factor {win['rtf']:.3f}, "
                    f"load {win['load']}")
         click.echo(f"  CPU s over {win['dt']:.1f} s: " +
                    ", ".join(f"{k} {v:.2f}" for k, v in win["cpu"].items()))
         if latencies is not None:
+            browsers.close_one()
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            a = browser.new_context(viewport={"width": 1700, "height": 1000}).new_page()
+            a.goto(url)
+            a.wait_for_function("window.agcState && window.agcState.phase === 'track' && "
+                                "agcStats.shown > 5", timeout=60000)
+            a.click("#take")
+            a.wait_for_function("document.getElementById('control').textContent === "
+                                "'you have control'", timeout=30000)
             latencies(a, probe, server)
         out[f"hmi_encode_ms_mean{suffix}"] = round(1e3 * server.encode_s / max(1, server.frames_encoded), 2)
         out[f"hmi_frames_dropped_before_encoding{suffix}"] = server.frames_dropped
     finally:
         if browser is not None:
             browser.close()
+        if browsers is not None:
+            browsers.close()
         if probe.session is not None:
             probe.session.post(OperatorCommand("stop"))
         th.join(30)

@@ -76,7 +76,8 @@ def _status_line(every_s: float = 2.0):
 @click.option("--rt-priority", type=click.IntRange(0, 99), default=0, show_default=True,
               help="Run the control loop under SCHED_FIFO at this priority (1..99; needs root, "
                    "CAP_SYS_NICE or `ulimit -r`), ahead of the HMI's threads and of a browser "
-                   "on the same machine; 0 = the ordinary scheduler.")
+                   "on the same machine (from 2 up, the HMI's threads run one below it); 0 = "
+                   "the ordinary scheduler.")
 def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, out, check_only,
         quiet, key_path, max_radius, hmi, rt_priority):
     """Run a real session: track the UGV in SRC and drive it over PORT along the route.
@@ -128,12 +129,18 @@ def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, 
         from ground.infra.realtime import RealTimePriority
 
         try:
-            # The loop's thread only: the HMI's threads (started above) keep SCHED_OTHER.
+            # The loop's thread; the HMI's threads (started above) one priority below it,
+            # so a browser cannot preempt them while they hold the interpreter lock the
+            # loop needs (ground.infra.realtime).
             with RealTimePriority(rt_priority) as rt:
                 if rt.error:
                     click.echo(f"agc: warning: {rt.error}; the loop runs SCHED_OTHER", err=True)
                 elif rt_priority:
                     click.echo(f"control loop: {rt.policy}")
+                    if server is not None and rt_priority >= 2:
+                        err = server.set_realtime(rt_priority - 1)
+                        if err:
+                            click.echo(f"agc: warning: HMI threads: {err}", err=True)
                 done = rr.run(out_dir, on_tick=None if quiet else _status_line(),
                               attach=bridge.attach if bridge else None,
                               open_route=hmi is not None)

@@ -23,9 +23,13 @@ Wire format to the browser: text messages are JSON (``{"type": "state" | "hello"
 "control" | "ack" | "error", ...}``); binary messages are video packets:
 ``kind`` (1 byte: 1 = UAV camera, 2 = UGV camera), the length of a JSON header
 (4 bytes, big-endian), the header (frame index, capture time, size, overlay) and the
-JPEG.  From the browser: JSON ``{"type": "take" | "drop" | "cmd", ...}``; a ``cmd``
+JPEG.  From the browser: JSON ``{"type": "take" | "drop" | "cmd" | "stats", ...}``; a ``cmd``
 names an ``op`` of ``ground.mission.operator`` and, for add/move, the frame index and
 pixel clicked; the server places the pixel on the ground with the pose of THAT frame.
+A ``stats`` message (every second, from any viewer, never answered) says how many video
+frames that browser has received and drawn so far: the server knows each viewer's real
+drawn frame rate (``viewer_stats()``, the telemetry's ``viewers`` row, ``agc bench
+hmi``), measured by the browser itself, without DevTools attached to it.
 
 Security: bound to 127.0.0.1 by default.  On any other address an access token
 (random, printed at start in the URL) is required: a viewer without it may watch
@@ -143,6 +147,18 @@ class _Viewer:
         self.authorised = authorised
         self.wake = asyncio.Event()
         self.seq = {"state": -1, KIND_UAV: -1, KIND_UGV: -1}
+        # The browser's own counts (``stats`` messages): frames received and drawn, at
+        # server time ``t`` (monotonic s); ``fps`` over the last two reports.
+        self.received = 0
+        self.shown = 0
+        self.t: float | None = None
+        self.fps: float | None = None
+
+    def report(self, received: int, shown: int) -> None:
+        now = time.monotonic()
+        if self.t is not None and now > self.t and shown >= self.shown:
+            self.fps = (shown - self.shown) / (now - self.t)
+        self.received, self.shown, self.t = received, shown, now
 
 
 class HmiServer:
@@ -221,6 +237,28 @@ class HmiServer:
                 loop.call_soon_threadsafe(self._deliver, "state", state)
             except RuntimeError:  # the loop is shutting down
                 pass
+
+    def viewer_stats(self) -> list[dict[str, Any]]:
+        """Each connected browser's own counts (any thread): ``client``, ``received``
+        and ``shown`` (video frames received / decoded and drawn since it connected),
+        ``t`` (monotonic s of its last report, None before the first) and ``fps``
+        (frames drawn per second between its last two reports, about 1 s apart)."""
+        return [{"client": v.client, "received": v.received, "shown": v.shown, "t": v.t,
+                 "fps": v.fps} for v in list(self._viewers)]
+
+    def set_realtime(self, priority: int) -> str | None:
+        """SCHED_FIFO ``priority`` for the server's threads (the asyncio thread and the
+        JPEG encoder), to run under a real-time control loop of a higher priority
+        (``ground.infra.realtime``: no priority inversion on the interpreter lock).
+        Call after ``start()``; returns None, or why it could not."""
+        from ground.infra.realtime import set_fifo
+
+        for th in (self._thread, self._encoder):
+            if th is not None and th.native_id is not None:
+                err = set_fifo(th.native_id, priority)
+                if err is not None:
+                    return err
+        return None
 
     # -- life cycle ------------------------------------------------------------------------
     def start(self, timeout_s: float = 10.0) -> str:
@@ -342,8 +380,10 @@ class HmiServer:
     # -- asyncio thread ------------------------------------------------------------------
     def _deliver(self, kind: Any, item: Any) -> None:
         if kind == "state":
+            fps = [v.fps for v in self._viewers if v.fps is not None]
             item = dict(item, control={"viewers": len(self._viewers),
-                                       "held": self.controller is not None},
+                                       "held": self.controller is not None,
+                                       "slowest_fps": round(min(fps), 1) if fps else None},
                         hmi={"frames_encoded": self.frames_encoded,
                              "frames_dropped": self.frames_dropped,
                              "encode_ms": round(1e3 * self.encode_s / max(1, self.frames_encoded), 2)})
@@ -517,6 +557,11 @@ class HmiServer:
             await self._reply(v, None, "a message must be a JSON object")
             return
         mid, kind = msg.get("id"), msg.get("type")
+        if kind == "stats":  # from any viewer (it commands nothing); never answered
+            received, shown = msg.get("frames"), msg.get("shown")
+            if isinstance(received, int) and isinstance(shown, int):
+                v.report(received, shown)
+            return
         if kind not in ("take", "drop", "cmd", "replay"):
             await self._reply(v, mid, f"unknown message type {kind!r} (take, drop, cmd or replay)")
             return

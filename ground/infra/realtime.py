@@ -4,7 +4,12 @@ Linux schedules a SCHED_FIFO thread before every ordinary (SCHED_OTHER) one, so 
 browser, an encoder or a test run on the same cores cannot make the control loop late
 (sched(7)).  Threads and processes the loop's thread starts afterwards inherit the
 policy (the simulator's renderer, the MicroPython board); threads started before it
-(the HMI's web server and JPEG encoder) keep SCHED_OTHER and get what is left.  The
+(the HMI's web server and JPEG encoder) keep SCHED_OTHER unless ``set_fifo`` gives
+them a lower real-time priority (``HmiServer.set_realtime``).  Why that matters: the
+loop shares CPython's interpreter lock with those threads, so a SCHED_OTHER HMI
+thread that a browser preempts while it holds the lock makes the real-time loop wait
+behind the browser (priority inversion); one priority below the loop, they still
+never preempt it, but nothing ordinary preempts them either.  The
 kernel's real-time throttling (``/proc/sys/kernel/sched_rt_runtime_us``, 95 % of each
 second by default) keeps a runaway loop from freezing the machine.
 
@@ -16,6 +21,19 @@ It needs the permission: root, CAP_SYS_NICE, or an ``rtprio`` limit (``ulimit -r
 from __future__ import annotations
 
 import os
+
+
+def set_fifo(tid: int, priority: int) -> str | None:
+    """SCHED_FIFO ``priority`` for the thread ``tid`` (a ``Thread.native_id``; 0 = the
+    calling thread); None when done, else why not (the permission, as above)."""
+    if not hasattr(os, "sched_setscheduler"):
+        return "this system has no sched_setscheduler (Linux only)"
+    try:
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except OSError as exc:
+        return (f"SCHED_FIFO {priority} refused ({exc.strerror}): run as root, give the "
+                "interpreter CAP_SYS_NICE or raise `ulimit -r`")
+    return None
 
 
 class RealTimePriority:
@@ -30,14 +48,11 @@ class RealTimePriority:
 
     def __enter__(self) -> "RealTimePriority":
         if self.priority > 0 and hasattr(os, "sched_setscheduler"):
-            try:
-                self._old = (os.sched_getscheduler(0), os.sched_getparam(0))
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
+            old = (os.sched_getscheduler(0), os.sched_getparam(0))
+            self.error = set_fifo(0, self.priority)
+            if self.error is None:
+                self._old = old
                 self.policy = f"SCHED_FIFO {self.priority}"
-            except OSError as exc:
-                self._old = None
-                self.error = (f"SCHED_FIFO {self.priority} refused ({exc.strerror}): run as "
-                              "root, give the interpreter CAP_SYS_NICE or raise `ulimit -r`")
         return self
 
     def __exit__(self, *exc: object) -> None:

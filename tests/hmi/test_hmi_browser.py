@@ -143,6 +143,9 @@ def test_click_drives_the_ugv_there_two_viewers_reload_and_space_bar_estop(brows
     b = open_hmi(browser, run.url)
     wait_for(b, "agcStats.shown > 3 && window.agcState && window.agcState.route.length === 1",
              10, "second viewer")
+    # Each page reports what it drew; the server's state carries the slowest viewer's rate.
+    wait_for(a, "window.agcState.control.viewers === 2 && window.agcState.control.slowest_fps > 0",
+             10, "the viewers' own frame rates in the telemetry")
     click_image(b, u + 100, v)
     assert "take control" in b.locator("#msg").text_content()
     assert b.locator("#confirm:not([hidden])").count() == 0   # nothing to confirm: no control

@@ -146,3 +146,45 @@ def test_a_websocket_from_another_origin_is_refused():
         t.join(10)
     assert len(errors) == 1 and isinstance(errors[0], aiohttp.WSServerHandshakeError)
     assert errors[0].status == 403
+
+
+def test_each_viewer_reports_what_it_drew_and_the_state_carries_the_slowest_rate():
+    """A browser's ``stats`` messages (what it received and drew) are taken from any
+    viewer -- even one without the token on a non-loopback bind, since they command
+    nothing -- are never answered, and give the server each viewer's drawn rate."""
+    import aiohttp
+
+    seen: dict = {}
+
+    async def viewer(port: int) -> None:
+        async with aiohttp.ClientSession() as http:
+            async with http.ws_connect(f"http://127.0.0.1:{port}/ws?client=slow") as ws:
+                for received, shown in ((10, 8), (40, 20)):
+                    await ws.send_str(json.dumps({"type": "stats", "frames": received, "shown": shown}))
+                    await asyncio.sleep(0.5)
+                await ws.send_str(json.dumps({"type": "stats", "frames": "many", "shown": None}))
+                server.publish_state({"type": "state", "phase": "track"})
+                texts = []
+                while True:
+                    try:
+                        msg = await asyncio.wait_for(ws.receive(), 1.0)
+                    except asyncio.TimeoutError:
+                        break
+                    if msg.type == aiohttp.WSMsgType.TEXT:
+                        texts.append(json.loads(msg.data))
+                seen["texts"] = texts
+                seen["stats"] = server.viewer_stats()
+
+    with HmiServer("0.0.0.0", 0) as server:   # no token given: a watcher without control
+        server.start()
+        t = threading.Thread(target=lambda: asyncio.run(viewer(server.port)))
+        t.start()
+        t.join(15)
+    [st] = seen["stats"]
+    assert (st["client"], st["received"], st["shown"]) == ("slow", 40, 20)  # the bad one ignored
+    assert st["fps"] == pytest.approx(12 / 0.5, rel=0.3)
+    types = [m["type"] for m in seen["texts"]]
+    assert "ack" not in types and "error" not in types       # never answered, never refused
+    assert server.refused == 0
+    [state] = [m for m in seen["texts"] if m["type"] == "state"]
+    assert state["control"]["slowest_fps"] == pytest.approx(st["fps"], abs=0.1)

@@ -38,6 +38,8 @@
     ws = new WebSocket(`${proto}://${location.host}/ws?${q}`);
     ws.binaryType = "arraybuffer";
     ws.onopen = () => { stats.connects++; setBadge($("conn"), "connected", "on"); };
+    // Counts since this connection opened (the server rates them per viewer).
+    ws.counts0 = [stats.frames, stats.shown];
     ws.onclose = () => { setBadge($("conn"), "reconnecting…", "off"); you = false; updateControls(); setTimeout(connect, 500); };
     ws.onmessage = (ev) => {
       if (typeof ev.data === "string") onText(JSON.parse(ev.data));
@@ -314,7 +316,7 @@
       ["attitude r/p/y", `${fmt(a.roll_deg, 1)}° / ${fmt(a.pitch_deg, 1)}° / ${fmt(a.yaw_deg, 1)}°`],
       ["altitude", fmt(a.altitude, 2, " m")],
       ["video", `${fmt(v.fps, 1)} fps · latency ${fmt(v.latency_ms, 0)} ms · shown here ${stats.shown}`],
-      ["viewers", s.control ? String(s.control.viewers) : "—"],
+      ["viewers", s.control ? `${s.control.viewers}` + (s.control.slowest_fps != null ? ` · slowest draws ${fmt(s.control.slowest_fps, 1)} fps` : "") : "—"],
     ];
     const tb = $("telemetry").tBodies[0]; tb.textContent = "";
     for (const [k, val] of rows) {
@@ -322,6 +324,14 @@
     }
     updateControls();
   }
+
+  // Every second: what this browser received and drew, so the server knows each
+  // viewer's real frame rate (a slow viewer skips frames; nobody waits for it).
+  setInterval(() => {
+    if (!ws || ws.readyState !== WebSocket.OPEN) return;
+    const c0 = ws.counts0 || [0, 0];
+    ws.send(JSON.stringify({ type: "stats", frames: stats.frames - c0[0], shown: stats.shown - c0[1] }));
+  }, 1000);
 
   connect();
 })();
