@@ -20,7 +20,7 @@ from pathlib import Path
 import click
 
 from ground.core.pose import MARKER_SPACING_M
-from ground.errors import AgcError
+from ground.errors import AgcError, SourceError
 
 HEADER = ["frame", "t_s", "found", "x_rc", "y_rc", "x_rh", "y_rh", "beta_rad", "z_m", "quality"]
 
@@ -178,9 +178,6 @@ def run_track(source: str, csv_path: str, video_path: str | None = None, camera_
             if writer is not None and video_path:
                 Path(video_path).unlink(missing_ok=True)
     truncated = _truncated(src, n, max_frames)
-    if truncated:
-        click.echo(f"agc: warning: {source}: the file announces {truncated} frames but only {n} "
-                   f"could be decoded (truncated or damaged?); {csv_path} has those {n}", err=True)
     return {"frames": n, "found": found, "fps": src.fps, "announced": truncated or None}
 
 
@@ -204,10 +201,18 @@ def run_track(source: str, csv_path: str, video_path: str | None = None, camera_
 @click.option("--frames", "max_frames", type=click.IntRange(min=1), default=None,
               help="Stop after this many frames (useful for cameras and streams).")
 def track(source, csv_path, video_path, camera_path, colors_path, spacing_m, backend, tag_size_m, max_frames):
-    """Track the UGV's markers in SOURCE (video file, camera index or stream URL)."""
+    """Track the UGV's markers in SOURCE (video file, camera index or stream URL).
+
+    A file cut short (fewer frames decoded than it announces) is an error (exit 2)
+    after the rows that could be decoded are written: a script must not take half a
+    flight's poses for the whole."""
     summary = run_track(source, csv_path, video_path, camera_path, colors_path, spacing_m, backend,
                         tag_size_m, max_frames)
-    click.echo(f"{summary['frames']} frames"
-               + (f" (of {summary['announced']} announced: truncated)" if summary.get("announced") else "")
+    n, announced = summary["frames"], summary.get("announced")
+    click.echo(f"{n} frames" + (f" (of {announced} announced: truncated)" if announced else "")
                + f", markers found in {summary['found']}; wrote {csv_path}"
                + (f" and {video_path}" if video_path else ""))
+    if announced:
+        raise SourceError(f"{source}: the file announces {announced} frames but only {n} could "
+                          f"be decoded (truncated or damaged?); {csv_path} has those {n} rows: "
+                          "copy the file again from the camera, or re-encode it, to track the rest")

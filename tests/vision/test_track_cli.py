@@ -189,17 +189,25 @@ def _cut(src, dst, keep: int):
     return dst
 
 
-def test_truncated_video_warns_and_says_how_much_was_read(tmp_path, video):
+def test_truncated_video_is_an_error_that_keeps_the_rows_it_could_read(tmp_path, video):
     path, _ = video
     cut = _cut(path, tmp_path / "cut.avi", len(path.read_bytes()) // 2)
     out = tmp_path / "cut.csv"
-    r = CliRunner().invoke(cli, ["track", str(cut), "--csv", str(out)])
-    assert r.exit_code == 0, r.output
-    _, rows = _rows(out)
+    r = CliRunner().invoke(cli, ["track", str(cut), "--csv", str(out)], standalone_mode=False)
+    assert r.exit_code != 0
+    _, rows = _rows(out)                       # what could be decoded is kept
     assert 0 < len(rows) < 30
-    assert (f"agc: warning: {cut}: the file announces 30 frames but only {len(rows)} could be decoded"
-            in r.stderr)
+    assert (f"{cut}: the file announces 30 frames but only {len(rows)} could be decoded"
+            in str(r.exception)) and f"{out} has those {len(rows)} rows" in str(r.exception)
     assert f"{len(rows)} frames (of 30 announced: truncated)" in r.stdout
+    # Through the real entry point: one error line, exit 2.
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-m", "ground.cli", "track", str(cut), "--csv", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    [err] = [ln for ln in p.stderr.splitlines() if ln.startswith("agc: error:")]
+    assert "announces 30 frames" in err
     # The whole file: no warning.
     r = CliRunner().invoke(cli, ["track", str(path), "--csv", str(out)])
     assert r.exit_code == 0 and "announces" not in r.stderr and "30 frames, markers" in r.stdout
