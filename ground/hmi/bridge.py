@@ -32,6 +32,22 @@ def _num(v: Any, nd: int = 3) -> float | None:
     return round(f, nd) if math.isfinite(f) else None
 
 
+RATE_KEYS = ("tx_SETPOINT", "tx_STOP", "rx_TELEMETRY", "bytes_rx")
+
+
+def link_rates(c0: dict[str, int], t0: float, c1: dict[str, int], t1: float) -> dict[str, float]:
+    """Per-second rates of the UGV link's counters between two snapshots (s, counts)."""
+    dt = t1 - t0
+    if not dt > 0:
+        return {}
+    return {k: round((c1.get(k, 0) - c0.get(k, 0)) / dt, 1) for k in RATE_KEYS}
+
+
+def link_rejects(counters: dict[str, int]) -> dict[str, int]:
+    """The decoder's reject counters that are not zero, by reason (``dec_`` dropped)."""
+    return {k[4:]: v for k, v in counters.items() if k.startswith("dec_") and k != "dec_ok" and v}
+
+
 class HmiBridge:
     """``attach(session)`` hooks ``server`` to ``session``; see the module docstring.
 
@@ -117,9 +133,7 @@ class HmiBridge:
         if self._rate_ref is None or t - self._rate_ref[0] >= 1.0:
             if self._rate_ref is not None:
                 t0, c0 = self._rate_ref
-                dt = t - t0
-                self._rates = {k: round((counters.get(k, 0) - c0.get(k, 0)) / dt, 1)
-                               for k in ("tx_SETPOINT", "tx_STOP", "rx_TELEMETRY", "bytes_rx")}
+                self._rates = link_rates(c0, t0, counters, t)
             self._rate_ref = (t, dict(counters))
         return self._rates
 
@@ -152,8 +166,7 @@ class HmiBridge:
                 "state": UGV_STATES.get(int(f["state"]), str(f["state"])) if "state" in f else None,
                 "left": _num(f.get("left")), "right": _num(f.get("right")),
                 "wp_id": f.get("wp_id"), "rates": self._link_rates(t, ugv_c),
-                "rejects": {k[4:]: v for k, v in ugv_c.items()
-                            if k.startswith("dec_") and k != "dec_ok" and v},
+                "rejects": link_rejects(ugv_c),
                 "board_rx": {k: f.get(k) for k in ("rx_ok", "rx_crc", "rx_version", "seq_gaps")
                              if k in f},
             },

@@ -14,7 +14,8 @@ live ``HmiBridge`` hands it:
   else the UAV's reported ``/uav/pose``), d and alpha of the last setpoint;
 * a state dict of the same shape as ``HmiBridge.state`` (the page's telemetry panel
   and waypoint list) ``state_hz`` times a second, from the record's phase, waypoint
-  events, setpoints, UGV TELEMETRY, UAV command and pose.
+  events, setpoints, UGV TELEMETRY, UAV command and pose, and the links' health
+  (``/session/links``: UGV link rates and rejects, the UAV's mode, armed state, battery).
 
 Nothing goes to a vehicle: the server runs with ``replay=`` set, so the page shows a
 "replay" banner and disables waypoints, E-STOP and start/stop; only ``replay``
@@ -30,7 +31,7 @@ import time
 from typing import Any
 
 from ground.core.clicks import FramePose
-from ground.hmi.bridge import UGV_STATES
+from ground.hmi.bridge import UGV_STATES, link_rates, link_rejects
 from ground.hmi.server import FrameSnapshot, HmiServer
 from ground.infra.record import RecordData
 from ground.mission.replay import SessionState, _camera, paced, states
@@ -208,6 +209,14 @@ class ReplayFeed:
         code = tel.get("state")
         sp = st.setpoint or {}
         uav, cmd = st.uav_pose, st.command or {}
+        # The links once a second (/session/links; records before it have none).
+        ln, lp = st.links or {}, st.links_prev
+        counters, health = ln.get("ugv_counters") or {}, ln.get("uav") or {}
+        rates = (link_rates(lp.get("ugv_counters") or {}, lp["t"], counters, ln["t"])
+                 if lp and ln else {})
+        mode = cmd.get("mode")
+        if health.get("mode"):
+            mode = f"{mode} / {health['mode']}" if mode else health["mode"]
         ft = self._frame_times
         fps = (len(ft) - 1) / (ft[-1] - ft[0]) if len(ft) >= 2 and ft[-1] > ft[0] else None
         return {
@@ -220,12 +229,14 @@ class ReplayFeed:
             "ugv": {
                 "state": UGV_STATES.get(int(code), str(code)) if code is not None else None,
                 "left": _num(tel.get("left")), "right": _num(tel.get("right")),
-                "wp_id": tel.get("wp_id"), "rates": {}, "rejects": {},
+                "wp_id": tel.get("wp_id"), "rates": rates, "rejects": link_rejects(counters),
                 "board_rx": {k: tel.get(k) for k in ("rx_ok", "rx_crc", "rx_version", "seq_gaps")
                              if k in tel},
             },
             "uav": {
-                "mode": cmd.get("mode"), "armed": None, "battery": None, "heartbeat_age_s": None,
+                "mode": mode, "armed": health.get("armed"),
+                "battery": _num(health.get("battery_pct"), 1),
+                "heartbeat_age_s": _num(health.get("heartbeat_age_s"), 2),
                 "roll_deg": _num(math.degrees(uav["roll"]), 2) if uav else None,
                 "pitch_deg": _num(math.degrees(uav["pitch"]), 2) if uav else None,
                 "yaw_deg": _num(math.degrees(uav["yaw"]), 2) if uav else None,

@@ -152,6 +152,11 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "used_s": _NUM,
     }, "agc.Latency: the session's estimate of the video latency (s) and the delay it uses"),
     "agc.SessionMeta": _obj({"meta": {"type": "object"}}, "agc.SessionMeta"),
+    "agc.LinkStatus": _obj({
+        "t": _NUM, "ugv_counters": {"type": "object"}, "uav": {"type": "object"},
+    }, "agc.LinkStatus: once a second, the UGV link's cumulative counters (tx_/rx_ frames "
+       "by kind, dec_ decoder rejects, bytes) and the UAV's mode, armed, battery_pct (%), "
+       "heartbeat_age_s (s) and in_commanded_mode"),
     "agc.GroundPose": _obj({
         "t": _NUM, "t_capture": _NUM, "x": _NUM, "y": _NUM, "yaw": _NUM, "z": _NUM,
         "source": {"enum": ["vision", "reported", "predicted"]}, "reason": _STR,
@@ -180,6 +185,7 @@ TOPICS: dict[str, str] = {
     "/session/latency": "agc.Latency",
     "/session/meta": "agc.SessionMeta",
     "/ground/pose": "agc.GroundPose",
+    "/session/links": "agc.LinkStatus",
 }
 
 LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}

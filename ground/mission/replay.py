@@ -41,7 +41,7 @@ REPLAY_TOPICS = ("/session/meta", "/session/phase", "/session/waypoint", "/uav/p
                  "/ugv/pose_estimate", "/truth/uav/pose", "/truth/ugv/pose", "/ugv/setpoint",
                  "/uav/command", "/vision/detection", "/session/estimate", "/uav/camera",
                  "/log", "/sim/truth", "/ground/pose", "/session/latency",
-                 "/session/operator", "/ugv/telemetry")
+                 "/session/operator", "/ugv/telemetry", "/session/links")
 
 
 @dataclass
@@ -64,7 +64,9 @@ class SessionState:
     ``telemetry``: the UGV board's last TELEMETRY (``fields``: state, wheel speeds in
     m/s, link counters); ``route``: the waypoints (m) as the session had them (the
     planned ones, then each "current" waypoint event at its index: clicked or moved
-    waypoints appear as they became current).
+    waypoints appear as they became current); ``links`` / ``links_prev``: the last two
+    ``/session/links`` records (the links' counters and the UAV's mode, armed state and
+    battery, once a second), their difference gives the link rates.
     """
 
     t: float
@@ -85,6 +87,8 @@ class SessionState:
     messages: int = 0
     telemetry: dict[str, Any] | None = None
     route: list[tuple[float, float]] = field(default_factory=list)
+    links: dict[str, Any] | None = None
+    links_prev: dict[str, Any] | None = None
 
 
 def _pose(m: dict[str, Any]) -> dict[str, float]:
@@ -148,6 +152,8 @@ def states(data: RecordData, step_s: float = 0.05) -> Iterator[SessionState]:
                 s.estimate = m
             elif topic == "/ugv/telemetry":
                 s.telemetry = m
+            elif topic == "/session/links":
+                s.links_prev, s.links = s.links, m
             elif topic == "/log":
                 logs.append(m.get("message", ""))
             elif topic == "/uav/camera":

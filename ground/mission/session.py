@@ -352,6 +352,7 @@ class SessionResult:
 TAKEOFF, ACQUIRE, TRACK, PAUSED, STOPPED = "takeoff", "acquire", "track", "paused", "stop"
 # Operator holds of the UGV (Session.hold) and UAV tasks (Session.uav_task).
 HELD_READY, HELD_PAUSED, HELD_ESTOP = "ready", "paused", "estop"
+LINKS_RECORD_S = 1.0   # /session/links period (s of session time)
 LAND, RTL = "land", "rtl"
 
 
@@ -405,6 +406,7 @@ class Session:
         self.frames = 0
         self.frames_detected = 0
         self.ticks = 0
+        self._next_links = -math.inf
         self.view_limited = 0
         self._last_rx = 0.0
         self.last_pose = None
@@ -756,10 +758,26 @@ class Session:
         if ok:
             self.rec.image("/uav/camera", frame.t, jpg.tobytes())
 
+    def _record_links(self, t: float, h: Any) -> None:
+        """Once a second: the links' health as the operator's telemetry shows it -- the
+        UGV link's cumulative counters (frames sent and received by kind, decoder
+        rejects) and the UAV's mode, armed state, battery and heartbeat age -- so a
+        replay (``agc replay --hmi``) and a post-flight reader see them too."""
+        if self.rec is None or t < self._next_links:
+            return
+        self._next_links = t + LINKS_RECORD_S
+        self.rec.write("/session/links", t, {
+            "t": t, "ugv_counters": {k: int(v) for k, v in self.ugv.counters.items()},
+            "uav": {"mode": str(h.mode), "armed": bool(h.armed),
+                    "battery_pct": None if h.battery_pct is None else float(h.battery_pct),
+                    "heartbeat_age_s": float(h.heartbeat_age_s),
+                    "in_commanded_mode": bool(h.in_commanded_mode)}})
+
     def _uav_failsafes(self, t: float) -> bool:
         """The UAV-side failsafes of the module docstring; False ends the session."""
         c = self.cfg
         h = self.uav.health(t)
+        self._record_links(t, h)
         if h.heartbeat_age_s > c.heartbeat_silence_s:
             if self.phase != PAUSED:
                 self._pause_reason = self.phase

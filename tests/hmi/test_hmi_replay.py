@@ -56,8 +56,9 @@ def test_replay_page_shows_the_recorded_frames_and_telemetry_read_only(browser, 
         page.goto(rp.url)
         page.wait_for_selector("#replaybar:not([hidden])", timeout=10000)
         wait_for(page, "agcStats.shown >= 2 && agcStats.frame.rc !== null && window.agcState "
-                       "&& window.agcState.phase === 'track'",
-                 30, "recorded frames with their markers and the tracking phase on the page")
+                       "&& window.agcState.phase === 'track' && window.agcState.ugv.rates.tx_SETPOINT > 0",
+                 30, "recorded frames with their markers, the tracking phase and the link rates "
+                     "(from the second /session/links) on the page")
         # Pause: the replay's clock stands still (and the page with it, for the checks).
         page.click("#rp-play")
         wait_for(page, "window.agcState.replay && !window.agcState.replay.playing", 5, "paused")
@@ -72,6 +73,13 @@ def test_replay_page_shows_the_recorded_frames_and_telemetry_read_only(browser, 
         assert rows["phase"] in phases
         assert re.match(r"\d+/\d+ \(reached \d+\)", rows["waypoint"])
         assert rows["altitude"].endswith(" m") and rows["altitude"] != "—"
+        # The links' health from /session/links: the recorded UGV link rates (SETPOINT at
+        # about the loop's 50 Hz) and the UAV's mode and armed state.
+        links = [m for _, m in rec.messages("/session/links")]
+        assert len(links) >= 5 and links[-1]["uav"]["armed"] is True
+        sp_rate = float(re.match(r"SETPOINT ([\d.]+)/s", rows["UGV link"]).group(1))
+        assert 40 <= sp_rate <= 55, rows["UGV link"]
+        assert rows["armed"] == "true" and "sim" in rows["UAV mode"]
         assert page.locator("#wplist li").count() == len(rec.meta["waypoints"])
         # The vehicle controls are disabled, and a click on the video sends nothing.
         assert page.locator("#estop").is_disabled() and page.locator("#take").is_disabled()
