@@ -41,6 +41,16 @@ ATTITUDE and from the velocity they cause, our altitude loop; GUID_TIMEOUT when 
 stream stops (attitude and velocity); pilot take-over from a second connection;
 vehicle heartbeat loss (SITL stopped with SIGSTOP); TIMESYNC; LAND to disarm.
 
+``--gps-denied`` runs the GPS-denied pass instead (the paper's setting): SITL with
+``GPS_DENIED_PARAMS`` added to the defaults (GPS1_TYPE 0: no GPS driver, so no EKF
+origin; RNGFND1_TYPE 100: SITL's downward rangefinder).  Its rows: ``agc uav status``
+names SCALED_PRESSURE as the altitude source; the streams without an origin (no
+LOCAL_POSITION_NED / HOME_POSITION, what GLOBAL_POSITION_INT, VFR_HUD, AHRS2 and
+DISTANCE_SENSOR then carry); GUIDED_NOGPS + arm; take-off and a 20 s hold on the
+baro alone with the error of SITL's true height (SIM_STATE.alt above the ground) and
+ArduCopter's own relative_alt beside ours; SCALED_PRESSURE stopped -> no climb; the
+rangefinder taking over in the default source order, its hold error; LAND to disarm.
+
 PX4 is not checked: no PX4 SITL is available here.
 """
 
@@ -60,7 +70,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ground.links.mavlink import CommandRefused, MavlinkUavLink, mavlink  # noqa: E402
+from ground.links.mavlink import (ALTITUDE_SOURCES, CommandRefused, MavlinkUavLink,  # noqa: E402
+                                  baro_height, mavlink)
 from ground.errors import LinkError  # noqa: E402
 
 try:
@@ -399,21 +410,45 @@ def wait_ekf(tab: Table, link: RecordingLink, boot_t: float) -> bool:
     return ok
 
 
+def start_flight_retrying(link: RecordingLink, alt: float, tries: int = 12) -> str | None:
+    """``start_flight``, tried again every 5 s while ArduCopter refuses to arm (its EKF
+    and gyros settle after boot); None once accepted, else the last refusal."""
+    err = None
+    for _ in range(tries):
+        try:
+            link.start_flight(link.clock.now(), alt)
+            return None
+        except CommandRefused as exc:
+            err = str(exc)
+            run_for(link, 5.0)
+    return err
+
+
+def check_land(tab: Table, link: RecordingLink, name: str, height, timeout_s: float = 60.0) -> None:
+    """LAND through the link's action until the vehicle disarms itself; ``height()``
+    says where it ended (m)."""
+    t0 = link.clock.now()
+    try:
+        link.action("land", t0)
+    except LinkError as exc:
+        tab.add(name, False, str(exc), "")
+        return
+    t_dis = math.nan
+    while link.clock.now() - t0 < timeout_s:
+        run_for(link, 0.2)
+        if not link.armed:
+            t_dis = link.clock.now() - t0
+            break
+    tab.add(name, math.isfinite(t_dis), f"mode {link.mode}, disarmed {t_dis:.1f} s after the "
+            f"command, height {height():.2f} m", "lands and disarms itself")
+
+
 def check_takeoff(tab: Table, link: RecordingLink, alt: float) -> bool:
     """start_flight in GUIDED: arm, MAV_CMD_NAV_TAKEOFF (mode_guided.cpp takeoff_run)."""
     link.gps_denied = False
     link.output = "velocity"
-    err = None
     t_try = link.clock.now()
-    for _ in range(12):
-        t0 = link.clock.now()
-        try:
-            link.start_flight(t0, alt)
-            err = None
-            break
-        except CommandRefused as exc:
-            err = str(exc)
-            run_for(link, 5.0)
+    err = start_flight_retrying(link, alt)
     if err is not None:
         tab.add("GUIDED + arm + NAV_TAKEOFF", False, err, "accepted")
         return False
@@ -615,21 +650,7 @@ def check_rtl_land(tab: Table, link: RecordingLink) -> None:
     tab.add("mode RTL in flight", ok and link.mode == "RTL",
             f"{what}; distance from home {home_d:.1f} -> {d:.1f} m, altitude "
             f"{link.latest_position.z:.1f} m after 4 s", "accepted; climbs to RTL_ALT / returns")
-    t0 = link.clock.now()
-    try:
-        link.action("land", t0)
-    except LinkError as exc:
-        tab.add("LAND (action) to disarm", False, str(exc), "")
-        return
-    t_dis = math.nan
-    while link.clock.now() - t0 < 60:
-        run_for(link, 0.2)
-        if not link.armed:
-            t_dis = link.clock.now() - t0
-            break
-    tab.add("LAND (action) to disarm", math.isfinite(t_dis),
-            f"mode {link.mode}, disarmed {t_dis:.1f} s after the command, altitude "
-            f"{link.latest_position.z:.2f} m", "lands and disarms itself")
+    check_land(tab, link, "LAND (action) to disarm", lambda: link.latest_position.z)
 
 
 def check_heartbeat_loss(tab: Table, link: RecordingLink, pid: int | None) -> None:
@@ -660,6 +681,224 @@ def check_heartbeat_loss(tab: Table, link: RecordingLink, pid: int | None) -> No
             f"before); back {t_back:.1f} s after SIGCONT", "silence over 2 s seen by 3 s; recovers")
 
 
+# ------------------------------------------------------------------ GPS-denied (--gps-denied)
+
+#: Added to the SITL defaults for the GPS-denied pass: no GPS driver at all (what a
+#: GPS-less airframe has; SIM_GPS1_ENABLE 0 would keep the driver and lose the fix),
+#: and SITL's perfect downward rangefinder (RNGFND1_TYPE 100 = SIM), 20 m range.
+GPS_DENIED_PARAMS = {"GPS1_TYPE": 0, "RNGFND1_TYPE": 100, "RNGFND1_MAX": 20,
+                     "RNGFND1_ORIENT": 25}
+
+
+def gps_denied_defaults(defaults: str, workdir: Path) -> str:
+    workdir.mkdir(parents=True, exist_ok=True)
+    out = workdir / "gps_denied.parm"
+    out.write_text(Path(defaults).read_text() + "\n# tools/sitl_check.py --gps-denied\n"
+                   + "".join(f"{k} {v}\n" for k, v in GPS_DENIED_PARAMS.items()))
+    return str(out)
+
+
+def sim_height(link: RecordingLink, ground_amsl: float) -> float:
+    """SITL's true height (m) above the take-off ground: SIM_STATE.alt is the simulated
+    airframe's own altitude (SIM::sim_state_send, libraries/SITL/SITL.cpp)."""
+    for _t, m in reversed(link.log):
+        if m.get_type() == "SIM_STATE":
+            return m.alt - ground_amsl
+    return math.nan
+
+
+def check_gps_denied_cli(tab: Table, conn: str) -> None:
+    r = agc("uav", "status", conn, "--timeout", "30", "--listen", "3", "--json")
+    try:
+        st = json.loads(r.stdout.strip().splitlines()[-1])
+    except (ValueError, IndexError):
+        tab.add("agc uav status (no GPS): altitude source", False,
+                f"exit {r.returncode}: {(r.stderr or r.stdout)[-300:]!r}", "")
+        return
+    row = [ln for ln in r.stdout.splitlines() if ln.startswith("altitude")]
+    tab.add("agc uav status (no GPS): altitude source",
+            r.returncode == 0 and st["altitude_source"] == "SCALED_PRESSURE"
+            and st["position_m"] is None,
+            f"GPS {st['gps_fix']}, EKF pos {st['ekf_position_ok']}, position {st['position_m']}; "
+            f"{row[0].strip() if row else '(no altitude row)'}",
+            "SCALED_PRESSURE on the ground (the rangefinder reads under its minimum)")
+
+
+def check_gps_denied_streams(tab: Table, link: RecordingLink) -> None:
+    """What ArduCopter sends without an origin (GCS_Common.cpp send_local_position,
+    send_global_position_int, send_vfr_hud, send_scaled_pressure, send_distance_sensor)."""
+    for mid in (mavlink.MAVLINK_MSG_ID_VFR_HUD, mavlink.MAVLINK_MSG_ID_AHRS2):
+        link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 2e5)
+    t0 = link.clock.now()
+    run_for(link, 5.0)
+    span = link.clock.now() - t0
+    n = {k: len(link.since(t0, k)) for k in ("LOCAL_POSITION_NED", "HOME_POSITION",
+                                             "SCALED_PRESSURE", "DISTANCE_SENSOR",
+                                             "GLOBAL_POSITION_INT", "SIM_STATE")}
+    gpi = link.since(t0, "GLOBAL_POSITION_INT")
+    ds = link.since(t0, "DISTANCE_SENSOR")
+    vfr = link.since(t0, "VFR_HUD")
+    ahrs2 = link.since(t0, "AHRS2")
+    g = gpi[-1][1] if gpi else None
+    d = ds[-1][1] if ds else None
+    ok = (n["LOCAL_POSITION_NED"] == 0 and n["HOME_POSITION"] == 0
+          and abs(n["SCALED_PRESSURE"] / span - 20) < 3 and g is not None and g.lat == 0)
+    tab.add("streams without an EKF origin (5 s)", ok,
+            f"LOCAL_POSITION_NED {n['LOCAL_POSITION_NED']}, HOME_POSITION {n['HOME_POSITION']}, "
+            f"SCALED_PRESSURE {n['SCALED_PRESSURE'] / span:.1f} Hz "
+            f"({link.pressure_hpa:.2f} hPa), DISTANCE_SENSOR {n['DISTANCE_SENSOR'] / span:.1f} Hz"
+            + (f" ({d.current_distance} cm, min {d.min_distance}, orient {d.orientation})" if d else "")
+            + (f"; GLOBAL_POSITION_INT lat {g.lat} lon {g.lon} alt {g.alt} relative_alt "
+               f"{g.relative_alt} mm" if g else "")
+            + (f"; VFR_HUD.alt {vfr[-1][1].alt:g}" if vfr else "")
+            + (f"; AHRS2 alt {ahrs2[-1][1].altitude:g} lat {ahrs2[-1][1].lat}" if ahrs2 else "")
+            + f"; EKF flags 0x{link.ekf_flags or 0:x}",
+            "no LOCAL_POSITION_NED / HOME_POSITION; SCALED_PRESSURE 20 Hz; GLOBAL_POSITION_INT lat 0")
+
+
+def hold_stats(link: RecordingLink, seconds: float, alt: float, ground_amsl: float,
+               command) -> dict:
+    """Fly ``command`` for ``seconds``; at each SIM_STATE: truth, ours, relative_alt."""
+    t0 = link.clock.now()
+    run_for(link, seconds, command)
+    truth = [m.alt - ground_amsl for _t, m in link.since(t0, "SIM_STATE")]
+    rel = [m.relative_alt * 1e-3 for _t, m in link.since(t0, "GLOBAL_POSITION_INT")]
+    p0 = link.ground_pressure_hpa
+    ours = [baro_height(m.press_abs, p0) for _t, m in link.since(t0, "SCALED_PRESSURE")] \
+        if p0 else []
+    err = [z - alt for z in truth]
+    mean = lambda v: sum(v) / len(v) if v else math.nan  # noqa: E731
+    return {"n": len(truth), "mean_err": mean(err),
+            "rms_err": math.sqrt(mean([e * e for e in err])) if err else math.nan,
+            "max_err": max((abs(e) for e in err), default=math.nan),
+            "baro_mean": mean(ours), "truth_mean": mean(truth), "rel_mean": mean(rel)}
+
+
+def check_gps_denied_flight(tab: Table, link: RecordingLink, alt: float) -> None:
+    """GUIDED_NOGPS without a GPS: arm, take off on the baro, hold, stale baro, the
+    rangefinder, land (mode_guided.cpp angle_control_run; AP_Arming_Copter::arm)."""
+    link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_SIM_STATE, 1e5)
+    link.gps_denied, link.output = True, "attitude"
+    link.altitude_sources = ("LOCAL_POSITION_NED", "SCALED_PRESSURE")    # baro only first
+    run_for(link, 1.0)
+    ground_amsl = sim_height(link, 0.0)    # SIM_STATE.alt on the ground, before arming
+    t_try = link.clock.now()
+    err = start_flight_retrying(link, alt)
+    if err is not None:
+        tab.add("GUIDED_NOGPS + arm without GPS", False, err, "accepted")
+        return
+    tab.add("GUIDED_NOGPS + arm without GPS", link.mode == "GUIDED_NOGPS" and link.armed,
+            f"after {link.clock.now() - t_try:.0f} s of tries; mode {link.mode}, armed "
+            f"{link.armed}; ground pressure {link.ground_pressure_hpa:.3f} hPa, source "
+            f"{link.altitude_source}", "GUIDED_NOGPS, armed, SCALED_PRESSURE")
+    yaw = link.latest_attitude.yaw
+    hold = lambda t: link.send_attitude_target(t, 0.0, 0.0, yaw, alt)  # noqa: E731
+    t0 = link.clock.now()
+    t95, peak = math.nan, 0.0
+    while link.clock.now() - t0 < 25:
+        run_for(link, 0.1, hold)
+        h = sim_height(link, ground_amsl)
+        peak = max(peak, h)
+        if h >= 0.95 * alt and not math.isfinite(t95):
+            t95 = link.clock.now() - t0
+        if math.isfinite(t95) and link.clock.now() - t0 > t95 + 5:
+            break
+    tab.add(f"take-off to {alt:g} m on the baro (our climb loop)",
+            math.isfinite(t95) and peak < alt + 0.3,
+            f"true height 95 % in {t95:.1f} s, peak {peak:.2f} m; source {link.altitude_source}",
+            f"reaches {alt:g} m, overshoot < 0.3 m")
+    st = hold_stats(link, 20.0, alt, ground_amsl, hold)
+    tab.add(f"hold {alt:g} m on SCALED_PRESSURE, 20 s (error vs SIM_STATE truth)",
+            st["n"] > 50 and abs(st["mean_err"]) < 0.3 and st["max_err"] < 0.5,
+            f"{st['n']} SIM_STATE: true height mean error {st['mean_err']:+.3f} m, rms "
+            f"{st['rms_err']:.3f}, max {st['max_err']:.3f}; our baro height mean "
+            f"{st['baro_mean']:.3f} m vs true {st['truth_mean']:.3f}; ArduCopter's "
+            f"relative_alt mean {st['rel_mean']:.3f} m", "mean error < 0.3 m, max < 0.5 m")
+    # A stale baro: SCALED_PRESSURE stopped (interval -1); asked for 2 m more.
+    link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE, -1)
+    run_for(link, 1.0, hold)
+    h0 = sim_height(link, ground_amsl)
+    n_tx = len(link.tx)
+    src_stale = link.altitude_source
+    run_for(link, 4.0, lambda t: link.send_attitude_target(t, 0.0, 0.0, yaw, alt + 2.0))
+    thr = [m.thrust for m in link.tx[n_tx:] if m.get_type() == "SET_ATTITUDE_TARGET"]
+    dh = sim_height(link, ground_amsl) - h0
+    tab.add("stale baro (SCALED_PRESSURE stopped): no climb",
+            src_stale == "none" and thr and all(x == 0.5 for x in thr) and abs(dh) < 0.3,
+            f"source {src_stale}; {len(thr)} targets for {alt + 2:g} m, thrust "
+            f"{min(thr, default=math.nan):g}..{max(thr, default=math.nan):g}; true height "
+            f"changed {dh:+.2f} m in 4 s", "source none, thrust 0.5 (hold), |change| < 0.3 m")
+    link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE, 5e4)
+    run_for(link, 8.0, hold)
+    # The rangefinder: first in the default order once in range.
+    link.altitude_sources = ALTITUDE_SOURCES
+    run_for(link, 1.0, hold)
+    src = link.altitude_source
+    st = hold_stats(link, 10.0, alt, ground_amsl, hold)
+    rng = link.altitude_reading("DISTANCE_SENSOR")
+    tab.add(f"hold {alt:g} m on DISTANCE_SENSOR (default order), 10 s", src == "DISTANCE_SENSOR"
+            and st["n"] > 25 and abs(st["mean_err"]) < 0.3 and st["max_err"] < 0.5,
+            f"source {src}; true height mean error {st['mean_err']:+.3f} m, rms "
+            f"{st['rms_err']:.3f}, max {st['max_err']:.3f}; rangefinder "
+            f"{rng.z if rng else math.nan:.3f} m, baro {st['baro_mean']:.3f} m",
+            "DISTANCE_SENSOR; mean error < 0.3 m, max < 0.5 m")
+    check_land(tab, link, "LAND without GPS to disarm (SIM_STATE height)",
+               lambda: sim_height(link, ground_amsl))
+
+
+def gps_denied_pass(tab: Table, a) -> None:
+    print("GPS-denied (GPS1_TYPE 0, SITL rangefinder):", flush=True)
+    check_gps_denied_cli(tab, a.conn)
+    link = RecordingLink(a.conn, heartbeat_timeout_s=30.0, stream_check_s=10.0,
+                         gps_denied=True, output="attitude")
+    try:
+        check_gps_denied_streams(tab, link)
+        check_gps_denied_flight(tab, link, a.alt)
+    finally:
+        link.close()
+
+
+def default_pass(tab: Table, a, tmp: Path, pid: int | None) -> None:
+    """The checks with ArduPilot's default SITL copter (GPS on)."""
+    print("agc uav status / monitor / run --check against SITL:", flush=True)
+    check_cli(tab, a.conn)
+    check_run_preflight(tab, a.conn, tmp)
+    print("the link:", flush=True)
+    t0 = time.monotonic()
+    link = RecordingLink(a.conn, heartbeat_timeout_s=30.0, stream_check_s=10.0,
+                         gps_denied=False, output="velocity")
+    tab.add("open (HEARTBEAT, streams)", link.autopilot == "ardupilot"
+            and link.vehicle_type == mavlink.MAV_TYPE_QUADROTOR,
+            f"{time.monotonic() - t0:.1f} s; autopilot {link.autopilot}, type "
+            f"{link.vehicle_type}, system {link.target_system}/{link.target_component}, "
+            f"mode {link.mode}", "ardupilot, MAV_TYPE_QUADROTOR")
+    boot_t = link.clock.now()
+    try:
+        check_streams(tab, link)
+        check_early_arm(tab, link)
+        check_ground_modes(tab, link)
+        for name in ("GUID_TIMEOUT", "GUID_OPTIONS", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN",
+                     "FS_GCS_ENABLE", "DISARM_DELAY", "RTL_ALT"):
+            link.read_param(name)
+        tab.add("parameters read (PARAM_REQUEST_READ)", "GUID_TIMEOUT" in link.params,
+                ", ".join(f"{k} {v:g}" for k, v in sorted(link.params.items())), "answered")
+        ekf_ok = wait_ekf(tab, link, boot_t)
+        if ekf_ok:
+            check_position_streams(tab, link)
+        if ekf_ok and check_takeoff(tab, link, a.alt):
+            check_velocity(tab, link, a.alt)
+            check_nogps(tab, link, a.alt)
+            check_takeover(tab, link, a.pilot_conn)
+            check_timesync(tab, link)
+            check_rtl_land(tab, link)
+        else:
+            tab.skip("flight checks", "no take-off")
+        check_clock(tab, link)
+        check_heartbeat_loss(tab, link, pid)
+    finally:
+        link.close()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -673,6 +912,9 @@ def main(argv=None) -> int:
     ap.add_argument("--pilot-conn", default="tcp:127.0.0.1:5762",
                     help="a second connection, for the pilot take-over check")
     ap.add_argument("--alt", type=float, default=5.0, help="take-off altitude (m)")
+    ap.add_argument("--gps-denied", action="store_true",
+                    help="the GPS-denied pass instead: SITL with GPS1_TYPE 0 and a simulated "
+                         "rangefinder, GUIDED_NOGPS on the baro / rangefinder")
     ap.add_argument("--json", dest="json_path", default=None, help="write the table as JSON")
     ap.add_argument("--workdir", default=None, help="SITL's folder (default: a temporary one)")
     a = ap.parse_args(argv)
@@ -682,49 +924,17 @@ def main(argv=None) -> int:
     if not a.no_start:
         if not (a.arducopter and a.defaults):
             ap.error("give --arducopter and --defaults (or --no-start for a running SITL)")
-        proc = start_sitl(a.arducopter, a.defaults, tmp)
+        defaults = gps_denied_defaults(a.defaults, tmp) if a.gps_denied else a.defaults
+        proc = start_sitl(a.arducopter, defaults, tmp)
         pid = proc.pid
         time.sleep(1.0)
     tab = Table()
     t_start = time.monotonic()
     try:
-        print("agc uav status / monitor / run --check against SITL:", flush=True)
-        check_cli(tab, a.conn)
-        check_run_preflight(tab, a.conn, tmp)
-        print("the link:", flush=True)
-        t0 = time.monotonic()
-        link = RecordingLink(a.conn, heartbeat_timeout_s=30.0, stream_check_s=10.0,
-                             gps_denied=False, output="velocity")
-        tab.add("open (HEARTBEAT, streams)", link.autopilot == "ardupilot"
-                and link.vehicle_type == mavlink.MAV_TYPE_QUADROTOR,
-                f"{time.monotonic() - t0:.1f} s; autopilot {link.autopilot}, type "
-                f"{link.vehicle_type}, system {link.target_system}/{link.target_component}, "
-                f"mode {link.mode}", "ardupilot, MAV_TYPE_QUADROTOR")
-        boot_t = link.clock.now()
-        try:
-            check_streams(tab, link)
-            check_early_arm(tab, link)
-            check_ground_modes(tab, link)
-            for name in ("GUID_TIMEOUT", "GUID_OPTIONS", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN",
-                         "FS_GCS_ENABLE", "DISARM_DELAY", "RTL_ALT"):
-                link.read_param(name)
-            tab.add("parameters read (PARAM_REQUEST_READ)", "GUID_TIMEOUT" in link.params,
-                    ", ".join(f"{k} {v:g}" for k, v in sorted(link.params.items())), "answered")
-            ekf_ok = wait_ekf(tab, link, boot_t)
-            if ekf_ok:
-                check_position_streams(tab, link)
-            if ekf_ok and check_takeoff(tab, link, a.alt):
-                check_velocity(tab, link, a.alt)
-                check_nogps(tab, link, a.alt)
-                check_takeover(tab, link, a.pilot_conn)
-                check_timesync(tab, link)
-                check_rtl_land(tab, link)
-            else:
-                tab.skip("flight checks", "no take-off")
-            check_clock(tab, link)
-            check_heartbeat_loss(tab, link, pid)
-        finally:
-            link.close()
+        if a.gps_denied:
+            gps_denied_pass(tab, a)
+        else:
+            default_pass(tab, a, tmp, pid)
     except Exception as exc:  # noqa: BLE001 - a crash is a row too, then the table
         import traceback
 

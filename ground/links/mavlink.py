@@ -101,7 +101,9 @@ What it does, and the autopilot documentation each rule comes from:
   altitude, (thrust - 0.5) * 2 * WPNAV_SPEED_UP climbs, (0.5 - thrust) * 2 *
   WPNAV_SPEED_DN descends (GCS_MAVLINK_Copter::handle_message_set_attitude_target);
   the link reads GUID_OPTIONS, WPNAV_SPEED_UP and WPNAV_SPEED_DN with
-  PARAM_REQUEST_READ and turns its altitude error into that climb rate.  Without a
+  PARAM_REQUEST_READ and turns its altitude error into that climb rate
+  (``climb_rate_for``: ArduPilot's sqrt_controller, braking at half of
+  WPNAV_ACCEL_Z, also read).  Without a
   new target for GUID_TIMEOUT (default 3 s, "Guided mode timeout after which vehicle
   will stop or return to level", ArduCopter/Parameters.cpp) the vehicle levels out;
   the stream never pauses that long (the bench measures the largest gap).
@@ -296,6 +298,30 @@ def rangefinder_height(distance_m: float, roll: float, pitch: float) -> float:
     return float(distance_m) * math.cos(roll) * math.cos(pitch)
 
 
+def climb_rate_for(error: float, gain: float, accel: float, up: float, down: float) -> float:
+    """Climb rate (m/s, up) for an altitude error (m, up): ArduPilot's own
+    sqrt_controller (libraries/AP_Math/control.cpp): linear (``gain`` 1/s) within
+    accel / gain**2 of the target, beyond it sqrt(2 accel (|e| - linear / 2)), the
+    speed from which ``accel`` (m/s^2) stops at the target; then within -down..up.
+    A purely linear law asks ArduCopter to brake harder than WPNAV_ACCEL_Z lets it
+    (mode_guided.cpp angle_control_run hands the climb rate to
+    set_pos_target_U_from_climb_rate_cm, shaped with get_accel_U_cmss()).  Measured
+    on SITL (tools/sitl_check.py --gps-denied), a 5 m take-off in GUIDED_NOGPS peaked
+    at 6.35 m with the linear law, 5.41 m with ``accel`` = WPNAV_ACCEL_Z and 5.02 m
+    (95 % in 6.7 s) with half of it, the link's ``CLIMB_ACCEL_FACTOR``."""
+    if accel > 0.0 and gain > 0.0:
+        lin = accel / (gain * gain)
+        if error > lin:
+            v = math.sqrt(2.0 * accel * (error - 0.5 * lin))
+        elif error < -lin:
+            v = -math.sqrt(2.0 * accel * (-error - 0.5 * lin))
+        else:
+            v = gain * error
+    else:
+        v = gain * error
+    return max(-down, min(up, v))
+
+
 @dataclass(frozen=True)
 class AltitudeReading:
     """The UAV's height (m above the take-off ground, up) and climb rate (m/s, up) at
@@ -458,6 +484,7 @@ class MavlinkUavLink(UavLink):
         self._z_int_t: float | None = None
         self.climb_up = 2.5       # WPNAV_SPEED_UP default, m/s (read from the vehicle)
         self.climb_down = 1.5     # WPNAV_SPEED_DN default, m/s
+        self.climb_accel = 1.0    # WPNAV_ACCEL_Z default, m/s^2 (read from the vehicle)
         self.thrust_is_thrust = False
         self.hover_thrust = 0.5   # MPC_THR_HOVER default (read from the vehicle)
         self.tx: list[Any] | None = None  # a list here collects every message sent
@@ -961,6 +988,9 @@ class MavlinkUavLink(UavLink):
             self.thrust_is_thrust = bool(int(opts or 0) & 8)  # bit 3: SetAttitudeTarget_ThrustAsThrust
             up = self.read_param("WPNAV_SPEED_UP", pump)
             dn = self.read_param("WPNAV_SPEED_DN", pump)
+            acc = self.read_param("WPNAV_ACCEL_Z", pump)
+            if acc:
+                self.climb_accel = acc * 0.01   # cm/s/s
             if up:
                 self.climb_up = up * 0.01   # cm/s
             if dn:
@@ -1055,6 +1085,9 @@ class MavlinkUavLink(UavLink):
         return int(self._now() * 1000.0) & 0xFFFFFFFF
 
     STALE_S = 0.5
+    #: The share of WPNAV_ACCEL_Z the climb law plans to brake with (the vehicle's own
+    #: jerk limit and lag need the rest; ``climb_rate_for`` has the SITL figures).
+    CLIMB_ACCEL_FACTOR = 0.5
     POSITION_WAIT_S = 5.0
 
     def _altitude_climb(self, z_d: float) -> float:
@@ -1063,7 +1096,9 @@ class MavlinkUavLink(UavLink):
         pos = self.fresh_altitude()
         if pos is None:
             return 0.0
-        return max(-self.climb_down, min(self.climb_up, self.altitude_gain * (z_d - pos.z)))
+        return climb_rate_for(z_d - pos.z, self.altitude_gain,
+                              self.climb_accel * self.CLIMB_ACCEL_FACTOR, self.climb_up,
+                              self.climb_down)
 
     def _thrust(self, roll: float, pitch: float, z_d: float) -> float:
         """SET_ATTITUDE_TARGET.thrust for altitude z_d (m): climb-rate semantics for

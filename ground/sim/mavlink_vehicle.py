@@ -181,7 +181,8 @@ class MavlinkVehicle:
         self.modes = ARDUCOPTER_MODES if autopilot == ARDUPILOT else PX4_MODES
         hover = quad.m * 9.81 / quad.max_thrust
         self.params = {"GUID_TIMEOUT": 3.0, "GUID_OPTIONS": 0.0, "WPNAV_SPEED_UP": 250.0,
-                       "WPNAV_SPEED_DN": 150.0} if autopilot == ARDUPILOT else \
+                       "WPNAV_SPEED_DN": 150.0, "WPNAV_ACCEL_Z": 100.0} \
+            if autopilot == ARDUPILOT else \
             {"COM_OF_LOSS_T": 1.0, "MPC_THR_HOVER": round(hover, 3)}
         self.params.update(params or {})
         self.fc = SimFlightController(quad)

@@ -15,7 +15,7 @@ from click.testing import CliRunner
 
 from ground.cli import cli
 from ground.errors import LinkError
-from ground.links.mavlink import (baro_height, mavlink, pressure_altitude,
+from ground.links.mavlink import (baro_height, climb_rate_for, mavlink, pressure_altitude,
                                   rangefinder_height)
 from ground.sim.mavlink_vehicle import MavlinkVehicle, pressure_at_altitude
 from ground.sim.quad import Quadcopter
@@ -50,6 +50,17 @@ def test_pressure_height_matches_arducopter_sitl():
     assert pressure_altitude(1013.25) == 0.0
     assert rangefinder_height(5.0, 0.0, 0.0) == 5.0
     assert rangefinder_height(2.0, 0.3, -0.2) == pytest.approx(2.0 * 0.955336 * 0.980067, rel=1e-5)
+
+
+def test_climb_law_is_arducopters_sqrt_controller():
+    # gain 1/s, 0.5 m/s^2: linear within 0.5 m, then the speed that brakes at 0.5 m/s^2.
+    assert climb_rate_for(0.3, 1.0, 0.5, 2.5, 1.5) == pytest.approx(0.3)
+    assert climb_rate_for(2.0, 1.0, 0.5, 2.5, 1.5) == pytest.approx((2 * 0.5 * 1.75) ** 0.5)
+    assert climb_rate_for(-2.0, 1.0, 0.5, 2.5, 1.5) == pytest.approx(-(2 * 0.5 * 1.75) ** 0.5)
+    assert climb_rate_for(40.0, 1.0, 0.5, 2.5, 1.5) == 2.5          # WPNAV_SPEED_UP
+    assert climb_rate_for(-40.0, 1.0, 0.5, 2.5, 1.5) == -1.5        # WPNAV_SPEED_DN
+    # Continuous where the two branches meet.
+    assert climb_rate_for(0.5 + 1e-9, 1.0, 0.5, 2.5, 1.5) == pytest.approx(0.5, abs=1e-6)
 
 
 def test_baro_only_takeoff_and_hold_in_guided_nogps(pair_factory):
