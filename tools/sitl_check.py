@@ -51,6 +51,13 @@ baro alone with the error of SITL's true height (SIM_STATE.alt above the ground)
 ArduCopter's own relative_alt beside ours; SCALED_PRESSURE stopped -> no climb; the
 rangefinder taking over in the default source order, its hold error; LAND to disarm.
 
+``--failsafes`` runs the vehicle-side failsafes the session relies on, in the same
+GPS-denied setting, with ``FAILSAFE_PARAMS`` set over PARAM_SET (all off in the
+default SITL parameters): our HEARTBEATs stop -> the GCS failsafe after
+FS_GCS_TIMEOUT (RTL refused without a position, so LAND) -> disarmed; the battery
+pulled under BATT_LOW_VOLT with SIM_BATT_VOLTAGE -> LAND after BATT_LOW_TIMER, seen by
+the link as leaving the commanded mode -> disarmed.
+
 PX4 is not checked: no PX4 SITL is available here.
 """
 
@@ -125,6 +132,12 @@ class RecordingLink(MavlinkUavLink):
         self.log: list[tuple[float, object]] = []
         super().__init__(*a, **kw)
         self.tx = []
+
+    hb_sent_t = math.nan   # session time of the last GCS HEARTBEAT sent
+
+    def _send_heartbeat(self):
+        super()._send_heartbeat()
+        self.hb_sent_t = self.clock.now()
 
     def _handle(self, msg, now):
         if msg.get_type() != "BAD_DATA":
@@ -846,6 +859,124 @@ def check_gps_denied_flight(tab: Table, link: RecordingLink, alt: float) -> None
                lambda: sim_height(link, ground_amsl))
 
 
+#: The vehicle-side failsafes the GPS-denied session relies on, set as a user would:
+#: FS_GCS_ENABLE 1 (RTL, which without a position becomes LAND:
+#: Copter::set_mode_RTL_or_land_with_pause), FS_GCS_TIMEOUT 5 s (its default), and the
+#: low-battery failsafe: BATT_LOW_VOLT 11.0 V for BATT_LOW_TIMER 5 s -> BATT_FS_LOW_ACT
+#: 1 (Land).  (All three default to off in ArduPilot's copter SITL parameters.)
+FAILSAFE_PARAMS = {"FS_GCS_ENABLE": 1, "FS_GCS_TIMEOUT": 5, "BATT_LOW_VOLT": 11.0,
+                   "BATT_LOW_TIMER": 5, "BATT_FS_LOW_ACT": 1}
+
+
+def set_param(link: RecordingLink, name: str, value: float) -> float | None:
+    """PARAM_SET, then the vehicle's PARAM_VALUE echo (None when none came)."""
+    link.params.pop(name, None)
+    link._send(link.conn.mav.param_set_encode(link.target_system, link.target_component,
+                                              name.encode(), float(value),
+                                              mavlink.MAV_PARAM_TYPE_REAL32))
+    t0 = link.clock.now()
+    while link.clock.now() - t0 < 2.0 and name not in link.params:
+        run_for(link, 0.05)
+    return link.params.get(name)
+
+
+def fly_nogps(tab: Table, link: RecordingLink, alt: float, label: str) -> bool:
+    """GUIDED_NOGPS, arm, climb to ``alt`` on the link's altitude and hold 3 s."""
+    link.gps_denied, link.output = True, "attitude"
+    err = start_flight_retrying(link, alt)
+    if err is not None:
+        tab.add(f"{label}: GUIDED_NOGPS take-off", False, err, "accepted")
+        return False
+    yaw = link.latest_attitude.yaw
+    run_for(link, 12.0, lambda t: link.send_attitude_target(t, 0.0, 0.0, yaw, alt))
+    a = link.fresh_altitude()
+    ok = a is not None and abs(a.z - alt) < 0.3
+    tab.add(f"{label}: GUIDED_NOGPS take-off", ok,
+            f"mode {link.mode}, {a.z if a else math.nan:.2f} m from {link.altitude_source}",
+            f"{alt:g} m +-0.3")
+    return ok
+
+
+def wait_mode_change(link: RecordingLink, from_mode: str, seconds: float, each=None) -> float:
+    t0 = link.clock.now()
+    while link.clock.now() - t0 < seconds:
+        run_for(link, 0.05, each)
+        if link.mode != from_mode:
+            return link.clock.now() - t0
+    return math.nan
+
+
+def failsafe_pass(tab: Table, a) -> None:
+    """The vehicle's own failsafes in the paper's setting (no GPS, GUIDED_NOGPS):
+    the GCS failsafe when the ground station's HEARTBEATs stop
+    (Copter::failsafe_gcs_check: only HEARTBEAT, RC override and MANUAL_CONTROL from
+    MAV_GCS_SYSID count, GCS_Common.cpp sysid_mygcs_seen -- our attitude targets do
+    not) and the low-battery failsafe (Copter::handle_battery_failsafe), the battery
+    pulled down with SITL's SIM_BATT_VOLTAGE."""
+    print("failsafes (GPS1_TYPE 0, GUIDED_NOGPS):", flush=True)
+    link = RecordingLink(a.conn, heartbeat_timeout_s=30.0, stream_check_s=10.0,
+                         gps_denied=True, output="attitude")
+    try:
+        got = {k: set_param(link, k, v) for k, v in FAILSAFE_PARAMS.items()}
+        tab.add("failsafe parameters set (PARAM_SET echoed)",
+                all(got[k] is not None and abs(got[k] - v) < 1e-3
+                    for k, v in FAILSAFE_PARAMS.items()),
+                ", ".join(f"{k} {v}" for k, v in got.items()), "each echoed")
+        if not fly_nogps(tab, link, a.alt, "GCS failsafe"):
+            return
+        # The ground station dies: no HEARTBEAT, no target (the link's thread stopped).
+        link._stop.set()
+        link._hb_thread.join(2.0)
+        t0 = link.hb_sent_t
+        changed = wait_mode_change(link, "GUIDED_NOGPS", 15.0)
+        dt = link.clock.now() - t0 if math.isfinite(changed) else math.nan   # since our last HB
+        texts = [m.text for _t, m in link.since(t0, "STATUSTEXT")]
+        gt = link.params.get("FS_GCS_TIMEOUT", 5.0)
+        tab.add("GCS failsafe: our HEARTBEATs stop in GUIDED_NOGPS", link.mode == "LAND" and
+                math.isfinite(dt) and gt - 1.2 < dt < gt + 2.0,
+                f"mode {link.mode} {dt:.1f} s after our last HEARTBEAT; texts {texts[:3]}",
+                f"LAND (RTL needs a position) after FS_GCS_TIMEOUT {gt:g} s")
+        t1 = link.clock.now()
+        while link.armed and link.clock.now() - t1 < 40:
+            run_for(link, 0.2)
+        tab.add("GCS failsafe: lands and disarms", not link.armed,
+                f"disarmed {link.clock.now() - t1:.1f} s after the mode change", "disarmed")
+    finally:
+        link.close()
+    # A new ground station (heartbeats again) for the battery failsafe.
+    link = RecordingLink(a.conn, heartbeat_timeout_s=30.0, stream_check_s=10.0,
+                         gps_denied=True, output="attitude")
+    try:
+        set_param(link, "SIM_BATT_VOLTAGE", 12.6)
+        run_for(link, 2.0)
+        if not fly_nogps(tab, link, a.alt, "battery failsafe"):
+            return
+        yaw = link.latest_attitude.yaw
+        hold = lambda t: link.send_attitude_target(t, 0.0, 0.0, yaw, a.alt)  # noqa: E731
+        v_before = link.battery_v
+        t0 = link.clock.now()
+        set_param(link, "SIM_BATT_VOLTAGE", 10.6)
+        dt = wait_mode_change(link, "GUIDED_NOGPS", 25.0, hold)
+        texts = [m.text for _t, m in link.since(t0, "STATUSTEXT")]
+        h = link.health(link.clock.now())
+        lt = link.params.get("BATT_LOW_TIMER", 5.0)
+        tab.add("battery failsafe: BATT_LOW_VOLT crossed in GUIDED_NOGPS",
+                link.mode == "LAND" and math.isfinite(dt) and lt - 0.5 < dt < lt + 4.0
+                and not h.in_commanded_mode,
+                f"battery {v_before:.2f} -> {link.battery_v:.2f} V; mode {link.mode} {dt:.1f} s "
+                f"after SIM_BATT_VOLTAGE 10.6; link health in_commanded_mode "
+                f"{h.in_commanded_mode}; texts {texts[:3]}",
+                f"LAND after BATT_LOW_TIMER {lt:g} s; the link sees it leave GUIDED_NOGPS")
+        link.release()
+        t1 = link.clock.now()
+        while link.armed and link.clock.now() - t1 < 40:
+            run_for(link, 0.2)
+        tab.add("battery failsafe: lands and disarms", not link.armed,
+                f"disarmed {link.clock.now() - t1:.1f} s after the mode change", "disarmed")
+    finally:
+        link.close()
+
+
 def gps_denied_pass(tab: Table, a) -> None:
     print("GPS-denied (GPS1_TYPE 0, SITL rangefinder):", flush=True)
     check_gps_denied_cli(tab, a.conn)
@@ -915,6 +1046,9 @@ def main(argv=None) -> int:
     ap.add_argument("--gps-denied", action="store_true",
                     help="the GPS-denied pass instead: SITL with GPS1_TYPE 0 and a simulated "
                          "rangefinder, GUIDED_NOGPS on the baro / rangefinder")
+    ap.add_argument("--failsafes", action="store_true",
+                    help="the failsafe pass instead: SITL without GPS, FAILSAFE_PARAMS set, "
+                         "the GCS failsafe (our heartbeats stop) and the low-battery failsafe")
     ap.add_argument("--json", dest="json_path", default=None, help="write the table as JSON")
     ap.add_argument("--workdir", default=None, help="SITL's folder (default: a temporary one)")
     a = ap.parse_args(argv)
@@ -924,14 +1058,17 @@ def main(argv=None) -> int:
     if not a.no_start:
         if not (a.arducopter and a.defaults):
             ap.error("give --arducopter and --defaults (or --no-start for a running SITL)")
-        defaults = gps_denied_defaults(a.defaults, tmp) if a.gps_denied else a.defaults
+        defaults = gps_denied_defaults(a.defaults, tmp) if a.gps_denied or a.failsafes \
+            else a.defaults
         proc = start_sitl(a.arducopter, defaults, tmp)
         pid = proc.pid
         time.sleep(1.0)
     tab = Table()
     t_start = time.monotonic()
     try:
-        if a.gps_denied:
+        if a.failsafes:
+            failsafe_pass(tab, a)
+        elif a.gps_denied:
             gps_denied_pass(tab, a)
         else:
             default_pass(tab, a, tmp, pid)

@@ -13,7 +13,15 @@ What it does, and the autopilot documentation each rule comes from:
   (or the one with ``target_system`` when several talk); none within
   ``heartbeat_timeout_s`` is one ``LinkError`` naming the connection string.
   ``HEARTBEAT.autopilot`` tells MAV_AUTOPILOT_ARDUPILOTMEGA (3) from MAV_AUTOPILOT_PX4
-  (12); ``custom_mode`` is the flight mode.
+  (12); ``custom_mode`` is the flight mode.  ArduCopter's GCS failsafe
+  (FS_GCS_ENABLE, 0 = off by default; Copter::failsafe_gcs_check) counts only
+  HEARTBEAT, RC override and MANUAL_CONTROL from MAV_GCS_SYSID (GCS_Common.cpp
+  sysid_mygcs_seen), not our targets: a stalled control loop with this thread alive
+  meets GUID_TIMEOUT only (level, altitude held, and without GPS a slow drift).
+  Measured on SITL without GPS (tools/sitl_check.py --failsafes): FS_GCS_ENABLE 1
+  gave LAND 5.2 s after our last HEARTBEAT ("Mode change to RTL failed: requires
+  position"), and BATT_FS_LOW_ACT 1 gave LAND BATT_LOW_TIMER after the voltage fell
+  under BATT_LOW_VOLT; both landed and disarmed.
 * **Modes.**  ArduCopter numbers its modes in ``custom_mode`` (ArduCopter/mode.h,
   also pymavlink's ``mode_mapping_acm``): STABILIZE 0, ALT_HOLD 2, GUIDED 4, LOITER 5,
   RTL 6, LAND 9, BRAKE 17, GUIDED_NOGPS 20.  PX4 packs a main and a sub mode into it

@@ -234,7 +234,8 @@ MIN_BATTERY_PCT = 30.0
 
 def check_mavlink(cl: Checklist, uav: Any, now: float) -> None:
     """The UAV items of a ``MavlinkUavLink`` from what it has heard (HEARTBEAT, SYS_STATUS,
-    GPS_RAW_INT, EKF_STATUS_REPORT; ``agc uav status`` shows the same state).
+    GPS_RAW_INT, EKF_STATUS_REPORT, the altitude source; ``agc uav status`` shows the
+    same state).
 
     GPS/EKF: in the paper's setting (attitude output, ``gps_denied``: ArduCopter's
     GUIDED_NOGPS) the vehicle flies without a position, so neither is required; otherwise
@@ -261,6 +262,16 @@ def check_mavlink(cl: Checklist, uav: Any, now: float) -> None:
     else:
         cl.add("UAV GPS/EKF", pos_ok, f"{fix}, {ekf_txt}" + ("" if pos_ok else
                ": wait for the EKF's position, or set [uav] gps_denied = true"))
+    # The altitude the link would climb to and hold on (ground.links.mavlink, "Altitude").
+    alt = next((r for r in map(uav.altitude_reading, uav.altitude_sources) if r), None)
+    if alt is None:
+        cl.add("UAV altitude", False, "none: no LOCAL_POSITION_NED (no EKF origin), no "
+               "downward DISTANCE_SENSOR in range, no SCALED_PRESSURE -- the UAV could not "
+               "take off; agc uav status shows what the vehicle sends")
+    else:
+        cl.add("UAV altitude", True, f"{alt.z:.2f} m from {alt.source}" + (
+            f" (barometer above {uav.ground_pressure_hpa:.2f} hPa, read before arming)"
+            if alt.source == "SCALED_PRESSURE" else ""))
     bat = uav.battery_pct
     if bat is None:
         cl.add("UAV battery", False, "the vehicle reports no battery level (SYS_STATUS)")

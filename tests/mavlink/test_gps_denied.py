@@ -159,3 +159,19 @@ def test_uav_status_says_which_altitude_source():
     assert st["ground_pressure_hpa"] == pytest.approx(pressure_at_altitude(150.0), abs=0.01)
     row = [x for x in r.output.splitlines() if x.startswith("altitude")][0]
     assert "from SCALED_PRESSURE (barometer above" in row
+
+
+def test_preflight_names_the_altitude_source_or_fails(pair_factory):
+    from ground.mission.preflight import Checklist, check_mavlink
+
+    p = pair_factory("ardupilot", "udp", vehicle_options={"gps": False})
+    p.run(1.0)
+    cl = Checklist()
+    check_mavlink(cl, p.link, p.clock.t)
+    item = [c for c in cl.items if c.name == "UAV altitude"][0]
+    assert item.ok and "from SCALED_PRESSURE (barometer above" in item.detail
+    p.link.altitude_sources = ("LOCAL_POSITION_NED",)    # as if it had no barometer
+    cl = Checklist()
+    check_mavlink(cl, p.link, p.clock.t)
+    item = [c for c in cl.items if c.name == "UAV altitude"][0]
+    assert not item.ok and "could not take off" in item.detail

@@ -50,12 +50,13 @@ def test_check_reads_the_vehicles_heartbeat_mode_gps_ekf_and_battery(scene, vehi
         res = CliRunner().invoke(cli, _args(scene, fw, vehicle, "--check"), catch_exceptions=False)
     assert res.exit_code == 0, res.output
     lines = {line.split()[1] + (" " + line.split()[2] if line.split()[2] in ("mode", "GPS/EKF",
-                                "battery") else ""): line for line in res.output.splitlines()
-             if line.strip().startswith("[")}
+                                "battery", "altitude") else ""): line
+             for line in res.output.splitlines() if line.strip().startswith("[")}
     assert "ardupilot" in lines["UAV"] and "heartbeat" in lines["UAV"]
     assert "STABILIZE, disarmed" in lines["UAV mode"] and "ATTITUDE" in lines["UAV mode"]
     assert "GPS_FIX_TYPE_3D_FIX" in lines["UAV GPS/EKF"] or "3D" in lines["UAV GPS/EKF"]
     assert "[ok]" in lines["UAV battery"] and "%" in lines["UAV battery"]
+    assert "[ok]" in lines["UAV altitude"] and "from LOCAL_POSITION_NED" in lines["UAV altitude"]
     assert vehicle.mode == "STABILIZE" and not vehicle.fc.armed  # the check moved nothing
 
 
