@@ -24,13 +24,17 @@ from ground.commands.uav import MavlinkConnection
 @click.option("--system-id", "system_id", type=click.IntRange(1, 254), default=1,
               show_default=True, help="The vehicle's MAVLink system id.")
 @click.option("--no-gps", "no_gps", is_flag=True,
-              help="No position estimate: GUIDED/LOITER/RTL are refused, GUIDED_NOGPS works.")
+              help="No position estimate (no LOCAL_POSITION_NED): GUIDED/LOITER/RTL are refused, "
+                   "GUIDED_NOGPS works on the barometer.")
+@click.option("--rangefinder", "rangefinder_m", type=click.FloatRange(min=0.2, min_open=True),
+              default=None, metavar="M",
+              help="A downward rangefinder of this range (m), sent as DISTANCE_SENSOR (min 0.2 m).")
 @click.option("--prearm-failure", "prearm", default=None, metavar="TEXT",
               help="Refuse to arm with this reason (sent as an \"Arm: TEXT\" STATUSTEXT), to try the error path.")
 @click.option("--duration", type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="Stop after this many seconds (default: until Ctrl-C).")
 def fake_vehicle(autopilot: str, listen: str, scenario: str, system_id: int, no_gps: bool,
-                 prearm: str | None, duration: float | None) -> None:
+                 rangefinder_m: float | None, prearm: str | None, duration: float | None) -> None:
     """Serve a simulated ArduCopter or PX4 on a MAVLink endpoint, in real time."""
     from ground.sim.mavlink_vehicle import MavlinkVehicle
     from ground.sim.quad import Quadcopter
@@ -38,7 +42,7 @@ def fake_vehicle(autopilot: str, listen: str, scenario: str, system_id: int, no_
 
     quad = Quadcopter.from_scenario(load_scenario(scenario))
     veh = MavlinkVehicle(quad, listen, autopilot, system_id=system_id, gps=not no_gps,
-                         prearm_failure=prearm)
+                         prearm_failure=prearm, rangefinder_max_m=rangefinder_m)
     click.echo(f"simulated {autopilot} (system {system_id}) listening on "
                f"{listen.rsplit(':', 1)[0]}:{veh.port}; connect with {veh.gcs_address}",
                err=True)

@@ -54,6 +54,8 @@ def test_bad_connection_strings_are_one_clear_error():
     assert r.exit_code == 2 and "is not a pymavlink connection string" in r.output
     r = CliRunner().invoke(cli, ["fake-vehicle", "--listen", "udpout:127.0.0.1:14560"])
     assert r.exit_code == 2 and "is not a listening endpoint" in r.output
+    r = CliRunner().invoke(cli, ["fake-vehicle", "--rangefinder", "0.1"])
+    assert r.exit_code == 2 and "--rangefinder" in r.output and "0.2" in r.output
 
 
 def test_bench_mavlink_rtt_json():
