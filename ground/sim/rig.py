@@ -20,6 +20,11 @@
   vehicle's ``time_boot_ms`` is the simulated time plus its boot time on a slightly
   fast clock, so the link's clock mapping is exercised, and the run stays
   deterministic for a seed (the GCS heartbeat thread's packets change nothing);
+  or, with ``uav_connection`` (real time only), ``MavlinkUavLink`` on that connection
+  string to a vehicle simulated elsewhere -- ArduPilot's SITL -- and ``uav_pose``
+  (``ground.sim.sitl_uav.SitlUav``, SITL's own airframe pose) in place of the world's
+  quadcopter: the rig renders the camera and records the truth from it
+  (``tools/sitl_paper.py`` flies the paper scenario that way);
 * sensing: the link reports the exact state, or with ``sensing`` (scenario
   ``[sensing]``) what a real autopilot reports (``ground.sim.sensing``), and then
   the frames are stamped with their arrival time: the session is not told the video
@@ -180,7 +185,8 @@ class SimRig:
                  link_options: dict[str, Any] | None = None, realtime: bool = False,
                  fault: Any = None, sensing: bool | None = None,
                  key: bytes | None = None, gps_sigma_m: float = 0.0,
-                 gps_tau_s: float = 30.0):
+                 gps_tau_s: float = 30.0, uav_pose: Any = None,
+                 uav_connection: str | None = None):
         from ground.sim.sensing import Gimbal, UavSensing, sensing_enabled
         from ground.sim.world import World
 
@@ -190,9 +196,17 @@ class SimRig:
             raise AgcError(f"unknown UAV link {uav_link!r}: use one of {', '.join(UAV_LINKS)}")
         if transport not in ("udp", "tcp"):
             raise AgcError(f"unknown MAVLink transport {transport!r}: use udp or tcp")
+        if uav_connection is not None and (uav_link != "mavlink" or not realtime):
+            raise AgcError("a MAVLink vehicle flown elsewhere (uav_connection, e.g. ArduPilot "
+                           "SITL) flies on the wall clock: use uav_link='mavlink' and realtime")
         self.sc = scenario
         self.mode = mode
         self.world = World(scenario, seed)
+        self.uav_connection = uav_connection
+        if uav_pose is not None:
+            # An airframe simulated elsewhere (ground.sim.sitl_uav: ArduPilot SITL's own)
+            # replaces the quadcopter model: the rig renders and records its pose.
+            self.world.uav = uav_pose
         self.camera = self.world.camera
         self.dt = float(scenario.limits.step_s)
         self.fps = float(scenario.camera.fps)
@@ -258,6 +272,8 @@ class SimRig:
         if key is not None:
             self.ugv_link.use_key(key)
         self.clock = SimClock(self, realtime=realtime)
+        if hasattr(uav_pose, "bind_clock"):
+            uav_pose.bind_clock(self.clock)
         # A fault campaign's run (ground.sim.faults): the radio between the link and the
         # board, the judge of the board's wheel outputs, the video faults at capture.
         self.fault = fault
@@ -281,13 +297,18 @@ class SimRig:
         from ground.links.mavlink import MavlinkUavLink
         from ground.sim.mavlink_vehicle import MavlinkVehicle
 
+        opts = dict(gps_denied=output == "attitude")
+        opts.update(link_options)
+        if self.uav_connection is not None:
+            # A vehicle flown elsewhere (SITL): the link only, on its connection string.
+            self.uav_link = MavlinkUavLink(self.uav_connection, clock=self.clock,
+                                           output=output, **opts)
+            return
         listen = "udpin:127.0.0.1:0" if transport == "udp" else "tcpin:127.0.0.1:0"
         vehicle_options = dict(vehicle_options)
         vehicle_options.setdefault("sensing", self.sensing)
         vehicle_options.setdefault("gimbal", self.gimbal)
         self.vehicle = MavlinkVehicle(self.world.uav, listen, autopilot, **vehicle_options)
-        opts = dict(gps_denied=output == "attitude")
-        opts.update(link_options)
         self.uav_link = MavlinkUavLink(self.vehicle.gcs_address, clock=self.clock,
                                        output=output, **opts)
 
@@ -321,10 +342,10 @@ class SimRig:
         if self.gimbal is not None:
             roll, pitch, _ = w.uav.attitude
             self.gimbal.step(self.dt, roll, pitch)
-        if veh is None:
-            self.uav_link.sample(w.t)
-        else:
+        if veh is not None:
             veh.after_step(link, w.t)
+        elif self.uav_connection is None:
+            self.uav_link.sample(w.t)
         if w.t >= self._next_frame_t - 1e-9:
             self._capture()
             self.frame_index += 1
@@ -411,6 +432,8 @@ class SimRig:
         timeline, and the video delay the session must find is then the video latency
         less this."""
         link, veh = self.uav_link, self.vehicle
+        if self.uav_connection is not None:
+            return None   # a vehicle flown elsewhere: its boot clock is not known here
         if veh is None:
             return 0.0
         cm = getattr(link, "clockmap", None)
@@ -511,6 +534,7 @@ class SimRig:
                 "obstacles": obstacles, "extent": [x0, y0, x1, y1],
                 "latency_s": self.latency, "step_s": self.dt, "fps": self.fps,
                 "uav_link": self.uav_link_kind, "autopilot": self.autopilot,
+                "uav_connection": self.uav_connection,
                 "uav_output": self.uav_output,
                 "sensing": self.sensing is not None, "gimbal": self.gimbal is not None,
                 "attitude_bias": list(self.sensing.bias) if self.sensing is not None else None,
@@ -528,9 +552,10 @@ class SimRig:
             if self.fw is not None:
                 self.fw.close()
                 self.fw = None
-            if self.vehicle is not None:
+            if self.vehicle is not None or self.uav_connection is not None:
                 if self.uav_link is not None:
                     self.uav_link.close()
+            if self.vehicle is not None:
                 self.vehicle.close()
                 self.vehicle = None
 
@@ -555,6 +580,11 @@ class SimClock:
 
     def now(self) -> float:
         return self.rig.world.t
+
+    def wall_time(self, t: float) -> float | None:
+        """The wall-clock instant (``time.monotonic``) world time ``t`` stands for in
+        real time; None before pacing has started or when not real time."""
+        return self._wall0 + t if self.realtime and self._wall0 is not None else None
 
     def wait_until(self, t: float) -> None:
         rig = self.rig

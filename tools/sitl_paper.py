@@ -1,0 +1,466 @@
+#!/usr/bin/env python3
+"""Fly the paper's closed loop with the real ArduCopter flight code (SITL) as the UAV.
+
+``agc sim --uav-link mavlink`` flies the project's own simulated MAVLink vehicle;
+``tools/sitl_check.py`` checks single link behaviours against ArduPilot's SITL.  This
+script runs the whole session against SITL, end to end: ``ground.mission.session.Session``
+through ``ground.sim.rig.run_simulation`` -- the real UGV firmware in the unix
+MicroPython port, the rendered UAV camera and the colour tracker, the session's 50 Hz
+loop -- in real time (SITL runs at wall-clock speed), with ``MavlinkUavLink`` flying
+SITL over TCP, and the UAV camera rendered from SITL's own airframe
+(``ground.sim.sitl_uav.SitlUav``: SIM_STATE, the physics model's truth, on SITL's
+second serial port).  The scenario is moved so that the UAV's take-off point is SITL's
+home (``shifted_scenario``); SITL's start heading is set to the scenario's yaw
+(SIM_OPOS_HDG), so the UGV starts where the scenario puts it relative to the UAV, in
+the camera's view once the UAV is up.
+
+It is NOT part of the CI suite (CI has no SITL binary).  Running (SITL is started and
+stopped by the script, each pass in a folder of its own, as tools/sitl_check.py does)::
+
+    unshare -n python tools/sitl_paper.py \\
+        --arducopter ARDUPILOT/build/sitl/bin/arducopter \\
+        --defaults ARDUPILOT/Tools/autotest/default_params/copter.parm \\
+        [--scenario paper|short] [--gps on|off|both] [--out DIR] [--json FILE]
+
+``unshare -n``: SITL listens on every address, so it only runs in a network namespace
+with loopback alone (``tools/sitl_check.start_sitl`` refuses otherwise).
+
+Passes: ``--gps on`` (default): GUIDED, arm, NAV_TAKEOFF to the hover altitude, then
+the paper's attitude law as SET_ATTITUDE_TARGET in GUIDED (climb-rate thrust).
+``--gps off``: SITL without a GPS driver (GPS1_TYPE 0, as ``tools/sitl_check.py
+--gps-denied`` runs it) in GUIDED_NOGPS, the link's altitude from the barometer; only
+offered when the link on this checkout supports it (``ALTITUDE_SOURCES``).
+
+Figures, each measured outside the session's own counters where it can be:
+
+* from the record (``ground.infra.record.record_metrics``) against the rig's truth,
+  i.e. SITL's SIM_STATE pose and the simulated UGV: fraction of frames with the UGV in
+  view, settled image offset RMS, waypoints reached, the true UGV axle-point distance
+  to each waypoint when it was declared reached;
+* on the wire: a TCP relay between the link and SITL (``WireTap``) stamps every
+  MAVLink packet the link sends as it passes: SET_ATTITUDE_TARGET rate and gaps
+  after take-off, from the first target to the end of the session;
+* SITL against our simulated vehicle: take-off time (phase events), the EKF's
+  position error (the link's /uav/pose against SIM_STATE truth), the attitude
+  response (the session's roll/pitch command against SIM_STATE roll/pitch: lag of the
+  best cross-correlation and gain), the yaw it settled to.
+
+Prints a table and, last, one JSON line with every figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import bisect
+import json
+import math
+import os
+import select
+import socket
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import sitl_check  # noqa: E402  (tools/: start_sitl, the SITL process)
+from ground.sim.sitl_uav import SitlUav, shifted_scenario  # noqa: E402
+
+try:
+    from pymavlink import mavutil  # noqa: E402
+except ImportError:  # pragma: no cover
+    sys.exit("pymavlink is needed: pip install -e . in the repository")
+
+SITL_CONN = "tcp:127.0.0.1:5760"    # SERIAL0: the link (through the relay)
+TRUTH_CONN = "tcp:127.0.0.1:5762"   # SERIAL1: SIM_STATE
+PREARM_OK = 0x10000000              # MAV_SYS_STATUS_PREARM_CHECK
+
+
+class WireTap:
+    """A TCP relay on 127.0.0.1 (``port``) to SITL's ``upstream`` port: every MAVLink
+    packet from the client (the link) is parsed as it passes and kept as
+    (time.monotonic(), message), so rates and gaps are measured on the wire."""
+
+    def __init__(self, upstream: tuple[str, int]):
+        self.upstream = upstream
+        self.srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.srv.bind(("127.0.0.1", 0))
+        self.srv.listen(1)
+        self.port = self.srv.getsockname()[1]
+        self.sent: list[tuple[float, object]] = []
+        self._mav = mavutil.mavlink.MAVLink(None)
+        self._mav.robust_parsing = True
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="sitl-wiretap", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        self.srv.settimeout(0.2)
+        while not self._stop.is_set():
+            try:
+                cli, _ = self.srv.accept()
+            except socket.timeout:
+                continue
+            up = socket.create_connection(self.upstream)
+            for s in (cli, up):
+                s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._pump(cli, up)
+            cli.close()
+            up.close()
+
+    def _pump(self, cli: socket.socket, up: socket.socket) -> None:
+        while not self._stop.is_set():
+            r, _, _ = select.select([cli, up], [], [], 0.2)
+            for s in r:
+                try:
+                    data = s.recv(65536)
+                except OSError:   # SITL stopped, or the link closed: the run is over
+                    return
+                if not data:
+                    return
+                if s is cli:
+                    now = time.monotonic()
+                    up.sendall(data)
+                    for m in self._mav.parse_buffer(data) or []:
+                        self.sent.append((now, m))
+                else:
+                    cli.sendall(data)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.srv.close()
+
+
+def defaults_file(defaults: str, workdir: Path, yaw_deg: float, gps: bool) -> str:
+    """SITL's defaults plus the start heading (SIM_OPOS_HDG: NED, clockwise from north,
+    for the scenario's ENU yaw) and, without GPS, sitl_check's GPS-denied parameters."""
+    extra = {"SIM_OPOS_HDG": (90.0 - yaw_deg) % 360.0}
+    if not gps:
+        extra.update(sitl_check.GPS_DENIED_PARAMS)
+    workdir.mkdir(parents=True, exist_ok=True)
+    out = workdir / "defaults.parm"
+    out.write_text(Path(defaults).read_text() + "\n# tools/sitl_paper.py\n"
+                   + "".join(f"{k} {v}\n" for k, v in extra.items()))
+    return str(out)
+
+
+def wait_ready(gps: bool, timeout_s: float = 150.0) -> float:
+    """Connect to SERIAL0 (SITL boots on its first connection) and wait until ArduCopter
+    would arm: SYS_STATUS says the pre-arm checks pass (AP_Arming sets
+    MAV_SYS_STATUS_PREARM_CHECK) and, with GPS, the EKF has an absolute position.
+    Returns the seconds it took."""
+    t0 = time.monotonic()
+    c = mavutil.mavlink_connection(SITL_CONN, source_system=253, source_component=190,
+                                   autoreconnect=False)
+    try:
+        hb = c.wait_heartbeat(timeout=60)
+        if hb is None:
+            raise SystemExit("SITL sent no HEARTBEAT on 5760 within 60 s")
+        sysid, comp = hb.get_srcSystem(), hb.get_srcComponent()
+        for mid in (mavutil.mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+                    mavutil.mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT):
+            c.mav.command_long_send(sysid, comp, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                    0, mid, 5e5, 0, 0, 0, 0, 0)
+        prearm = ekf = False
+        while time.monotonic() - t0 < timeout_s:
+            m = c.recv_match(type=["SYS_STATUS", "EKF_STATUS_REPORT"], blocking=True,
+                             timeout=1.0)
+            if m is None:
+                continue
+            if m.get_type() == "SYS_STATUS":
+                prearm = bool(m.onboard_control_sensors_health & PREARM_OK)
+            else:
+                ekf = bool(m.flags & mavutil.mavlink.EKF_POS_HORIZ_ABS)
+            if prearm and (ekf or not gps):
+                return time.monotonic() - t0
+        raise SystemExit(f"SITL not ready to arm after {timeout_s:g} s (pre-arm {prearm}, "
+                         f"EKF position {ekf})")
+    finally:
+        c.close()
+
+
+# ------------------------------------------------------------------ figures
+
+def wire_figures(tap: WireTap, t_end: float) -> dict:
+    """SET_ATTITUDE_TARGET (and velocity targets) as SITL received them: from the first
+    one to the session's end."""
+    att = [t for t, m in tap.sent if m.get_type() == "SET_ATTITUDE_TARGET" and t <= t_end]
+    vel = [t for t, m in tap.sent if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+           and t <= t_end]
+    out = {"attitude_targets": len(att), "velocity_targets": len(vel)}
+    if len(att) >= 2:
+        gaps = [b - a for a, b in zip(att, att[1:])]
+        span = att[-1] - att[0]
+        out.update(attitude_target_hz=(len(att) - 1) / span if span > 0 else None,
+                   attitude_target_span_s=span,
+                   attitude_target_gap_ms_max=max(gaps) * 1e3,
+                   attitude_target_gaps_over_100ms=sum(g > 0.1 for g in gaps),
+                   attitude_target_gap_ms_p99=sorted(gaps)[int(0.99 * (len(gaps) - 1))] * 1e3)
+    thrusts = [m.thrust for t, m in tap.sent if m.get_type() == "SET_ATTITUDE_TARGET"]
+    if thrusts:
+        out.update(thrust_min=min(thrusts), thrust_max=max(thrusts))
+    return out
+
+
+def xcorr_lag(ts: list[float], cmd: list[float], tt: list[float], truth: list[float],
+              max_lag_s: float = 0.6, step_s: float = 0.01) -> tuple[float | None, float | None]:
+    """The delay (s) by which ``truth`` best follows ``cmd`` (both resampled on a
+    ``step_s`` grid by linear interpolation) and the least-squares gain truth / cmd at
+    that delay; (None, None) when the command hardly moved."""
+    import numpy as np
+
+    if len(ts) < 20 or len(tt) < 20:
+        return None, None
+    t0, t1 = max(ts[0], tt[0]) + max_lag_s, min(ts[-1], tt[-1]) - max_lag_s
+    if t1 - t0 < 5.0:
+        return None, None
+    grid = np.arange(t0, t1, step_s)
+    c = np.interp(grid, ts, cmd)
+    c = c - c.mean()
+    if float(np.std(c)) < math.radians(0.2):
+        return None, None
+    best = (-math.inf, None, None)
+    for lag in np.arange(0.0, max_lag_s, step_s):
+        y = np.interp(grid + lag, tt, truth)
+        y = y - y.mean()
+        r = float(np.dot(c, y) / (np.linalg.norm(c) * np.linalg.norm(y) + 1e-12))
+        if r > best[0]:
+            best = (r, float(lag), float(np.dot(c, y) / np.dot(c, c)))
+    return best[1], best[2]
+
+
+def record_figures(path: Path) -> dict:
+    """Attitude response, take-off, EKF position error and yaw from the record."""
+    from ground.infra.record import read_record
+
+    d = read_record(path)
+    out: dict = {}
+    phases = d.messages("/session/phase")
+    t_of = {m["phase"]: t for t, m in reversed(phases)}
+    if "takeoff" in t_of and "acquire" in t_of:
+        out["takeoff_s"] = t_of["acquire"] - t_of["takeoff"]
+    out["phases"] = [(round(t, 2), m["phase"], m.get("reason", "")) for t, m in phases]
+    truth = d.messages("/sim/truth")
+    cmds = [(t, m) for t, m in d.messages("/uav/command") if m.get("mode") == "servo"]
+    if cmds and truth:
+        tt = [t for t, _m in truth]
+        for k, name in ((0, "roll"), (1, "pitch")):
+            lag, gain = xcorr_lag([t for t, _ in cmds], [m[name] for _, m in cmds], tt,
+                                  [m["uav_att"][k] for _t, m in truth])
+            out[f"{name}_response_lag_s"] = lag
+            out[f"{name}_response_gain"] = gain
+        yaw_cmd = cmds[-1][1]["yaw"]
+        yaw_true = [m["uav_att"][2] for t, m in truth if t >= cmds[0][0]]
+        errs = [math.degrees(math.remainder(y - yaw_cmd, 2 * math.pi)) for y in yaw_true]
+        out["yaw_error_deg_max"] = max(abs(e) for e in errs) if errs else None
+        out["yaw_error_deg_rms"] = math.sqrt(sum(e * e for e in errs) / len(errs)) if errs else None
+        z_true = [m["uav"][2] for t, m in truth if t >= cmds[0][0]]
+        out["altitude_true_m_min"] = min(z_true)
+        out["altitude_true_m_max"] = max(z_true)
+    # The link's reported position (the EKF's) against SIM_STATE.
+    rep = [(t, m["pose"]["position"]) for t, m in d.messages("/uav/pose")]
+    if rep and truth:
+        import numpy as np
+
+        tt = np.array([t for t, _m in truth])
+        tx = np.array([m["uav"][0] for _t, m in truth])
+        ty = np.array([m["uav"][1] for _t, m in truth])
+        tz = np.array([m["uav"][2] for _t, m in truth])
+        e_h, e_z = [], []
+        for t, p in rep:
+            if tt[0] <= t <= tt[-1]:
+                e_h.append(math.hypot(p["x"] - np.interp(t, tt, tx), p["y"] - np.interp(t, tt, ty)))
+                e_z.append(p["z"] - float(np.interp(t, tt, tz)))
+        if e_h:
+            out["ekf_horizontal_error_m_rms"] = math.sqrt(sum(e * e for e in e_h) / len(e_h))
+            out["ekf_horizontal_error_m_max"] = max(e_h)
+            out["ekf_height_error_m_rms"] = math.sqrt(sum(e * e for e in e_z) / len(e_z))
+    # The attitude the session de-rotated each frame with (the link's, at the frame's
+    # capture time) against SIM_STATE's at that capture time: its error and the time
+    # shift that best explains it (> 0: the link's attitude timeline runs late).
+    tt = [t for t, _m in truth]
+    rows = []
+    for _t, m in d.messages("/session/estimate"):
+        i = bisect.bisect_left(tt, m["t_capture"] - 1e-6)
+        if i < len(tt) and abs(tt[i] - m["t_capture"]) < 0.02:
+            rows.append((m["t_capture"], m["roll"], m["pitch"], truth[i][1]["uav_att"][0],
+                         truth[i][1]["uav_att"][1]))
+    if len(rows) > 50:
+        import numpy as np
+
+        r = np.array(rows)
+        out["derotation_attitude_error_deg_rms"] = float(np.degrees(np.sqrt(
+            np.mean((r[:, 1] - r[:, 3]) ** 2 + (r[:, 2] - r[:, 4]) ** 2))))
+        shifts = np.arange(-0.15, 0.15, 0.005)
+        resid = [float(np.mean((r[:, 1] - np.interp(r[:, 0] + s, r[:, 0], r[:, 3])) ** 2
+                               + (r[:, 2] - np.interp(r[:, 0] + s, r[:, 0], r[:, 4])) ** 2))
+                 for s in shifts]
+        out["attitude_timeline_shift_ms"] = float(-shifts[int(np.argmin(resid))] * 1e3)
+    logs = [m.get("message", "") for _t, m in d.messages("/log")]
+    out["last_log"] = logs[-3:]
+    return out
+
+
+# ------------------------------------------------------------------ one pass
+
+def fly(a, gps: bool, tab: "sitl_check.Table") -> dict:
+    from ground.sim.rig import run_simulation
+    from ground.sim.scenario import load_scenario
+
+    label = "GPS on, GUIDED" if gps else "GPS off, GUIDED_NOGPS"
+    work = Path(a.out) / ("gps" if gps else "nogps")
+    work.mkdir(parents=True, exist_ok=True)
+    sc0 = load_scenario(a.scenario)
+    sc = shifted_scenario(sc0, -sc0.uav.start[0], -sc0.uav.start[1])
+    proc = sitl_check.start_sitl(a.arducopter, defaults_file(a.defaults, work / "sitl",
+                                                             sc.uav.yaw_deg, gps), work / "sitl")
+    fig: dict = {"pass": label, "scenario": sc.name}
+    tap = truth = None
+    try:
+        time.sleep(1.0)
+        fig["ready_s"] = wait_ready(gps)
+        print(f"[{label}] SITL ready to arm after {fig['ready_s']:.0f} s", flush=True)
+        tap = WireTap(("127.0.0.1", 5760))
+        truth = SitlUav(TRUTH_CONN)
+        t0 = time.monotonic()
+        over = {}
+        if a.duration:
+            over["duration_s"] = a.duration
+        run = run_simulation(
+            sc, work, seed=a.seed, mode="sil", realtime=True, sensing=False,
+            rig_options=dict(uav_link="mavlink", uav_connection=f"tcp:127.0.0.1:{tap.port}",
+                             uav_pose=truth, realtime=True,
+                             link_options=dict(gps_denied=not gps, heartbeat_timeout_s=30.0,
+                                               stream_check_s=10.0)),
+            **over)
+        t_end = time.monotonic()
+        m = run.metrics
+        fig.update({k: m.get(k) for k in (
+            "waypoints_reached", "waypoints_total", "in_view_fraction", "detected_fraction",
+            "image_offset_rms_m", "image_offset_rms_after_acquire_m", "waypoint_errors_m",
+            "waypoint_error_m", "duration_s")})
+        fig["reason"] = run.result.reason if hasattr(run.result, "reason") else None
+        fig["wall_s"] = t_end - t0
+        fig["sim_s"] = run.sim_s
+        fig["truth_samples"] = truth.samples
+        fig["truth_hz"] = truth.samples / fig["wall_s"]
+        fig["truth_arrival_gap_ms_max"] = truth.arrival_gap_max_s * 1e3
+        fig["truth_stale_ms_max"] = truth.stale_s_max * 1e3
+        fig.update(wire_figures(tap, t_end))
+        fig.update(record_figures(run.record_path))
+        fig["record"] = str(run.record_path)
+    except Exception as exc:  # noqa: BLE001 - a crash is a row, then the table
+        import traceback
+
+        traceback.print_exc()
+        fig["error"] = f"{type(exc).__name__}: {exc}"
+    finally:
+        if truth is not None:
+            truth.close()
+        if tap is not None:
+            tap.close()
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except Exception:  # noqa: BLE001
+            proc.kill()
+    add_rows(tab, label, fig)
+    return fig
+
+
+def f(v, fmt="{:.3f}") -> str:
+    return "n/a" if v is None else fmt.format(v)
+
+
+def add_rows(tab, label: str, g: dict) -> None:
+    p = f"[{label}] "
+    if "error" in g:
+        tab.add(p + "session", False, g["error"], "runs to its end")
+    n, tot = g.get("waypoints_reached"), g.get("waypoints_total")
+    tab.add(p + "waypoints reached", n is not None and n == tot, f"{n}/{tot}; session "
+            f"{f(g.get('duration_s'), '{:.1f}')} s ({f(g.get('wall_s'), '{:.0f}')} s wall)",
+            "all of them")
+    tab.add(p + "UGV in view (truth, frames after acquisition)",
+            g.get("in_view_fraction") is not None and g["in_view_fraction"] >= 0.999,
+            f"{f(g.get('in_view_fraction'), '{:.4f}')} (detected "
+            f"{f(g.get('detected_fraction'), '{:.4f}')})", "1.0")
+    rms = g.get("image_offset_rms_m")
+    tab.add(p + "settled image offset RMS (truth)", rms is not None and rms <= 0.05,
+            f"{f(rms)} m (after acquisition {f(g.get('image_offset_rms_after_acquire_m'))} m)",
+            "<= 0.05 m (issue 8's target under MAVLink)")
+    errs = g.get("waypoint_errors_m") or []
+    tab.add(p + "true UGV distance to each waypoint when reached", None,
+            ", ".join(f"{e:.3f}" for e in errs) + " m" if errs else "none reached",
+            "reported (reach_distance 0.25 m)")
+    hz = g.get("attitude_target_hz")
+    gap = g.get("attitude_target_gap_ms_max")
+    tab.add(p + "SET_ATTITUDE_TARGET on the wire", hz is not None and hz >= 49.0
+            and gap is not None and gap <= 100.0,
+            f"{g.get('attitude_targets')} over {f(g.get('attitude_target_span_s'), '{:.1f}')} s: "
+            f"{f(hz, '{:.2f}')} Hz, gap max {f(gap, '{:.1f}')} ms, p99 "
+            f"{f(g.get('attitude_target_gap_ms_p99'), '{:.1f}')} ms, "
+            f"{g.get('attitude_target_gaps_over_100ms')} gaps > 100 ms; thrust "
+            f"{f(g.get('thrust_min'))}..{f(g.get('thrust_max'))}", ">= 50 Hz, gap <= 100 ms")
+    tab.add(p + "take-off (phase takeoff -> acquire)", None,
+            f"{f(g.get('takeoff_s'), '{:.1f}')} s; SITL ready to arm {f(g.get('ready_s'), '{:.0f}')} s "
+            "after boot", "reported")
+    tab.add(p + "attitude response (SIM_STATE vs command)", None,
+            f"roll lag {f(g.get('roll_response_lag_s'), '{:.2f}')} s gain "
+            f"{f(g.get('roll_response_gain'), '{:.2f}')}; pitch lag "
+            f"{f(g.get('pitch_response_lag_s'), '{:.2f}')} s gain "
+            f"{f(g.get('pitch_response_gain'), '{:.2f}')}; yaw error rms "
+            f"{f(g.get('yaw_error_deg_rms'), '{:.2f}')} max {f(g.get('yaw_error_deg_max'), '{:.2f}')} deg;"
+            f" true height {f(g.get('altitude_true_m_min'), '{:.2f}')}.."
+            f"{f(g.get('altitude_true_m_max'), '{:.2f}')} m", "reported")
+    tab.add(p + "de-rotation attitude vs SIM_STATE at capture", None,
+            f"error rms {f(g.get('derotation_attitude_error_deg_rms'), '{:.2f}')} deg; the "
+            f"link's timeline shifted {f(g.get('attitude_timeline_shift_ms'), '{:+.0f}')} ms "
+            "(> 0 late)", "reported")
+    tab.add(p + "EKF position vs SIM_STATE", None,
+            f"horizontal rms {f(g.get('ekf_horizontal_error_m_rms'))} max "
+            f"{f(g.get('ekf_horizontal_error_m_max'))} m, height rms "
+            f"{f(g.get('ekf_height_error_m_rms'))} m", "reported")
+    tab.add(p + "SIM_STATE truth stream", None,
+            f"{g.get('truth_samples')} samples, {f(g.get('truth_hz'), '{:.1f}')} Hz, arrival gap max "
+            f"{f(g.get('truth_arrival_gap_ms_max'), '{:.0f}')} ms; world ahead of it by at most "
+            f"{f(g.get('truth_stale_ms_max'), '{:.0f}')} ms", "reported")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--arducopter", required=True, help="the SITL binary (build/sitl/bin/arducopter)")
+    ap.add_argument("--defaults", required=True,
+                    help="SITL default parameters (Tools/autotest/default_params/copter.parm)")
+    ap.add_argument("--scenario", default="paper", help="scenario name or .toml (default paper)")
+    ap.add_argument("--gps", choices=("on", "off", "both"), default="on",
+                    help="on: GUIDED with GPS; off: GUIDED_NOGPS without a GPS; both")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="cap of each session (s, wall = simulated); default the scenario's")
+    ap.add_argument("--seed", type=int, default=0, help="the rig's seed (UGV, image noise)")
+    ap.add_argument("--out", default=None, help="folder for the records and SITL's files")
+    ap.add_argument("--json", dest="json_path", default=None, help="write the figures as JSON")
+    a = ap.parse_args(argv)
+    a.out = a.out or tempfile.mkdtemp(prefix="agc-sitl-paper-")
+    passes = {"on": [True], "off": [False], "both": [True, False]}[a.gps]
+    if False in passes and not hasattr(sitl_check, "GPS_DENIED_PARAMS"):
+        ap.error("--gps off needs the GPS-denied link (tools/sitl_check.py GPS_DENIED_PARAMS)")
+    tab = sitl_check.Table()
+    t0 = time.monotonic()
+    figs = [fly(a, gps, tab) for gps in passes]
+    tab.print()
+    print(f"{time.monotonic() - t0:.0f} s; load average {os.getloadavg()}; records under {a.out}")
+    out = {"scenario": a.scenario, "passes": figs, "load_avg": os.getloadavg()}
+    if a.json_path:
+        Path(a.json_path).write_text(json.dumps(out, indent=1, default=str))
+    print(json.dumps(out, default=str))
+    return 1 if any(r["verdict"] == "FAIL" for r in tab.rows) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
