@@ -306,6 +306,63 @@ def record_figures(path: Path) -> dict:
     return out
 
 
+class ClockProbe:
+    """Hooked into the link (``run_simulation(attach=...)``): for every ATTITUDE, the
+    session time it was taken in at, the wall time (time.monotonic) and its
+    time_boot_ms; and for every session tick how far the world lagged the wall clock.
+    At the end: where the link's clock map placed each sample against its arrival."""
+
+    def __init__(self) -> None:
+        self.att: list[tuple[float, float, int]] = []
+        self.lag: list[float] = []
+        self.link = self.clock = None
+
+    def attach(self, rig, session) -> None:
+        link, clock = rig.uav_link, rig.clock
+        self.link, self.clock = link, clock
+        handle = link._handle
+
+        def probe(msg, now):
+            if msg.get_type() == "ATTITUDE":
+                cm = link.clockmap
+                mapped = cm.to_session(msg.time_boot_ms * 1e-3) if cm.ready else math.nan
+                self.att.append((now, time.monotonic(), msg.time_boot_ms, mapped))
+                w = clock.wall_time(now)
+                if w is not None:
+                    self.lag.append(time.monotonic() - w)
+            return handle(msg, now)
+        link._handle = probe
+
+    def figures(self) -> dict:
+        out: dict = {}
+        cm = self.link.clockmap if self.link is not None else None
+        if cm is None or not cm.ready or len(self.att) < 100:
+            return out
+        late = sorted(now - mapped for now, _w, _ms, mapped in self.att
+                      if math.isfinite(mapped) and now > 5.0)
+        out["clock_source"] = self.link.clock_source
+        # Per 10 s of the run: where the map placed the samples as they came (arrival -
+        # mapped, p50, ms) and SITL's boot clock rate against the wall clock.
+        win = []
+        t_end = self.att[-1][0]
+        for w0 in range(0, int(t_end), 10):
+            seg = [a for a in self.att if w0 <= a[0] < w0 + 10 and math.isfinite(a[3])]
+            if len(seg) < 50:
+                continue
+            d = sorted(now - m for now, _w, _ms, m in seg)
+            rate = (seg[-1][2] - seg[0][2]) * 1e-3 / (seg[-1][1] - seg[0][1])
+            win.append((w0, round(d[len(d) // 2] * 1e3, 1), round(d[0] * 1e3, 1),
+                        round((rate - 1.0) * 1e6)))
+        out["clock_windows"] = win   # (t0 s, arrival - mapped p50 ms, min ms, boot rate ppm)
+        out["arrival_minus_mapped_ms_p50"] = late[len(late) // 2] * 1e3
+        out["arrival_minus_mapped_ms_min"] = late[0] * 1e3
+        lag = sorted(self.lag)
+        if lag:
+            out["read_behind_wall_ms_p50"] = lag[len(lag) // 2] * 1e3
+            out["read_behind_wall_ms_p99"] = lag[int(0.99 * (len(lag) - 1))] * 1e3
+        return out
+
+
 # ------------------------------------------------------------------ one pass
 
 def fly(a, gps: bool, tab: "sitl_check.Table") -> dict:
@@ -328,6 +385,7 @@ def fly(a, gps: bool, tab: "sitl_check.Table") -> dict:
         tap = WireTap(("127.0.0.1", 5760))
         truth = SitlUav(TRUTH_CONN)
         t0 = time.monotonic()
+        probe = ClockProbe()
         over = {}
         if a.duration:
             over["duration_s"] = a.duration
@@ -337,7 +395,7 @@ def fly(a, gps: bool, tab: "sitl_check.Table") -> dict:
                              uav_pose=truth, realtime=True,
                              link_options=dict(gps_denied=not gps, heartbeat_timeout_s=30.0,
                                                stream_check_s=10.0)),
-            **over)
+            attach=probe.attach, **over)
         t_end = time.monotonic()
         m = run.metrics
         fig.update({k: m.get(k) for k in (
@@ -352,6 +410,7 @@ def fly(a, gps: bool, tab: "sitl_check.Table") -> dict:
         fig["truth_arrival_gap_ms_max"] = truth.arrival_gap_max_s * 1e3
         fig["truth_stale_ms_max"] = truth.stale_s_max * 1e3
         fig.update(wire_figures(tap, t_end))
+        fig.update(probe.figures())
         fig.update(record_figures(run.record_path))
         fig["record"] = str(run.record_path)
     except Exception as exc:  # noqa: BLE001 - a crash is a row, then the table
@@ -421,6 +480,13 @@ def add_rows(tab, label: str, g: dict) -> None:
             f"error rms {f(g.get('derotation_attitude_error_deg_rms'), '{:.2f}')} deg; the "
             f"link's timeline shifted {f(g.get('attitude_timeline_shift_ms'), '{:+.0f}')} ms "
             "(> 0 late)", "reported")
+    tab.add(p + "link clock map (ATTITUDE)", None,
+            f"{g.get('clock_source')}: arrival - mapped time p50 "
+            f"{f(g.get('arrival_minus_mapped_ms_p50'), '{:.1f}')} ms, min "
+            f"{f(g.get('arrival_minus_mapped_ms_min'), '{:.1f}')} ms; read behind the wall "
+            f"clock p50 {f(g.get('read_behind_wall_ms_p50'), '{:.1f}')} ms, p99 "
+            f"{f(g.get('read_behind_wall_ms_p99'), '{:.1f}')} ms; per 10 s (t0, p50 ms, min ms, "
+            f"SITL boot clock ppm vs wall): {g.get('clock_windows')}", "reported")
     tab.add(p + "EKF position vs SIM_STATE", None,
             f"horizontal rms {f(g.get('ekf_horizontal_error_m_rms'))} max "
             f"{f(g.get('ekf_horizontal_error_m_max'))} m, height rms "
