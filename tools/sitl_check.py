@@ -130,6 +130,7 @@ class RecordingLink(MavlinkUavLink):
 
     def __init__(self, *a, **kw):
         self.log: list[tuple[float, object]] = []
+        self.att_stamps: list[tuple[float, float]] = []   # (arrival, mapped) per ATTITUDE
         super().__init__(*a, **kw)
         self.tx = []
 
@@ -143,7 +144,13 @@ class RecordingLink(MavlinkUavLink):
         if msg.get_type() != "BAD_DATA":
             self.log.append((now, msg))
             del self.log[:-20000]
-        return super()._handle(msg, now)
+        out = super()._handle(msg, now)
+        if msg.get_type() == "ATTITUDE" and self.latest_attitude is not None:
+            # The session time the link gave this sample when it came (what
+            # attitude_at looks up), beside its arrival.
+            self.att_stamps.append((now, self.latest_attitude.t))
+            del self.att_stamps[:-20000]
+        return out
 
     def since(self, t0: float, kind: str) -> list[tuple[float, object]]:
         return [(t, m) for t, m in self.log if t >= t0 and m.get_type() == kind]
@@ -344,7 +351,9 @@ def check_clock(tab: Table, link: RecordingLink) -> None:
         return
     (ta, ma), (tb, mb) = atts[0], atts[-1]
     rate = (mb.time_boot_ms - ma.time_boot_ms) * 1e-3 / (tb - ta)
-    lat = sorted(t - link.clockmap.to_session(m.time_boot_ms * 1e-3) for t, m in atts[-500:])
+    # Each sample as the link placed it on arrival (a map fitted at the end would judge
+    # 10 s of samples by a clock SITL has since drifted from).
+    lat = sorted(t - mapped for t, mapped in link.att_stamps[-500:])
     p50, p99 = lat[len(lat) // 2], lat[int(len(lat) * 0.99)]
     # SITL's clock lags the wall when the machine is loaded (0.994x at load 5 here):
     # the rate is reported; the check is that the map follows it.

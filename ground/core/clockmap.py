@@ -37,6 +37,8 @@ Pure arithmetic, no I/O; times in seconds.
 from __future__ import annotations
 
 import math
+from collections import deque
+from typing import Any
 
 
 def _line_fit(pts: list[tuple[float, float]]) -> tuple[float, float]:
@@ -186,6 +188,73 @@ class TimesyncClockMap:
             raise ValueError("no TIMESYNC answer yet: the offset is unknown")
         lo, hi = self.bounds(remote_s)
         return 0.5 * (lo + hi)
+
+    def to_session(self, remote_s: float) -> float:
+        """Session time (s) of the remote instant ``remote_s``."""
+        return remote_s + self.offset(remote_s)
+
+
+class CausalClockMap:
+    """``primary``'s estimate of ``session = remote + offset``, bounded by causality.
+
+    A message cannot arrive before it was stamped, so every arrival bounds the offset
+    from above: ``offset <= arrival - stamp``.  ``observe`` takes each arrival; the
+    bound is the lowest of those of the last ``window_s`` of remote time (carried to
+    the asked-for time with the primary's drift).  A primary estimate above it would
+    place samples after they arrived; it is then taken down to the bound (the nearest
+    offset the arrivals allow).  The window is short on purpose: a line fitted under
+    a long window's minima (``BootClockMap``) undershoots wherever the remote clock's
+    rate changed -- SITL's clock lags a loaded machine unevenly, and such a line came
+    out 80 ms early there.
+
+    Why it is needed: ``TimesyncClockMap`` takes the middle of its interval, exact
+    only when the fastest legs each way take equally long -- ArduPilot stamps ``tc1``
+    when a request arrives but answers from its main loop, so its answer leg is the
+    longer one and the middle comes out late (on SITL by up to 6 ms after the
+    samples' own arrival).
+    """
+
+    __slots__ = ("primary", "window_s", "_recent")
+
+    def __init__(self, primary: Any, window_s: float = 1.0):
+        self.primary = primary
+        self.window_s = float(window_s)
+        self._recent: deque[tuple[float, float]] = deque()   # (remote s, arrival - remote)
+
+    def observe(self, remote_s: float, arrival_s: float) -> None:
+        """One message stamped ``remote_s`` (vehicle clock) that arrived at ``arrival_s``."""
+        b = float(remote_s)
+        r = self._recent
+        if r and b < r[-1][0] - 1.0:
+            r.clear()                  # the remote clock went back: a reboot
+        r.append((b, float(arrival_s) - b))
+        while r and r[0][0] < b - self.window_s:
+            r.popleft()
+
+    @property
+    def ready(self) -> bool:
+        return self.primary.ready
+
+    @property
+    def drift(self) -> float:
+        return self.primary.drift
+
+    def bound(self, remote_s: float) -> float:
+        """The highest offset the recent arrivals allow at ``remote_s`` (inf without any)."""
+        d = self.primary.drift if self.primary.ready else 0.0
+        return min((off + d * (remote_s - b) for b, off in self._recent), default=math.inf)
+
+    @property
+    def bounded(self) -> bool:
+        """True when the arrivals' bound is what places samples now (at the newest one)."""
+        if not self._recent or not self.primary.ready:
+            return False
+        b = self._recent[-1][0]
+        return self.bound(b) < self.primary.offset(b)
+
+    def offset(self, remote_s: float) -> float:
+        """Estimated ``session - remote`` at remote time ``remote_s`` (s)."""
+        return min(self.primary.offset(remote_s), self.bound(remote_s))
 
     def to_session(self, remote_s: float) -> float:
         """Session time (s) of the remote instant ``remote_s``."""

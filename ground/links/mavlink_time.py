@@ -31,7 +31,9 @@ one it uses (``source``):
   ``ts1`` this link sent (in the last ``PENDING_S``).  Extra payload bytes (PX4's
   targets) are ignored by the parser.  Requests: a burst of ``BURST`` at 10 Hz, then
   one every ``PERIOD_S``; the offset is the minimum-RTT filter of
-  ``ground.core.clockmap.TimesyncClockMap``, with the drift fitted continuously.
+  ``ground.core.clockmap.TimesyncClockMap``, with the drift fitted continuously,
+  bounded by causality (``CausalClockMap``): never so late that a sample would be
+  placed after its own arrival (the lowest arrival - stamp of the last second).
 * ``"arrival-time fit"`` -- the fallback when the vehicle never answers (after
   ``GIVE_UP`` requests; it keeps asking every ``RETRY_S`` in case it starts):
   ``BootClockMap``'s lower envelope of arrival - boot time.  It is blind to a delay
@@ -46,7 +48,7 @@ from __future__ import annotations
 import math
 from typing import Any, Callable
 
-from ground.core.clockmap import BootClockMap, TimesyncClockMap
+from ground.core.clockmap import BootClockMap, CausalClockMap, TimesyncClockMap
 
 TIMESYNC, ARRIVAL, NONE = "timesync", "arrival-time fit", "none yet"
 
@@ -64,6 +66,7 @@ class LinkClock:
         self.enabled = bool(enabled)
         self.arrival = BootClockMap()
         self.timesync = TimesyncClockMap()
+        self.causal = CausalClockMap(self.timesync)
         self.sent = 0
         self.answered = 0
         self._pending: dict[int, float] = {}   # ts1 (ns) -> session time sent (s)
@@ -78,13 +81,14 @@ class LinkClock:
 
     @property
     def active(self) -> Any:
-        """The map in use (TIMESYNC once any answer came)."""
-        return self.timesync if self.timesync.ready else self.arrival
+        """The map in use: TIMESYNC (bounded by the arrivals) once any answer came."""
+        return self.causal if self.timesync.ready else self.arrival
 
     def stamp(self, remote_s: float, arrival_s: float) -> float:
         """Session time of a sample stamped ``remote_s`` on the vehicle's boot clock that
         arrived at ``arrival_s``; the arrival feeds the fallback fit either way."""
         self.arrival.update(remote_s, arrival_s)
+        self.causal.observe(remote_s, arrival_s)
         return self.active.to_session(remote_s)
 
     def tick(self, now: float, send: Callable[[int], None]) -> None:

@@ -13,7 +13,7 @@ import pytest
 from click.testing import CliRunner
 
 from ground.cli import cli
-from ground.core.clockmap import TimesyncClockMap
+from ground.core.clockmap import CausalClockMap, TimesyncClockMap
 from ground.links.mavlink import MavlinkUavLink
 from ground.sim.mavlink_vehicle import MavlinkVehicle
 from ground.sim.quad import Quadcopter
@@ -43,6 +43,54 @@ def test_timesync_filter_takes_the_shortest_round_trips():
         assert abs(cm.offset(b) - true_offset(b)) < 1.5e-3
     assert abs(np.mean(naive)) > 3e-3          # what the filter is for
     assert cm.rtt_min_s < 0.012
+
+
+def test_an_answer_sent_late_is_bounded_by_the_arrivals():
+    """ArduPilot stamps tc1 when a request arrives and answers from its main loop: every
+    answer leaves 10 ms late, so TIMESYNC's middle is 5 ms late and would place samples
+    after their arrival.  The arrivals of ordinary messages (stamped when sent, 1-3 ms
+    on the way) bound it: no sample is placed after it arrived, and the error is the
+    downlink's shortest leg, not half the vehicle's answer delay."""
+    rng = np.random.default_rng(7)
+    off = 40.0                                  # session = remote + 40 s
+    ts = TimesyncClockMap()
+    causal = CausalClockMap(ts)
+    late = []
+    for k in range(200):
+        b = 1.0 + 0.02 * k                      # an ATTITUDE every 20 ms
+        arrival = b + off + 0.001 + rng.exponential(0.001)
+        causal.observe(b, arrival)
+        if k % 10 == 0:                         # a TIMESYNC every 200 ms
+            ts1 = b + off
+            up, down = 0.001 + rng.exponential(0.0005), 0.001 + rng.exponential(0.0005)
+            assert ts.update(ts1, b + up, ts1 + up + 0.010 + down)  # tc1: when it came
+        if ts.ready:
+            late.append(causal.to_session(b) - arrival)
+    b = 4.0
+    assert ts.offset(b) - off > 0.004           # the middle: about 5 ms late
+    assert causal.bounded
+    assert 0.0 <= causal.offset(b) - off < 0.0015
+    assert max(late) <= 1e-12                    # never after a sample's own arrival
+
+
+def test_the_causality_bound_follows_a_remote_clock_whose_rate_changes():
+    """A vehicle clock that runs 0.1 % slow for 10 s, then right (SITL on a loaded
+    machine): the bound comes from the last second's arrivals, so it stays within the
+    downlink's spread of the truth instead of undershooting where a long line would."""
+    rng = np.random.default_rng(11)
+    ts = TimesyncClockMap()
+    causal = CausalClockMap(ts)
+    worst = 0.0
+    for k in range(1500):
+        t = 0.02 * k                              # session time of sending
+        b = t - 0.001 * min(t, 10.0)              # the vehicle's clock: slow, then right
+        true_off = t - b
+        causal.observe(b, t + 0.001 + rng.exponential(0.0005))
+        if k % 10 == 0:
+            ts.update(t, b + 0.001, t + 0.002 + 0.010)   # answers 10 ms late, as ArduPilot's
+        if k > 600:
+            worst = max(worst, abs(causal.offset(b) - true_off))
+    assert worst < 0.003
 
 
 def test_timesync_filter_rejects_stale_answers_and_restarts_after_a_reboot():
