@@ -33,6 +33,20 @@ def test_fifo_inside_the_block_inherited_by_new_threads_and_restored_after():
     assert _policy_of_new_thread() == before
 
 
+def test_opencv_works_in_the_real_time_thread_inside_the_block():
+    """No OpenCV worker pool under a real-time loop (its workers, made earlier, would be
+    ordinary threads the loop spin-waits for); the old thread count back after."""
+    import cv2
+    import numpy as np
+
+    cv2.cvtColor(np.zeros((720, 1280, 3), np.uint8), cv2.COLOR_BGR2HSV)   # the pool exists
+    before = cv2.getNumThreads()
+    with RealTimePriority(5) as rt:
+        assert rt.error is None, rt.error
+        assert cv2.getNumThreads() == 1
+    assert cv2.getNumThreads() == before
+
+
 def test_priority_zero_changes_nothing():
     before = os.sched_getscheduler(0)
     with RealTimePriority(0) as rt:

@@ -13,6 +13,14 @@ never preempt it, but nothing ordinary preempts them either.  The
 kernel's real-time throttling (``/proc/sys/kernel/sched_rt_runtime_us``, 95 % of each
 second by default) keeps a runaway loop from freezing the machine.
 
+Inside the block OpenCV runs its parallel regions in the calling thread
+(``cv2.setNumThreads(0)``; restored after).  Its worker pool is created once, by the
+first parallel call -- in ``agc run`` during the pre-flight checks, before the loop
+turns real-time -- so its workers stay SCHED_OTHER, and a SCHED_FIFO loop that hands
+them a ``cvtColor`` then spin-waits for workers a browser keeps off the CPU: measured
+on 2 cores with two Chromium viewers, the loop's lateness p99 went from sub-ms to
+165-465 ms and its CPU from 1.2 to 3 s per 10 s.
+
 It needs the permission: root, CAP_SYS_NICE, or an ``rtprio`` limit (``ulimit -r``,
 ``/etc/security/limits.conf``).  Without it the thread stays SCHED_OTHER and
 ``policy`` says so; nothing fails.
@@ -21,6 +29,18 @@ It needs the permission: root, CAP_SYS_NICE, or an ``rtprio`` limit (``ulimit -r
 from __future__ import annotations
 
 import os
+
+
+def _opencv_threads(n: int) -> int | None:
+    """Set OpenCV's thread count (0: none, work in the caller); the old count, or None
+    without OpenCV."""
+    try:
+        import cv2
+    except ImportError:
+        return None
+    old = cv2.getNumThreads()
+    cv2.setNumThreads(n)
+    return old
 
 
 def set_fifo(tid: int, priority: int) -> str | None:
@@ -45,6 +65,7 @@ class RealTimePriority:
         self.policy = "SCHED_OTHER"
         self.error: str | None = None
         self._old = None
+        self._cv_threads: int | None = None
 
     def __enter__(self) -> "RealTimePriority":
         if self.priority > 0 and hasattr(os, "sched_setscheduler"):
@@ -53,8 +74,12 @@ class RealTimePriority:
             if self.error is None:
                 self._old = old
                 self.policy = f"SCHED_FIFO {self.priority}"
+                self._cv_threads = _opencv_threads(0)
         return self
 
     def __exit__(self, *exc: object) -> None:
         if self._old is not None:
             os.sched_setscheduler(0, self._old[0], self._old[1])
+        if self._cv_threads is not None:
+            _opencv_threads(self._cv_threads)
+            self._cv_threads = None
