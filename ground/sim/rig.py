@@ -147,8 +147,15 @@ class _SilUgvLink(SerialUgvLink):
     def wait_delivered(self, timeout_s: float = 1.0) -> None:
         if self._pending:
             deadline = time.monotonic() + timeout_s
+            spins = 0
             while self._fw.input_waiting() < self._pending and time.monotonic() < deadline:
-                time.sleep(0)
+                # The kernel moves pty bytes on a worker thread of the ordinary scheduler:
+                # yield a few times (it usually runs on the other core), then really sleep
+                # -- a SCHED_FIFO loop's sched_yield gives its core to no ordinary thread,
+                # so spinning would keep the worker off it, and with the other core busy
+                # (a browser) the loop would spin until the worker got a turn there.
+                spins += 1
+                time.sleep(0.0 if spins < 8 else 50e-6)
         self._pending = 0
 
 
