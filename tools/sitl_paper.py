@@ -27,9 +27,11 @@ with loopback alone (``tools/sitl_check.start_sitl`` refuses otherwise).
 
 Passes: ``--gps on`` (default): GUIDED, arm, NAV_TAKEOFF to the hover altitude, then
 the paper's attitude law as SET_ATTITUDE_TARGET in GUIDED (climb-rate thrust).
-``--gps off``: SITL without a GPS driver (GPS1_TYPE 0, as ``tools/sitl_check.py
---gps-denied`` runs it) in GUIDED_NOGPS, the link's altitude from the barometer; only
-offered when the link on this checkout supports it (``ALTITUDE_SOURCES``).
+``--gps off``: SITL without a GPS driver (``sitl_check.GPS_DENIED_PARAMS``: GPS1_TYPE
+0 and SITL's rangefinder, as ``tools/sitl_check.py --gps-denied`` runs it) in
+GUIDED_NOGPS, the link's altitude from the barometer.  After each SITL pass the same
+session runs against the project's simulated ArduCopter (``--no-reference`` skips it),
+same moved scenario, seed and link settings, as fast as the machine goes.
 
 Figures, each measured outside the session's own counters where it can be:
 
@@ -365,15 +367,29 @@ class ClockProbe:
 
 # ------------------------------------------------------------------ one pass
 
-def fly(a, gps: bool, tab: "sitl_check.Table") -> dict:
-    from ground.sim.rig import run_simulation
-    from ground.sim.scenario import load_scenario
+def run_figures(run, t0: float, t_end: float) -> dict:
+    """The record's figures of one session (``record_metrics`` and ``record_figures``)."""
+    m = run.metrics
+    fig = {k: m.get(k) for k in (
+        "waypoints_reached", "waypoints_total", "in_view_fraction", "detected_fraction",
+        "image_offset_rms_m", "image_offset_rms_after_acquire_m", "waypoint_errors_m",
+        "waypoint_error_m", "duration_s")}
+    fig["reason"] = run.result.reason
+    fig["wall_s"] = t_end - t0
+    fig["sim_s"] = run.sim_s
+    fig.update(record_figures(run.record_path))
+    fig["record"] = str(run.record_path)
+    return fig
 
-    label = "GPS on, GUIDED" if gps else "GPS off, GUIDED_NOGPS"
-    work = Path(a.out) / ("gps" if gps else "nogps")
+
+def fly(a, gps: bool, tab: "sitl_check.Table") -> dict:
+    """One session against SITL (GPS on: GUIDED; off: GUIDED_NOGPS)."""
+    from ground.sim.rig import run_simulation
+
+    label = "SITL, GPS on, GUIDED" if gps else "SITL, GPS off, GUIDED_NOGPS"
+    work = Path(a.out) / ("sitl-gps" if gps else "sitl-nogps")
     work.mkdir(parents=True, exist_ok=True)
-    sc0 = load_scenario(a.scenario)
-    sc = shifted_scenario(sc0, -sc0.uav.start[0], -sc0.uav.start[1])
+    sc = scenario(a)
     proc = sitl_check.start_sitl(a.arducopter, defaults_file(a.defaults, work / "sitl",
                                                              sc.uav.yaw_deg, gps), work / "sitl")
     fig: dict = {"pass": label, "scenario": sc.name}
@@ -386,33 +402,21 @@ def fly(a, gps: bool, tab: "sitl_check.Table") -> dict:
         truth = SitlUav(TRUTH_CONN)
         t0 = time.monotonic()
         probe = ClockProbe()
-        over = {}
-        if a.duration:
-            over["duration_s"] = a.duration
         run = run_simulation(
             sc, work, seed=a.seed, mode="sil", realtime=True, sensing=False,
             rig_options=dict(uav_link="mavlink", uav_connection=f"tcp:127.0.0.1:{tap.port}",
                              uav_pose=truth, realtime=True,
                              link_options=dict(gps_denied=not gps, heartbeat_timeout_s=30.0,
                                                stream_check_s=10.0)),
-            attach=probe.attach, **over)
+            attach=probe.attach, **durations(a))
         t_end = time.monotonic()
-        m = run.metrics
-        fig.update({k: m.get(k) for k in (
-            "waypoints_reached", "waypoints_total", "in_view_fraction", "detected_fraction",
-            "image_offset_rms_m", "image_offset_rms_after_acquire_m", "waypoint_errors_m",
-            "waypoint_error_m", "duration_s")})
-        fig["reason"] = run.result.reason if hasattr(run.result, "reason") else None
-        fig["wall_s"] = t_end - t0
-        fig["sim_s"] = run.sim_s
+        fig.update(run_figures(run, t0, t_end))
         fig["truth_samples"] = truth.samples
         fig["truth_hz"] = truth.samples / fig["wall_s"]
         fig["truth_arrival_gap_ms_max"] = truth.arrival_gap_max_s * 1e3
         fig["truth_stale_ms_max"] = truth.stale_s_max * 1e3
         fig.update(wire_figures(tap, t_end))
         fig.update(probe.figures())
-        fig.update(record_figures(run.record_path))
-        fig["record"] = str(run.record_path)
     except Exception as exc:  # noqa: BLE001 - a crash is a row, then the table
         import traceback
 
@@ -430,6 +434,50 @@ def fly(a, gps: bool, tab: "sitl_check.Table") -> dict:
             proc.kill()
     add_rows(tab, label, fig)
     return fig
+
+
+def fly_reference(a, gps: bool, tab: "sitl_check.Table") -> dict:
+    """The same session against the project's simulated ArduCopter
+    (``ground.sim.mavlink_vehicle``, ``agc sim --uav-link mavlink``) on the same moved
+    scenario, seed and link settings, without the sensing model (SITL's errors are its
+    own), as fast as the machine goes: what SITL does differently shows beside it."""
+    from ground.sim.rig import run_simulation
+
+    label = "simulated ArduCopter, GPS " + ("on, GUIDED" if gps else "off, GUIDED_NOGPS")
+    work = Path(a.out) / ("sim-gps" if gps else "sim-nogps")
+    work.mkdir(parents=True, exist_ok=True)
+    sc = scenario(a)
+    fig: dict = {"pass": label, "scenario": sc.name}
+    try:
+        probe = ClockProbe()
+        t0 = time.monotonic()
+        run = run_simulation(
+            sc, work, seed=a.seed, mode="sil", realtime=False, sensing=False,
+            rig_options=dict(uav_link="mavlink", transport="tcp",
+                             vehicle_options=dict(gps=gps),
+                             link_options=dict(gps_denied=not gps)),
+            attach=probe.attach, **durations(a))
+        fig.update(run_figures(run, t0, time.monotonic()))
+        fig.update(probe.figures())
+    except Exception as exc:  # noqa: BLE001
+        import traceback
+
+        traceback.print_exc()
+        fig["error"] = f"{type(exc).__name__}: {exc}"
+    add_rows(tab, label, fig)
+    return fig
+
+
+def scenario(a):
+    """The scenario moved so the UAV takes off at the origin (SITL's home)."""
+    from ground.sim.scenario import load_scenario
+
+    sc0 = load_scenario(a.scenario)
+    return shifted_scenario(sc0, -sc0.uav.start[0], -sc0.uav.start[1])
+
+
+def durations(a) -> dict:
+    return {"duration_s": a.duration} if a.duration else {}
 
 
 def f(v, fmt="{:.3f}") -> str:
@@ -458,17 +506,20 @@ def add_rows(tab, label: str, g: dict) -> None:
             "reported (reach_distance 0.25 m)")
     hz = g.get("attitude_target_hz")
     gap = g.get("attitude_target_gap_ms_max")
-    tab.add(p + "SET_ATTITUDE_TARGET on the wire", hz is not None and hz >= 49.0
-            and gap is not None and gap <= 100.0,
-            f"{g.get('attitude_targets')} over {f(g.get('attitude_target_span_s'), '{:.1f}')} s: "
-            f"{f(hz, '{:.2f}')} Hz, gap max {f(gap, '{:.1f}')} ms, p99 "
-            f"{f(g.get('attitude_target_gap_ms_p99'), '{:.1f}')} ms, "
-            f"{g.get('attitude_target_gaps_over_100ms')} gaps > 100 ms; thrust "
-            f"{f(g.get('thrust_min'))}..{f(g.get('thrust_max'))}", ">= 50 Hz, gap <= 100 ms")
+    if "attitude_targets" not in g:
+        tab.skip(p + "SET_ATTITUDE_TARGET on the wire", "no relay on this pass")
+    else:
+        tab.add(p + "SET_ATTITUDE_TARGET on the wire", hz is not None and hz >= 49.0
+                and gap is not None and gap <= 100.0,
+                f"{g.get('attitude_targets')} over {f(g.get('attitude_target_span_s'), '{:.1f}')} s: "
+                f"{f(hz, '{:.2f}')} Hz, gap max {f(gap, '{:.1f}')} ms, p99 "
+                f"{f(g.get('attitude_target_gap_ms_p99'), '{:.1f}')} ms, "
+                f"{g.get('attitude_target_gaps_over_100ms')} gaps > 100 ms; thrust "
+                f"{f(g.get('thrust_min'))}..{f(g.get('thrust_max'))}", ">= 50 Hz, gap <= 100 ms")
     tab.add(p + "take-off (phase takeoff -> acquire)", None,
             f"{f(g.get('takeoff_s'), '{:.1f}')} s; SITL ready to arm {f(g.get('ready_s'), '{:.0f}')} s "
             "after boot", "reported")
-    tab.add(p + "attitude response (SIM_STATE vs command)", None,
+    tab.add(p + "attitude response (truth vs command)", None,
             f"roll lag {f(g.get('roll_response_lag_s'), '{:.2f}')} s gain "
             f"{f(g.get('roll_response_gain'), '{:.2f}')}; pitch lag "
             f"{f(g.get('pitch_response_lag_s'), '{:.2f}')} s gain "
@@ -476,7 +527,7 @@ def add_rows(tab, label: str, g: dict) -> None:
             f"{f(g.get('yaw_error_deg_rms'), '{:.2f}')} max {f(g.get('yaw_error_deg_max'), '{:.2f}')} deg;"
             f" true height {f(g.get('altitude_true_m_min'), '{:.2f}')}.."
             f"{f(g.get('altitude_true_m_max'), '{:.2f}')} m", "reported")
-    tab.add(p + "de-rotation attitude vs SIM_STATE at capture", None,
+    tab.add(p + "de-rotation attitude vs truth at capture", None,
             f"error rms {f(g.get('derotation_attitude_error_deg_rms'), '{:.2f}')} deg; the "
             f"link's timeline shifted {f(g.get('attitude_timeline_shift_ms'), '{:+.0f}')} ms "
             "(> 0 late)", "reported")
@@ -487,10 +538,12 @@ def add_rows(tab, label: str, g: dict) -> None:
             f"clock p50 {f(g.get('read_behind_wall_ms_p50'), '{:.1f}')} ms, p99 "
             f"{f(g.get('read_behind_wall_ms_p99'), '{:.1f}')} ms; per 10 s (t0, p50 ms, min ms, "
             f"SITL boot clock ppm vs wall): {g.get('clock_windows')}", "reported")
-    tab.add(p + "EKF position vs SIM_STATE", None,
+    tab.add(p + "reported position vs truth", None,
             f"horizontal rms {f(g.get('ekf_horizontal_error_m_rms'))} max "
             f"{f(g.get('ekf_horizontal_error_m_max'))} m, height rms "
             f"{f(g.get('ekf_height_error_m_rms'))} m", "reported")
+    if "truth_samples" not in g:
+        return
     tab.add(p + "SIM_STATE truth stream", None,
             f"{g.get('truth_samples')} samples, {f(g.get('truth_hz'), '{:.1f}')} Hz, arrival gap max "
             f"{f(g.get('truth_arrival_gap_ms_max'), '{:.0f}')} ms; world ahead of it by at most "
@@ -508,6 +561,8 @@ def main(argv=None) -> int:
                     help="on: GUIDED with GPS; off: GUIDED_NOGPS without a GPS; both")
     ap.add_argument("--duration", type=float, default=None,
                     help="cap of each session (s, wall = simulated); default the scenario's")
+    ap.add_argument("--no-reference", action="store_true",
+                    help="skip the same session against the project's simulated ArduCopter")
     ap.add_argument("--seed", type=int, default=0, help="the rig's seed (UGV, image noise)")
     ap.add_argument("--out", default=None, help="folder for the records and SITL's files")
     ap.add_argument("--json", dest="json_path", default=None, help="write the figures as JSON")
@@ -518,7 +573,11 @@ def main(argv=None) -> int:
         ap.error("--gps off needs the GPS-denied link (tools/sitl_check.py GPS_DENIED_PARAMS)")
     tab = sitl_check.Table()
     t0 = time.monotonic()
-    figs = [fly(a, gps, tab) for gps in passes]
+    figs = []
+    for gps in passes:
+        figs.append(fly(a, gps, tab))
+        if not a.no_reference:
+            figs.append(fly_reference(a, gps, tab))
     tab.print()
     print(f"{time.monotonic() - t0:.0f} s; load average {os.getloadavg()}; records under {a.out}")
     out = {"scenario": a.scenario, "passes": figs, "load_avg": os.getloadavg()}

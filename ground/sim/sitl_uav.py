@@ -112,19 +112,30 @@ def interpolate_pose(times: list[float], poses: list[tuple], t: float,
                      max_extrapolate_s: float = 0.05) -> tuple[tuple, float]:
     """The (position, attitude, velocity) at ``t`` from samples at increasing ``times``
     (linear; yaw along the shorter way round), and how far ``t`` is past the newest
-    sample (s, 0 inside the span).  Past the newest sample the last two are extrapolated
-    for at most ``max_extrapolate_s`` (a sample is a few ms old when it arrives), then
-    held; before the first sample: the first one."""
+    sample (s, 0 inside the span).  Before the first sample: the first one.
+
+    Past the newest sample (it is a few ms old when it arrives) the pose is carried
+    on for at most ``max_extrapolate_s``, then held: the position with the newest
+    sample's own velocity (SIM_STATE's vn/ve/vd are exact floats, while its position
+    is quantised to 1e-7 deg, 1.1 cm, so a difference of two positions 10 ms apart is
+    a velocity noise of 1 m/s), the attitude with its rate between the newest sample
+    and one at least ``MIN_RATE_SPAN_S`` older (samples that came in one read are
+    stamped microseconds apart: their difference is no rate)."""
     if not times:
         raise LinkError("no SIM_STATE received yet")
     i = bisect.bisect_left(times, t)
-    stale = 0.0
     if i >= len(times):
         stale = t - times[-1]
-        if len(times) < 2 or times[-1] - times[-2] > 0.1:
-            return poses[-1], stale
-        i = len(times) - 1
-        t = times[-1] + min(stale, max_extrapolate_s)
+        dt = min(stale, max_extrapolate_s)
+        pos, att, vel = poses[-1]
+        pos = tuple(pos[k] + vel[k] * dt for k in range(3))
+        j = bisect.bisect_right(times, times[-1] - MIN_RATE_SPAN_S) - 1
+        if j >= 0 and times[-1] - times[j] <= 0.1:
+            span = times[-1] - times[j]
+            ref = poses[j][1]
+            att = (att[0] + (att[0] - ref[0]) / span * dt, att[1] + (att[1] - ref[1]) / span * dt,
+                   wrap_angle(att[2] + wrap_angle(att[2] - ref[2]) / span * dt))
+        return (pos, att, vel), stale
     if i == 0:
         return poses[0], 0.0
     t0, t1 = times[i - 1], times[i]
@@ -134,7 +145,11 @@ def interpolate_pose(times: list[float], poses: list[tuple], t: float,
     vel = tuple(a[2][k] + (b[2][k] - a[2][k]) * f for k in range(3))
     att = (a[1][0] + (b[1][0] - a[1][0]) * f, a[1][1] + (b[1][1] - a[1][1]) * f,
            wrap_angle(a[1][2] + wrap_angle(b[1][2] - a[1][2]) * f))
-    return (pos, att, vel), stale
+    return (pos, att, vel), 0.0
+
+
+#: The shortest span an attitude rate is taken over when extrapolating (s).
+MIN_RATE_SPAN_S = 0.005
 
 
 class SitlUav:

@@ -73,6 +73,15 @@ def test_interpolate_pose_between_samples_extrapolates_briefly_then_holds():
     (pos, _, _), stale = interpolate_pose(times, poses, 0.5)      # far past: at most 50 ms
     assert pos[0] == pytest.approx(0.07) and stale == pytest.approx(0.48)
     assert interpolate_pose(times, poses, -1.0)[0] == poses[0]
+    # the attitude goes on at its rate over the last >= 5 ms: yaw +0.04 rad per 10 ms
+    (_, att, _), _ = interpolate_pose(times, poses, 0.025)
+    assert att[2] == pytest.approx(-3.08 + 0.02, abs=1e-9)
+    # two samples read in one burst are stamped 1 us apart: no rate is taken from them
+    # (it once threw the rendered UAV 4.5 m for a frame), nor a velocity from positions
+    burst = [0.0, 0.01, 0.010001]
+    bp = [_pose(0.0, 0.0), _pose(0.01, 0.1), ((0.0105, 0.0, 3.0), (0.0, 0.0, 0.1), (1.0, 0, 0))]
+    (pos, att, _), stale = interpolate_pose(burst, bp, 0.03)
+    assert pos[0] == pytest.approx(0.0105 + (0.03 - 0.010001)) and att[2] == pytest.approx(0.1 + 0.2, abs=1e-3)
     with pytest.raises(LinkError):
         interpolate_pose([], [], 0.0)
 
