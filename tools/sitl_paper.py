@@ -317,7 +317,12 @@ class ClockProbe:
     def __init__(self) -> None:
         self.att: list[tuple[float, float, int]] = []
         self.lag: list[float] = []
+        self.timesync: list[tuple[float, float, int, int]] = []
         self.link = self.clock = None
+
+    def save(self, path: Path) -> None:
+        """The raw samples, for a look at the clock map offline."""
+        path.write_text(json.dumps({"attitude": self.att[::5], "timesync": self.timesync}))
 
     def attach(self, rig, session) -> None:
         link, clock = rig.uav_link, rig.clock
@@ -325,6 +330,9 @@ class ClockProbe:
         handle = link._handle
 
         def probe(msg, now):
+            if msg.get_type() == "TIMESYNC" and msg.tc1 != 0:
+                # (session s at the answer, wall s, our ts1 ns, the vehicle's tc1 ns)
+                self.timesync.append((now, time.monotonic(), msg.ts1, msg.tc1))
             if msg.get_type() == "ATTITUDE":
                 cm = link.clockmap
                 mapped = cm.to_session(msg.time_boot_ms * 1e-3) if cm.ready else math.nan
@@ -417,6 +425,7 @@ def fly(a, gps: bool, tab: "sitl_check.Table") -> dict:
         fig["truth_stale_ms_max"] = truth.stale_s_max * 1e3
         fig.update(wire_figures(tap, t_end))
         fig.update(probe.figures())
+        probe.save(work / "clock_samples.json")
     except Exception as exc:  # noqa: BLE001 - a crash is a row, then the table
         import traceback
 

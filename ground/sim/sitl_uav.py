@@ -14,8 +14,10 @@ model's own state (``SIM::state``, filled by ``Aircraft::fill_fdm``), not from t
 * ``roll``, ``pitch``, ``yaw`` (rad; NED/FRD, yaw wrapped to -pi..pi, "the same
   conventions as DCM"), ``vn``, ``ve``, ``vd`` (m/s, NED);
 * ``lat_int``, ``lon_int`` (degE7) -- ArduPilot also writes ``lat * 1e7`` into the
-  float ``lat`` / ``lon`` fields whose unit the message set says is degrees, so only
-  the ``_int`` extension fields are read here;
+  float ``lat`` / ``lon`` fields whose unit the message set says is degrees (and a
+  float32 holds that number to 32e-7 deg, 35 cm), so only the ``_int`` extension
+  fields are read here: 1e-7 deg, 1.1 cm north and 0.9 cm east at SITL's default home,
+  is the resolution of the rendered camera's position and of the recorded truth;
 * ``alt`` (m above mean sea level): the airframe's reference point, 0.09 m above the
   ground height SIM_OPOS_ALT while it sits on the ground (measured: 584.09 m with the
   default 584 m), so heights are taken above the altitude it reports at rest.
