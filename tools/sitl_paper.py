@@ -525,9 +525,10 @@ def add_rows(tab, label: str, g: dict) -> None:
                 f"{f(g.get('attitude_target_gap_ms_p99'), '{:.1f}')} ms, "
                 f"{g.get('attitude_target_gaps_over_100ms')} gaps > 100 ms; thrust "
                 f"{f(g.get('thrust_min'))}..{f(g.get('thrust_max'))}", ">= 50 Hz, gap <= 100 ms")
+    ready = (f"; SITL ready to arm {f(g.get('ready_s'), '{:.0f}')} s after boot"
+             if "ready_s" in g else "")
     tab.add(p + "take-off (phase takeoff -> acquire)", None,
-            f"{f(g.get('takeoff_s'), '{:.1f}')} s; SITL ready to arm {f(g.get('ready_s'), '{:.0f}')} s "
-            "after boot", "reported")
+            f"{f(g.get('takeoff_s'), '{:.1f}')} s{ready}", "reported")
     tab.add(p + "attitude response (truth vs command)", None,
             f"roll lag {f(g.get('roll_response_lag_s'), '{:.2f}')} s gain "
             f"{f(g.get('roll_response_gain'), '{:.2f}')}; pitch lag "
