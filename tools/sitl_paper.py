@@ -375,19 +375,39 @@ class ClockProbe:
 
 # ------------------------------------------------------------------ one pass
 
-def run_figures(run, t0: float, t_end: float) -> dict:
-    """The record's figures of one session (``record_metrics`` and ``record_figures``)."""
-    m = run.metrics
+def run_figures(record: Path, t0: float, t_end: float) -> dict:
+    """The record's figures of one session (``record_metrics`` and ``record_figures``):
+    also of a session that stopped on an error (the session closes its record
+    whatever happens)."""
+    from ground.infra.record import read_record, record_metrics
+
+    m = record_metrics(read_record(record))
     fig = {k: m.get(k) for k in (
         "waypoints_reached", "waypoints_total", "in_view_fraction", "detected_fraction",
         "image_offset_rms_m", "image_offset_rms_after_acquire_m", "waypoint_errors_m",
         "waypoint_error_m", "duration_s")}
-    fig["reason"] = run.result.reason
     fig["wall_s"] = t_end - t0
-    fig["sim_s"] = run.sim_s
-    fig.update(record_figures(run.record_path))
-    fig["record"] = str(run.record_path)
+    fig.update(record_figures(record))
+    fig["record"] = str(record)
     return fig
+
+
+def session_run(fig: dict, work: Path, run_it) -> None:
+    """Run one session; its figures from the record, the error as a row if it raised."""
+    (work / "record.mcap").unlink(missing_ok=True)   # never the figures of an older run
+    t0 = time.monotonic()
+    try:
+        run = run_it()
+        fig["reason"] = run.result.reason
+    except Exception as exc:  # noqa: BLE001 - a crash is a row, then its figures
+        import traceback
+
+        traceback.print_exc()
+        fig["error"] = f"{type(exc).__name__}: {exc}"
+    t_end = time.monotonic()
+    if (work / "record.mcap").exists():
+        fig.update(run_figures(work / "record.mcap", t0, t_end))
+    fig["t_end"] = t_end
 
 
 def fly(a, gps: bool, tab: "sitl_check.Table") -> dict:
@@ -408,19 +428,17 @@ def fly(a, gps: bool, tab: "sitl_check.Table") -> dict:
         print(f"[{label}] SITL ready to arm after {fig['ready_s']:.0f} s", flush=True)
         tap = WireTap(("127.0.0.1", 5760))
         truth = SitlUav(TRUTH_CONN)
-        t0 = time.monotonic()
         probe = ClockProbe()
-        run = run_simulation(
+        session_run(fig, work, lambda: run_simulation(
             sc, work, seed=a.seed, mode="sil", realtime=True, sensing=False,
             rig_options=dict(uav_link="mavlink", uav_connection=f"tcp:127.0.0.1:{tap.port}",
                              uav_pose=truth, realtime=True,
                              link_options=dict(gps_denied=not gps, heartbeat_timeout_s=30.0,
                                                stream_check_s=10.0)),
-            attach=probe.attach, **durations(a))
-        t_end = time.monotonic()
-        fig.update(run_figures(run, t0, t_end))
+            attach=probe.attach, **durations(a)))
+        t_end = fig.pop("t_end")
         fig["truth_samples"] = truth.samples
-        fig["truth_hz"] = truth.samples / fig["wall_s"]
+        fig["truth_hz"] = truth.samples / fig["wall_s"] if "wall_s" in fig else None
         fig["truth_arrival_gap_ms_max"] = truth.arrival_gap_max_s * 1e3
         fig["truth_stale_ms_max"] = truth.stale_s_max * 1e3
         fig.update(wire_figures(tap, t_end))
@@ -457,22 +475,14 @@ def fly_reference(a, gps: bool, tab: "sitl_check.Table") -> dict:
     work.mkdir(parents=True, exist_ok=True)
     sc = scenario(a)
     fig: dict = {"pass": label, "scenario": sc.name}
-    try:
-        probe = ClockProbe()
-        t0 = time.monotonic()
-        run = run_simulation(
-            sc, work, seed=a.seed, mode="sil", realtime=False, sensing=False,
-            rig_options=dict(uav_link="mavlink", transport="tcp",
-                             vehicle_options=dict(gps=gps),
-                             link_options=dict(gps_denied=not gps)),
-            attach=probe.attach, **durations(a))
-        fig.update(run_figures(run, t0, time.monotonic()))
-        fig.update(probe.figures())
-    except Exception as exc:  # noqa: BLE001
-        import traceback
-
-        traceback.print_exc()
-        fig["error"] = f"{type(exc).__name__}: {exc}"
+    probe = ClockProbe()
+    session_run(fig, work, lambda: run_simulation(
+        sc, work, seed=a.seed, mode="sil", realtime=False, sensing=False,
+        rig_options=dict(uav_link="mavlink", transport="tcp", vehicle_options=dict(gps=gps),
+                         link_options=dict(gps_denied=not gps)),
+        attach=probe.attach, **durations(a)))
+    fig.pop("t_end")
+    fig.update(probe.figures())
     add_rows(tab, label, fig)
     return fig
 
