@@ -48,6 +48,27 @@ Figures, each measured outside the session's own counters where it can be:
   best cross-correlation and gain), the yaw it settled to.
 
 Prints a table and, last, one JSON line with every figure.
+
+Measured here (ArduCopter 4.7.0-dev SITL, default copter.parm, 2 shared cores), what
+SITL does differently from the project's simulated ArduCopter:
+
+* it is ready to arm 42 s after boot with GPS (23 s without): the pre-arm checks and
+  the EKF origin; our vehicle at once.  NAV_TAKEOFF to 3 m: 6.0-6.5 s to the session's
+  95 % (ours 2.5 s).
+* its attitude follows SET_ATTITUDE_TARGET through its input shaping
+  (AC_AttitudeControl::input_quaternion -> input_shaping_angle, ATC_INPUT_TC 0.15 s
+  "Medium", with the angle-acceleration limits): over the servo law's commands a
+  gain of 0.5-0.7 at a 0.12 s lag, against 0.95 at 0.12 s for ours (the quadcopter's
+  inner loop at 15 rad/s).
+* its clock (time_boot_ms) runs unevenly against the wall clock when the machine is
+  loaded (+2000..+5800 ppm for 10 s after the rig starts, as SITL catches up), and the
+  link's clock map then placed ATTITUDE samples up to 97 ms before they arrived on
+  loopback: the de-rotation then uses the attitude of 40-85 ms later, the UAV's own
+  tilt leaks into the UGV's measured offset, and the servo law oscillates at ~4 Hz
+  (settled offset 0.5 m, or the UGV lost).  With the map right (its timeline within
+  +-15 ms of SIM_STATE) the paper run completes.
+* yaw holds within 1-4 deg of the target (ours 0.1 deg); EKF position within 2-6 cm of
+  SIM_STATE.
 """
 
 from __future__ import annotations
