@@ -585,10 +585,14 @@ def bench_hmi(samples: int, seconds: float, size: str, priority: int, as_json: b
     # latencies; 3. the viewers again with the simulation under SCHED_FIFO.
     with sync_playwright() as p:
         _with_viewers(p, w, h, seconds, 0, out, "", latencies)
-        out["loop_jitter_ms_p99_delta"] = round(out["loop_jitter_ms_p99"] - jit_base, 3)
-        if priority > 0:
-            _with_viewers(p, w, h, seconds, priority, out, "_fifo")
-            out["loop_jitter_ms_p99_delta_fifo"] = round(out["loop_jitter_ms_p99_fifo"] - jit_base, 3)
+    out["loop_jitter_ms_p99_delta"] = round(out["loop_jitter_ms_p99"] - jit_base, 3)
+    # Playwright's driver (and its Chromium) is gone before this part: it is the
+    # instrument for the clicks, not a viewer; left running (idle) through this part,
+    # the real-time loop's lateness p99 was 6.65 ms in one quiet run, against 0.19 and
+    # 1.12 ms in two runs without it (why an idle driver costs that is not known).
+    if priority > 0:
+        _with_viewers(None, w, h, seconds, priority, out, "_fifo")
+        out["loop_jitter_ms_p99_delta_fifo"] = round(out["loop_jitter_ms_p99_fifo"] - jit_base, 3)
     out["loop_jitter_ms_p99_baseline"] = round(jit_base, 3)
     if as_json:
         click.echo(json.dumps(out))
