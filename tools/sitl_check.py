@@ -945,11 +945,7 @@ def failsafe_pass(tab: Table, a) -> None:
                 math.isfinite(dt) and gt - 1.2 < dt < gt + 2.0,
                 f"mode {link.mode} {dt:.1f} s after our last HEARTBEAT; texts {texts[:3]}",
                 f"LAND (RTL needs a position) after FS_GCS_TIMEOUT {gt:g} s")
-        t1 = link.clock.now()
-        while link.armed and link.clock.now() - t1 < 40:
-            run_for(link, 0.2)
-        tab.add("GCS failsafe: lands and disarms", not link.armed,
-                f"disarmed {link.clock.now() - t1:.1f} s after the mode change", "disarmed")
+        check_disarms(tab, link, "GCS failsafe")
     finally:
         link.close()
     # A new ground station (heartbeats again) for the battery failsafe.
@@ -977,13 +973,18 @@ def failsafe_pass(tab: Table, a) -> None:
                 f"{h.in_commanded_mode}; texts {texts[:3]}",
                 f"LAND after BATT_LOW_TIMER {lt:g} s; the link sees it leave GUIDED_NOGPS")
         link.release()
-        t1 = link.clock.now()
-        while link.armed and link.clock.now() - t1 < 40:
-            run_for(link, 0.2)
-        tab.add("battery failsafe: lands and disarms", not link.armed,
-                f"disarmed {link.clock.now() - t1:.1f} s after the mode change", "disarmed")
+        check_disarms(tab, link, "battery failsafe")
     finally:
         link.close()
+
+
+def check_disarms(tab: Table, link: RecordingLink, what: str, timeout_s: float = 40.0) -> None:
+    """Wait (reading the link) until the vehicle disarms after a failsafe's LAND."""
+    t1 = link.clock.now()
+    while link.armed and link.clock.now() - t1 < timeout_s:
+        run_for(link, 0.2)
+    tab.add(f"{what}: lands and disarms", not link.armed,
+            f"disarmed {link.clock.now() - t1:.1f} s after the mode change", "disarmed")
 
 
 def gps_denied_pass(tab: Table, a) -> None:

@@ -244,14 +244,6 @@ class CausalClockMap:
         d = self.primary.drift if self.primary.ready else 0.0
         return min((off + d * (remote_s - b) for b, off in self._recent), default=math.inf)
 
-    @property
-    def bounded(self) -> bool:
-        """True when the arrivals' bound is what places samples now (at the newest one)."""
-        if not self._recent or not self.primary.ready:
-            return False
-        b = self._recent[-1][0]
-        return self.bound(b) < self.primary.offset(b)
-
     def offset(self, remote_s: float) -> float:
         """Estimated ``session - remote`` at remote time ``remote_s`` (s)."""
         return min(self.primary.offset(remote_s), self.bound(remote_s))

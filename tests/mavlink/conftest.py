@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import threading
+
 import pytest
+from click.testing import CliRunner
 
 from ground.links.mavlink import MavlinkUavLink
 from ground.sim.mavlink_vehicle import MavlinkVehicle, VehicleClock
@@ -65,3 +68,21 @@ def pair_factory():
     yield make
     for p in made:
         p.close()
+
+
+def uav_status(listen_s: float = 1.5, autopilot: str = "ardupilot", **vehicle_options):
+    """``agc uav status --json`` (CliRunner result) against a simulated vehicle serving
+    in real time on loopback UDP."""
+    from ground.cli import cli
+
+    v = MavlinkVehicle(Quadcopter(), "udpin:127.0.0.1:0", autopilot, **vehicle_options)
+    stop = threading.Event()
+    th = threading.Thread(target=v.run_realtime, kwargs={"stop": stop}, daemon=True)
+    th.start()
+    try:
+        return CliRunner().invoke(cli, ["uav", "status", v.gcs_address, "--listen",
+                                        f"{listen_s:g}", "--json"])
+    finally:
+        stop.set()
+        th.join(5)
+        v.close()

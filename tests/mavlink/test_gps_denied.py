@@ -8,12 +8,9 @@ from __future__ import annotations
 
 import json
 import statistics
-import threading
 
 import pytest
-from click.testing import CliRunner
 
-from ground.cli import cli
 from ground.errors import LinkError
 from ground.links.mavlink import (baro_height, climb_rate_for, mavlink, pressure_altitude,
                                   rangefinder_height)
@@ -21,6 +18,8 @@ from ground.sim.mavlink_vehicle import MavlinkVehicle, pressure_at_altitude
 from ground.sim.quad import Quadcopter
 from ground.sim.scenario import SensingConfig
 from ground.sim.sensing import UavSensing
+
+from .conftest import uav_status
 
 SCALED_PRESSURE = mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE
 
@@ -140,21 +139,15 @@ def test_no_altitude_at_all_is_one_clear_error(pair_factory):
     assert not p.vehicle.fc.armed
 
 
-def test_uav_status_says_which_altitude_source():
-    v = MavlinkVehicle(Quadcopter(), "udpin:127.0.0.1:0", "ardupilot", gps=False)
-    stop = threading.Event()
-    th = threading.Thread(target=v.run_realtime, kwargs={"stop": stop}, daemon=True)
-    th.start()
-    try:
-        r = CliRunner().invoke(cli, ["uav", "status", v.gcs_address, "--listen", "1.5",
-                                     "--json"])
-    finally:
-        stop.set()
-        th.join(5)
-        v.close()
+def test_uav_status_on_a_vehicle_without_gps_says_which_altitude_source():
+    """`agc uav status` against a live fake ArduCopter without GPS: exit 0, no position,
+    no EKF position, ATTITUDE streaming, the barometer as the altitude."""
+    r = uav_status(2.0, gps=False)
     assert r.exit_code == 0, r.output
     st = json.loads(r.output.strip().splitlines()[-1])
-    assert st["altitude_source"] == "SCALED_PRESSURE" and st["position_m"] is None
+    assert st["position_m"] is None and st["ekf_position_ok"] is False
+    assert st["stream_hz"]["ATTITUDE"] > 0   # measured under load: only that it streams
+    assert st["altitude_source"] == "SCALED_PRESSURE"
     assert st["altitude_m"] == pytest.approx(0.0, abs=0.05)
     assert st["ground_pressure_hpa"] == pytest.approx(pressure_at_altitude(150.0), abs=0.01)
     row = [x for x in r.output.splitlines() if x.startswith("altitude")][0]

@@ -94,27 +94,3 @@ def test_ardupilot_without_an_origin_sends_no_local_position_and_the_link_still_
         p.link.start_flight(p.clock.t, 3.0)
     assert not p.vehicle.fc.armed
 
-
-def test_uav_status_on_a_vehicle_without_position(tmp_path):
-    """`agc uav status` against a live fake ArduCopter without GPS: exit 0, no position."""
-    import json
-    import threading
-
-    from click.testing import CliRunner
-
-    from ground.cli import cli
-
-    v = MavlinkVehicle(Quadcopter(), "udpin:127.0.0.1:0", "ardupilot", gps=False)
-    stop = threading.Event()
-    th = threading.Thread(target=v.run_realtime, kwargs={"stop": stop}, daemon=True)
-    th.start()
-    try:
-        r = CliRunner().invoke(cli, ["uav", "status", v.gcs_address, "--listen", "2", "--json"])
-    finally:
-        stop.set()
-        th.join(5)
-        v.close()
-    assert r.exit_code == 0, r.output
-    st = json.loads(r.output.strip().splitlines()[-1])
-    assert st["position_m"] is None and st["ekf_position_ok"] is False
-    assert st["stream_hz"]["ATTITUDE"] > 0   # measured under load: only that it streams

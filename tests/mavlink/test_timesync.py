@@ -10,13 +10,13 @@ import time
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
-from ground.cli import cli
 from ground.core.clockmap import CausalClockMap, TimesyncClockMap
 from ground.links.mavlink import MavlinkUavLink
 from ground.sim.mavlink_vehicle import MavlinkVehicle
 from ground.sim.quad import Quadcopter
+
+from .conftest import uav_status
 
 
 def test_timesync_filter_takes_the_shortest_round_trips():
@@ -68,7 +68,7 @@ def test_an_answer_sent_late_is_bounded_by_the_arrivals():
             late.append(causal.to_session(b) - arrival)
     b = 4.0
     assert ts.offset(b) - off > 0.004           # the middle: about 5 ms late
-    assert causal.bounded
+    assert causal.bound(b) < ts.offset(b)      # the arrivals' bound places it
     assert 0.0 <= causal.offset(b) - off < 0.0015
     assert max(late) <= 1e-12                    # never after a sample's own arrival
 
@@ -197,17 +197,7 @@ def test_requests_on_the_wire_are_tc1_zero_with_ns_stamps(live):
 
 @pytest.mark.parametrize("answers,expect", [(True, "TIMESYNC ("), (False, "arrival-time fit")])
 def test_uav_status_says_which_clock_mapping_is_in_use(answers, expect):
-    veh = MavlinkVehicle(Quadcopter(), "udpin:127.0.0.1:0", "ardupilot", timesync=answers)
-    stop = threading.Event()
-    th = threading.Thread(target=veh.run_realtime, kwargs={"stop": stop}, daemon=True)
-    th.start()
-    try:
-        r = CliRunner().invoke(cli, ["uav", "status", veh.gcs_address, "--listen", "1.5",
-                                     "--json"])
-    finally:
-        stop.set()
-        th.join(2.0)
-        veh.close()
+    r = uav_status(1.5, timesync=answers)
     assert r.exit_code == 0, r.output
     row = [ln for ln in r.output.splitlines() if ln.startswith("clock")]
     assert row and expect in row[0]
