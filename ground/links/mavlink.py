@@ -122,11 +122,13 @@ What it does, and the autopilot documentation each rule comes from:
 * **PX4**: OFFBOARD is entered only after the setpoint stream has run for more than a
   second ("PX4 enables offboard control only after receiving the signal for more
   than a second", PX4 user guide, Offboard mode), then arm.  SET_ATTITUDE_TARGET's
-  thrust is PX4's normalised collective thrust, so the altitude loop runs here: a PID
-  on the altitude error around MPC_THR_HOVER (read from the vehicle), divided by
-  cos(roll) cos(pitch).  The stream must not stop for COM_OF_LOSS_T, or PX4 leaves
-  OFFBOARD for COM_OBL_RC_ACT's action -- which this link reports as "left the
-  commanded mode".
+  thrust is PX4's normalised collective thrust, so the altitude loop runs here, as
+  PX4's own PositionControl cascade: the climb law (``climb_rate_for`` with PX4's
+  MPC_ACC_UP_MAX / MPC_ACC_DOWN_MAX and MPC_Z_VEL_MAX_UP / _DN, read from the
+  vehicle, ``_read_tuning``), a velocity loop around MPC_THR_HOVER (also read),
+  divided by cos(roll) cos(pitch).  The stream must not stop for COM_OF_LOSS_T, or
+  PX4 leaves OFFBOARD for COM_OBL_RC_ACT's action -- which this link reports as "left
+  the commanded mode".
 * **Velocity output** (``output="velocity"``): SET_POSITION_TARGET_LOCAL_NED in
   MAV_FRAME_LOCAL_NED with position, acceleration and yaw rate ignored (type_mask
   bits 0-2, 6-8, 11 = 0x9C7), velocity north/east from the session and the vertical
@@ -218,6 +220,16 @@ REQUIRED_STREAMS = ("ATTITUDE",)
 # Asked for, but a vehicle without the hardware sends none: no mount, no rangefinder.
 OPTIONAL_STREAMS = ("GIMBAL_DEVICE_ATTITUDE_STATUS", "DISTANCE_SENSOR")
 
+# PX4's vertical-motion parameters and their defaults (PX4-Autopilot
+# src/modules/mc_pos_control/: multicopter_altitude_mode_params.yaml MPC_ACC_UP_MAX 4,
+# MPC_ACC_DOWN_MAX 3 m/s^2; multicopter_position_control_limits_params.yaml
+# MPC_Z_VEL_MAX_UP 3, MPC_Z_VEL_MAX_DN 1.5 m/s; multicopter_position_control_params.yaml
+# MPC_THR_HOVER 0.5): what the link assumes until the vehicle answers
+# PARAM_REQUEST_READ, and what the simulated PX4 answers (``MavlinkUavLink._read_tuning``).
+PX4_VERTICAL_DEFAULTS = {"MPC_ACC_UP_MAX": 4.0, "MPC_ACC_DOWN_MAX": 3.0,
+                         "MPC_Z_VEL_MAX_UP": 3.0, "MPC_Z_VEL_MAX_DN": 1.5,
+                         "MPC_THR_HOVER": 0.5}
+
 # Where the altitude the link climbs to and holds comes from, in order of preference
 # (``MavlinkUavLink(altitude_sources=...)``); module docstring, "Altitude".
 ALTITUDE_SOURCES = ("LOCAL_POSITION_NED", "DISTANCE_SENSOR", "SCALED_PRESSURE")
@@ -306,17 +318,24 @@ def rangefinder_height(distance_m: float, roll: float, pitch: float) -> float:
     return float(distance_m) * math.cos(roll) * math.cos(pitch)
 
 
-def climb_rate_for(error: float, gain: float, accel: float, up: float, down: float) -> float:
+def climb_rate_for(error: float, gain: float, accel: float, up: float, down: float,
+                   accel_down: float | None = None) -> float:
     """Climb rate (m/s, up) for an altitude error (m, up): ArduPilot's own
     sqrt_controller (libraries/AP_Math/control.cpp): linear (``gain`` 1/s) within
     accel / gain**2 of the target, beyond it sqrt(2 accel (|e| - linear / 2)), the
     speed from which ``accel`` (m/s^2) stops at the target; then within -down..up.
+    ``accel`` shapes a climb (error > 0) and ``accel_down`` (``accel`` when None) a
+    descent, as PX4 picks MPC_ACC_UP_MAX or MPC_ACC_DOWN_MAX by the sign of the
+    vertical velocity target (ManualVelocitySmoothingZ::updateTrajConstraints,
+    FlightTaskAutoLineSmoothVel); ArduCopter has one WPNAV_ACCEL_Z for both.
     A purely linear law asks ArduCopter to brake harder than WPNAV_ACCEL_Z lets it
     (mode_guided.cpp angle_control_run hands the climb rate to
     set_pos_target_U_from_climb_rate_cm, shaped with get_accel_U_cmss()).  Measured
     on SITL (tools/sitl_check.py --gps-denied), a 5 m take-off in GUIDED_NOGPS peaked
     at 6.35 m with the linear law, 5.41 m with ``accel`` = WPNAV_ACCEL_Z and 5.02 m
     (95 % in 6.7 s) with half of it, the link's ``CLIMB_ACCEL_FACTOR``."""
+    if error < 0.0 and accel_down is not None:
+        accel = accel_down
     if accel > 0.0 and gain > 0.0:
         lin = accel / (gain * gain)
         if error > lin:
@@ -493,6 +512,7 @@ class MavlinkUavLink(UavLink):
         self.climb_up = 2.5       # WPNAV_SPEED_UP default, m/s (read from the vehicle)
         self.climb_down = 1.5     # WPNAV_SPEED_DN default, m/s
         self.climb_accel = 1.0    # WPNAV_ACCEL_Z default, m/s^2 (read from the vehicle)
+        self.climb_accel_down = 1.0   # the same on ArduPilot; MPC_ACC_DOWN_MAX on PX4
         self.thrust_is_thrust = False
         self.hover_thrust = 0.5   # MPC_THR_HOVER default (read from the vehicle)
         self.tx: list[Any] | None = None  # a list here collects every message sent
@@ -991,23 +1011,48 @@ class MavlinkUavLink(UavLink):
 
     # -- flight -------------------------------------------------------------------------
     def _read_tuning(self, pump) -> None:
+        """The vehicle's own limits for the climb law (``climb_rate_for``), read with
+        PARAM_REQUEST_READ; an unanswered or non-positive one keeps its default.
+
+        ArduCopter: WPNAV_SPEED_UP / _DN (cm/s) scale the climb-rate thrust and bound
+        the climb, WPNAV_ACCEL_Z (cm/s/s) shapes it both ways, GUID_OPTIONS bit 3 says
+        the thrust is real thrust.  PX4 (``PX4_VERTICAL_DEFAULTS`` has the files):
+        MPC_Z_VEL_MAX_UP / _DN (m/s) are "absolute maximum for all climb rate
+        controlled modes" -- PositionControl::_positionControl constrains the vertical
+        velocity target to them, in OFFBOARD too; MPC_ACC_UP_MAX / MPC_ACC_DOWN_MAX
+        (m/s^2) are the accelerations PX4's own trajectory generators plan a climb and
+        a descent with (ManualVelocitySmoothingZ, FlightTaskAutoLineSmoothVel pick one
+        by the sign of the velocity target).  In OFFBOARD no flight task shapes our
+        setpoints (MulticopterPositionControl takes trajectory_setpoint as sent), so
+        the link plans with them itself: the same law as for ArduCopter, braking at
+        ``CLIMB_ACCEL_FACTOR`` of them.  MPC_THR_HOVER (norm) is the thrust the
+        ground-side vertical loop centres on; with MPC_USE_HTE 1 PX4 flies on its own
+        hover-thrust estimate, which MAVLink does not report, so the loop's integrator
+        takes up the difference."""
+        def positive(name: str) -> float | None:
+            v = self.read_param(name, pump)
+            return v if v is not None and math.isfinite(v) and v > 0.0 else None
+
         if self.autopilot == ARDUPILOT:
             opts = self.read_param("GUID_OPTIONS", pump)
             self.thrust_is_thrust = bool(int(opts or 0) & 8)  # bit 3: SetAttitudeTarget_ThrustAsThrust
-            up = self.read_param("WPNAV_SPEED_UP", pump)
-            dn = self.read_param("WPNAV_SPEED_DN", pump)
-            acc = self.read_param("WPNAV_ACCEL_Z", pump)
+            up = positive("WPNAV_SPEED_UP")
+            dn = positive("WPNAV_SPEED_DN")
+            acc = positive("WPNAV_ACCEL_Z")
             if acc:
-                self.climb_accel = acc * 0.01   # cm/s/s
+                self.climb_accel = self.climb_accel_down = acc * 0.01   # cm/s/s
             if up:
                 self.climb_up = up * 0.01   # cm/s
             if dn:
                 self.climb_down = dn * 0.01
         else:
             self.thrust_is_thrust = True    # PX4 takes a normalised collective thrust
-        if self.thrust_is_thrust:
-            hover = self.read_param("MPC_THR_HOVER", pump) if self.autopilot == PX4 else None
-            if hover and 0.05 < hover < 0.95:
+            got = {k: positive(k) for k in PX4_VERTICAL_DEFAULTS}
+            v = {k: got[k] or d for k, d in PX4_VERTICAL_DEFAULTS.items()}
+            self.climb_accel, self.climb_accel_down = v["MPC_ACC_UP_MAX"], v["MPC_ACC_DOWN_MAX"]
+            self.climb_up, self.climb_down = v["MPC_Z_VEL_MAX_UP"], v["MPC_Z_VEL_MAX_DN"]
+            hover = v["MPC_THR_HOVER"]
+            if 0.05 < hover < 0.95:
                 self.hover_thrust = hover
 
     def start_flight(self, t: float, altitude: float, pump: Any = None) -> None:
@@ -1093,24 +1138,37 @@ class MavlinkUavLink(UavLink):
         return int(self._now() * 1000.0) & 0xFFFFFFFF
 
     STALE_S = 0.5
-    #: The share of WPNAV_ACCEL_Z the climb law plans to brake with (the vehicle's own
-    #: jerk limit and lag need the rest; ``climb_rate_for`` has the SITL figures).
+    #: The share of WPNAV_ACCEL_Z (PX4: MPC_ACC_UP_MAX / _DOWN_MAX) the climb law plans
+    #: to brake with (the vehicle's own jerk limit and lag need the rest;
+    #: ``climb_rate_for`` has the SITL figures, measured on ArduCopter only).
     CLIMB_ACCEL_FACTOR = 0.5
+    #: The ground-side vertical velocity loop's gains when the link sends real thrust:
+    #: PX4's own MPC_Z_VEL_P_ACC / MPC_Z_VEL_I_ACC defaults (multicopter_position_
+    #: control_gain_params.yaml), and the acceleration it may ask for either way (m/s^2).
+    VZ_GAIN = 4.0
+    VZ_INT_GAIN = 2.0   # PX4's MPC_Z_VEL_I_ACC default (m/s^2 per m of velocity integral)
+    ACCEL_LIMIT = 4.0
     POSITION_WAIT_S = 5.0
 
-    def _altitude_climb(self, z_d: float) -> float:
-        """Climb rate (m/s, up) toward z_d from the reported altitude, within the limits
-        (0, hold, without a fresh altitude)."""
-        pos = self.fresh_altitude()
+    def _altitude_climb(self, z_d: float, pos: AltitudeReading | None = None) -> float:
+        """Climb rate (m/s, up) toward z_d from the reported altitude (``pos``, else the
+        fresh one), within the vehicle's limits (0, hold, without a fresh altitude):
+        the one climb law of both autopilots and both outputs."""
+        pos = self.fresh_altitude() if pos is None else pos
         if pos is None:
             return 0.0
-        return climb_rate_for(z_d - pos.z, self.altitude_gain,
-                              self.climb_accel * self.CLIMB_ACCEL_FACTOR, self.climb_up,
-                              self.climb_down)
+        f = self.CLIMB_ACCEL_FACTOR
+        return climb_rate_for(z_d - pos.z, self.altitude_gain, self.climb_accel * f,
+                              self.climb_up, self.climb_down, self.climb_accel_down * f)
 
     def _thrust(self, roll: float, pitch: float, z_d: float) -> float:
         """SET_ATTITUDE_TARGET.thrust for altitude z_d (m): climb-rate semantics for
-        ArduCopter by default, or a normalised thrust from the ground-side PID."""
+        ArduCopter by default, or a normalised thrust (PX4) from a ground-side cascade
+        shaped as PX4's PositionControl (PositionControl.cpp _positionControl,
+        _velocityControl, _accelerationControl): the climb law's velocity target,
+        ``VZ_GAIN`` and ``VZ_INT_GAIN`` on the velocity error (the integral held while
+        the acceleration saturates, as _velocityControl's anti-windup does), thrust =
+        MPC_THR_HOVER (1 + a / g) / (cos roll cos pitch)."""
         if not self.thrust_is_thrust:
             climb = self._altitude_climb(z_d)
             if climb >= 0.0:
@@ -1123,12 +1181,21 @@ class MavlinkUavLink(UavLink):
             last = self.latest_altitude
             return self.hover_thrust if self.armed and last is not None and last.z > 0.05 \
                 else 0.0
-        err = z_d - pos.z
-        if self._z_int_t is not None and self.armed and pos.z > 0.05:
+        vz_d = self._altitude_climb(z_d, pos)
+        ev = vz_d - pos.vz
+        # The target's own rate of change as the vehicle moves (the climb law's slope
+        # times the climb rate): the feed-forward PX4 gets from its trajectory.
+        h = 0.01
+        slope = (self._altitude_climb(z_d + h, pos) - self._altitude_climb(z_d - h, pos)) / (2 * h)
+        a_raw = self.VZ_GAIN * ev + self._z_int - slope * pos.vz
+        az = max(-self.ACCEL_LIMIT, min(self.ACCEL_LIMIT, a_raw))
+        if self._z_int_t is not None and self.armed and pos.z > 0.05 and \
+                not (a_raw != az and ev * a_raw > 0.0):
+            # PX4's anti-windup: no integration while saturated in the error's direction
+            # (else a long climb at the acceleration limit winds it up and overshoots).
             dt = min(0.1, max(0.0, now - self._z_int_t))
-            self._z_int = max(-3.0, min(3.0, self._z_int + 0.6 * err * dt))
+            self._z_int = max(-3.0, min(3.0, self._z_int + self.VZ_INT_GAIN * ev * dt))
         self._z_int_t = now
-        az = max(-4.0, min(4.0, 4.0 * err - 4.0 * pos.vz + self._z_int))
         tilt = max(0.5, math.cos(roll) * math.cos(pitch))
         return max(0.0, min(1.0, self.hover_thrust * (1.0 + az / 9.81) / tilt))
 

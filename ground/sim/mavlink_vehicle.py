@@ -37,7 +37,12 @@ vehicle and a real one:
   slant range to flat ground through the tilt, sent whether or not it is in range
   (SITL sends 0 cm on the ground, below its 20 cm minimum).
 * COMMAND_LONG -> COMMAND_ACK for every command addressed to it (target system and
-  component checked); PARAM_REQUEST_READ -> PARAM_VALUE.
+  component checked); PARAM_REQUEST_READ -> PARAM_VALUE for the names in ``params``:
+  ArduCopter's GUID_TIMEOUT, GUID_OPTIONS, WPNAV_SPEED_UP / _DN, WPNAV_ACCEL_Z; PX4's
+  COM_OF_LOSS_T and its vertical limits at PX4's defaults
+  (``ground.links.mavlink.PX4_VERTICAL_DEFAULTS``; MPC_THR_HOVER is this airframe's
+  hover thrust), each settable with ``params=``.  PX4 in OFFBOARD holds a velocity
+  target's climb within MPC_Z_VEL_MAX_UP / _DN as its PositionControl does.
 * Arming (MAV_CMD_COMPONENT_ARM_DISARM): refused with MAV_RESULT_FAILED and an
   "Arm: ..." STATUSTEXT when ``prearm_failure`` is set, or in GUIDED without a
   position ("Arm: Need Position Estimate") -- what ArduCopter 4.7 SITL answers
@@ -102,7 +107,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from ground.errors import LinkError
-from ground.links.mavlink import (ARDUCOPTER_MODES, ARDUPILOT, PX4, PX4_MODES, enu_to_ned,
+from ground.links.mavlink import (ARDUCOPTER_MODES, ARDUPILOT, PX4, PX4_MODES,
+                                  PX4_VERTICAL_DEFAULTS, enu_to_ned,
                                   enu_to_ned_euler, euler_to_quaternion, mavlink,
                                   mode_name, ned_to_enu, ned_to_enu_euler, quaternion_to_euler)
 from ground.sim.autopilot import SimFlightController
@@ -183,7 +189,7 @@ class MavlinkVehicle:
         self.params = {"GUID_TIMEOUT": 3.0, "GUID_OPTIONS": 0.0, "WPNAV_SPEED_UP": 250.0,
                        "WPNAV_SPEED_DN": 150.0, "WPNAV_ACCEL_Z": 100.0} \
             if autopilot == ARDUPILOT else \
-            {"COM_OF_LOSS_T": 1.0, "MPC_THR_HOVER": round(hover, 3)}
+            {**PX4_VERTICAL_DEFAULTS, "COM_OF_LOSS_T": 1.0, "MPC_THR_HOVER": round(hover, 3)}
         self.params.update(params or {})
         self.fc = SimFlightController(quad)
         self.fc.armed = False
@@ -404,6 +410,10 @@ class MavlinkVehicle:
                 (self.autopilot == PX4 and self.mode != "OFFBOARD"):
             return
         vx, vy, vz = ned_to_enu(msg.vx, msg.vy, msg.vz)
+        if self.autopilot == PX4:
+            # PositionControl::_positionControl constrains the vertical velocity target
+            # to MPC_Z_VEL_MAX_UP / _DN, in OFFBOARD as in every climb-rate mode.
+            vz = max(-self.params["MPC_Z_VEL_MAX_DN"], min(self.params["MPC_Z_VEL_MAX_UP"], vz))
         yaw = self.quad.psi
         if not msg.type_mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE:
             _, _, yaw = ned_to_enu_euler(0.0, 0.0, msg.yaw)
