@@ -195,41 +195,85 @@ class TimesyncClockMap:
 
 
 class CausalClockMap:
-    """``primary``'s estimate of ``session = remote + offset``, bounded by causality.
+    """``primary``'s estimate of ``session = remote + offset``, bounded by causality on
+    both sides.
 
-    A message cannot arrive before it was stamped, so every arrival bounds the offset
-    from above: ``offset <= arrival - stamp``.  ``observe`` takes each arrival; the
-    bound is the lowest of those of the last ``window_s`` of remote time (carried to
-    the asked-for time with the primary's drift).  A primary estimate above it would
-    place samples after they arrived; it is then taken down to the bound (the nearest
-    offset the arrivals allow).  The window is short on purpose: a line fitted under
-    a long window's minima (``BootClockMap``) undershoots wherever the remote clock's
-    rate changed -- SITL's clock lags a loaded machine unevenly, and such a line came
-    out 80 ms early there.
+    *From above, by the arrivals.*  A message cannot arrive before it was stamped, so
+    every arrival bounds the offset from above: ``offset <= arrival - stamp``.
+    ``observe`` takes each arrival; the bound is the lowest of those of the last
+    ``window_s`` of remote time (carried to the asked-for time with the primary's
+    drift).  A primary estimate above it would place samples after they arrived; it
+    is then taken down to the bound (the nearest offset the arrivals allow).  The
+    window is short on purpose: a line fitted under a long window's minima
+    (``BootClockMap``) undershoots wherever the remote clock's rate changed -- SITL's
+    clock lags a loaded machine unevenly, and such a line came out 80 ms early there.
+
+    *From below, by the TIMESYNC answers.*  The vehicle stamps ``tc1`` (its clock) when
+    our request, sent at session time ``ts1``, reached it -- after it left -- so
+    ``tc1 + offset >= ts1``: ``offset >= ts1 - tc1``.  ``observe_answer`` takes each
+    answered request; the bound is the highest of those of the last
+    ``answer_window_s`` of remote time, carried with the drift as the upper one.  (The
+    window is longer than ``window_s`` because the link asks only once a second,
+    ``ground.links.mavlink_time.LinkClock.PERIOD_S``: it must hold more than one
+    answer.)  A primary estimate below it is taken up to it: on ArduCopter SITL
+    under load the map was measured up to 97 ms early (samples placed that long
+    before they arrived on loopback, tools/sitl_paper.py) with nothing to stop it.
+
+    *Inconsistent bounds* (lower > upper: no offset satisfies both) mean the clock
+    relation changed under the evidence -- a reboot, a clock jump, or a rate change
+    the drift did not carry.  Then the newer evidence wins: each side keeps the
+    session time its samples were taken in, and while the bounds at the newest
+    sample contradict, the side whose binding sample is the older one loses it (and
+    everything before it on that side; ``dropped`` counts them).  Both sides are
+    carried with the same drift, so bounds that agree at one instant agree at all;
+    only a drift refitted between two samples could make them cross again, and then
+    the arrivals' bound wins (the estimate is clamped to the lower bound first, then
+    to the upper one): placing a sample after it arrived is the one error the
+    arrivals prove, and they are the fresher evidence (every message, against one
+    answer a second).  Either way the old samples simply stop counting; nothing is
+    reset, and the primary (which detects a reboot itself) goes on as it was.
 
     Why it is needed: ``TimesyncClockMap`` takes the middle of its interval, exact
     only when the fastest legs each way take equally long -- ArduPilot stamps ``tc1``
     when a request arrives but answers from its main loop, so its answer leg is the
     longer one and the middle comes out late (on SITL by up to 6 ms after the
-    samples' own arrival).
+    samples' own arrival); and its line is fitted over a minute, so it comes out
+    early or late wherever the vehicle's clock rate changed within it.
     """
 
-    __slots__ = ("primary", "window_s", "_recent")
+    __slots__ = ("primary", "window_s", "answer_window_s", "_recent", "_answers", "dropped")
 
-    def __init__(self, primary: Any, window_s: float = 1.0):
+    def __init__(self, primary: Any, window_s: float = 1.0, answer_window_s: float = 3.0):
         self.primary = primary
         self.window_s = float(window_s)
-        self._recent: deque[tuple[float, float]] = deque()   # (remote s, arrival - remote)
+        self.answer_window_s = float(answer_window_s)
+        # (remote s, bound on the offset, session s the evidence was taken)
+        self._recent: deque[tuple[float, float, float]] = deque()    # arrivals: upper
+        self._answers: deque[tuple[float, float, float]] = deque()   # TIMESYNC: lower
+        self.dropped = 0     # samples given up to resolve inconsistent bounds
+
+    @staticmethod
+    def _push(r: deque, b: float, bound: float, t: float, window: float) -> None:
+        if r and b < r[-1][0] - 1.0:
+            r.clear()                  # the remote clock went back: a reboot
+        r.append((b, bound, t))
+        while r and r[0][0] < b - window:
+            r.popleft()
 
     def observe(self, remote_s: float, arrival_s: float) -> None:
         """One message stamped ``remote_s`` (vehicle clock) that arrived at ``arrival_s``."""
-        b = float(remote_s)
-        r = self._recent
-        if r and b < r[-1][0] - 1.0:
-            r.clear()                  # the remote clock went back: a reboot
-        r.append((b, float(arrival_s) - b))
-        while r and r[0][0] < b - self.window_s:
-            r.popleft()
+        b, a = float(remote_s), float(arrival_s)
+        self._push(self._recent, b, a - b, a, self.window_s)
+        self._resolve(b)
+
+    def observe_answer(self, ts1_s: float, tc1_s: float) -> None:
+        """One TIMESYNC answer: our request sent at session time ``ts1_s``, received
+        when the vehicle's clock read ``tc1_s`` (s)."""
+        ts1, b = float(ts1_s), float(tc1_s)
+        if not (math.isfinite(ts1) and math.isfinite(b)):
+            return
+        self._push(self._answers, b, ts1 - b, ts1, self.answer_window_s)
+        self._resolve(b)
 
     @property
     def ready(self) -> bool:
@@ -239,14 +283,39 @@ class CausalClockMap:
     def drift(self) -> float:
         return self.primary.drift
 
+    def _carried(self, r: deque, remote_s: float) -> list[float]:
+        d = self.primary.drift if self.primary.ready else 0.0
+        return [off + d * (remote_s - b) for b, off, _t in r]
+
     def bound(self, remote_s: float) -> float:
         """The highest offset the recent arrivals allow at ``remote_s`` (inf without any)."""
-        d = self.primary.drift if self.primary.ready else 0.0
-        return min((off + d * (remote_s - b) for b, off in self._recent), default=math.inf)
+        return min(self._carried(self._recent, remote_s), default=math.inf)
+
+    def lower_bound(self, remote_s: float) -> float:
+        """The lowest offset the recent TIMESYNC answers allow at ``remote_s`` (-inf
+        without any)."""
+        return max(self._carried(self._answers, remote_s), default=-math.inf)
+
+    def _resolve(self, remote_s: float) -> None:
+        """Drop the older side's binding evidence while the bounds cross (see above)."""
+        while self._recent and self._answers:
+            hi = self._carried(self._recent, remote_s)
+            lo = self._carried(self._answers, remote_s)
+            i_hi = min(range(len(hi)), key=hi.__getitem__)
+            i_lo = max(range(len(lo)), key=lo.__getitem__)
+            if lo[i_lo] <= hi[i_hi]:
+                return
+            side, i = (self._recent, i_hi) \
+                if self._recent[i_hi][2] < self._answers[i_lo][2] else (self._answers, i_lo)
+            for _ in range(i + 1):
+                side.popleft()
+            self.dropped += i + 1
 
     def offset(self, remote_s: float) -> float:
-        """Estimated ``session - remote`` at remote time ``remote_s`` (s)."""
-        return min(self.primary.offset(remote_s), self.bound(remote_s))
+        """Estimated ``session - remote`` at remote time ``remote_s`` (s): the primary's,
+        clamped into [lower_bound, bound]."""
+        return min(max(self.primary.offset(remote_s), self.lower_bound(remote_s)),
+                   self.bound(remote_s))
 
     def to_session(self, remote_s: float) -> float:
         """Session time (s) of the remote instant ``remote_s``."""

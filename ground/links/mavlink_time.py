@@ -33,7 +33,9 @@ one it uses (``source``):
   one every ``PERIOD_S``; the offset is the minimum-RTT filter of
   ``ground.core.clockmap.TimesyncClockMap``, with the drift fitted continuously,
   bounded by causality (``CausalClockMap``): never so late that a sample would be
-  placed after its own arrival (the lowest arrival - stamp of the last second).
+  placed after its own arrival (the lowest arrival - stamp of the last second), nor
+  so early that a request would have reached the vehicle before it was sent (the
+  highest ts1 - tc1 of the last answers).
 * ``"arrival-time fit"`` -- the fallback when the vehicle never answers (after
   ``GIVE_UP`` requests; it keeps asking every ``RETRY_S`` in case it starts):
   ``BootClockMap``'s lower envelope of arrival - boot time.  It is blind to a delay
@@ -114,6 +116,8 @@ class LinkClock:
         if t_sent is None:
             return False
         used = self.timesync.update(t_sent, tc1_ns * 1e-9, now)
+        if used:
+            self.causal.observe_answer(t_sent, tc1_ns * 1e-9)
         if used:
             self.answered += 1
         return used
