@@ -281,8 +281,9 @@ def check_run_preflight(tab: Table, conn: str, tmp: Path) -> None:
     r = agc("run", "--check", "--video", str(video), "--ugv", "loop://", "--uav", conn,
             timeout=120)
     uav_lines = [ln.strip() for ln in (r.stdout + r.stderr).splitlines() if "UAV" in ln]
-    ok = bool(uav_lines) and all(ln.startswith("[ok]") for ln in uav_lines
-                                 if ln.startswith("[")) and \
+    # "[WARN] UAV failsafe": SITL's default FS_GCS_ENABLE 0 is a warning, not a failure.
+    ok = bool(uav_lines) and all(ln.startswith(("[ok]", "[WARN] UAV failsafe"))
+                                 for ln in uav_lines if ln.startswith("[")) and \
         any("ardupilot" in ln for ln in uav_lines)
     tab.add("agc run --check --uav (UAV items)", ok, " | ".join(uav_lines)[:400] or
             (r.stdout + r.stderr)[-300:], "UAV items ok (video/UGV items fail: no robot here)")

@@ -115,7 +115,10 @@ def run(video, ugv, uav, waypoints_path, camera_path, colors_path, config_path, 
             if not cl.ok:
                 raise PreflightFailed("pre-flight check failed: "
                                       + "; ".join(c.name for c in cl.failures()))
-            click.echo("pre-flight check passed")
+            warned = cl.warnings()
+            click.echo("pre-flight check passed" + (
+                f" with {len(warned)} warning(s): " + "; ".join(c.name for c in warned)
+                if warned else ""))
             return
         out_dir = out if out is not None else _default_out()
         interrupted = False

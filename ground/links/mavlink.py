@@ -460,6 +460,7 @@ class MavlinkUavLink(UavLink):
         if not 1 <= int(system_id) <= 255:
             raise LinkError(f"the GCS system id must be 1..255, got {system_id}")
         self.connection = connection
+        self.system_id = int(system_id)     # ours, as a GCS: what MAV_GCS_SYSID must name
         self.clock = clock if clock is not None else _WallClock()
         self.output = output
         self.gps_denied = bool(gps_denied)

@@ -13,7 +13,10 @@ Each item is a ``Check`` (name, ok, detail).  ``run_checklist(...)`` goes throug
   has one (``preflight()`` returning ``(ok, detail)`` items), or the fixed camera.
 
 Every item is tried even after one failed, so the operator sees everything to fix
-in one go; ``Checklist.ok`` is False when any failed.  Nothing here commands a robot:
+in one go; ``Checklist.ok`` is False when any failed.  An item can also pass with a
+warning (``Check.warn``, printed ``[WARN]`` and recorded with the checklist): the
+session may start, but the operator should act on its detail -- e.g. the vehicle's
+own ground-link failsafe being off (``check_gcs_failsafe``).  Nothing here commands a robot:
 HELLO only asks the board who it is.
 """
 
@@ -33,6 +36,11 @@ class Check:
     name: str
     ok: bool
     detail: str
+    warn: bool = False    # passed, but the operator should act on ``detail``
+
+    @property
+    def tag(self) -> str:
+        return "FAIL" if not self.ok else ("WARN" if self.warn else "ok")
 
 
 @dataclass
@@ -48,20 +56,24 @@ class Checklist:
     def ok(self) -> bool:
         return all(c.ok for c in self.items)
 
-    def add(self, name: str, ok: bool, detail: str) -> Check:
-        c = Check(name, ok, detail)
+    def add(self, name: str, ok: bool, detail: str, warn: bool = False) -> Check:
+        c = Check(name, ok, detail, warn)
         self.items.append(c)
         return c
 
     def lines(self) -> list[str]:
-        return [f"  [{'ok' if c.ok else 'FAIL'}]{' ' * (5 - len('ok' if c.ok else 'FAIL'))}"
-                f"{c.name:<12} {c.detail}" for c in self.items]
+        return [f"  [{c.tag}]{' ' * (5 - len(c.tag))}{c.name:<12} {c.detail}"
+                for c in self.items]
 
     def failures(self) -> list[Check]:
         return [c for c in self.items if not c.ok]
 
+    def warnings(self) -> list[Check]:
+        return [c for c in self.items if c.ok and c.warn]
+
     def as_dict(self) -> list[dict[str, Any]]:
-        return [{"name": c.name, "ok": c.ok, "detail": c.detail} for c in self.items]
+        return [{"name": c.name, "ok": c.ok, "warn": c.warn, "detail": c.detail}
+                for c in self.items]
 
 
 class PreflightFailed(AgcError):
@@ -279,3 +291,93 @@ def check_mavlink(cl: Checklist, uav: Any, now: float) -> None:
         volts = f" ({uav.battery_v:.2f} V)" if uav.battery_v is not None else ""
         cl.add("UAV battery", bat >= MIN_BATTERY_PCT, f"{bat:.0f} %{volts}" + (
             "" if bat >= MIN_BATTERY_PCT else f": below {MIN_BATTERY_PCT:.0f} %, charge it"))
+    check_gcs_failsafe(cl, uav)
+
+
+# The vehicle's own failsafe for a lost ground station, the parameters read per autopilot:
+# ArduCopter (ArduCopter/Parameters.cpp, the source of ardupilot.org's Copter parameter
+# list): FS_GCS_ENABLE "Ground Station Failsafe Enable", 0 Disabled/NoAction (the
+# default), 1 RTL, 2 RTL or continue the mission (removed in 4.0), 3 SmartRTL or RTL,
+# 4 SmartRTL or Land, 5 Land, 6 Auto DO_LAND_START / DO_RETURN_PATH_START or RTL, 7 Brake
+# or Land; FS_GCS_TIMEOUT (s, default 5); it watches only the HEARTBEATs of system
+# MAV_GCS_SYSID (SYSID_MYGCS before 4.7; default 255) and stays inert until it has seen
+# one (Copter::failsafe_gcs_check, ArduCopter/events.cpp).  PX4
+# (src/modules/commander/commander_params.c): NAV_DLL_ACT "Set GCS connection loss
+# failsafe mode", 0 Disabled (the default), 1 Hold, 2 Return, 3 Land, 5 Terminate,
+# 6 Disarm; COM_DL_LOSS_T (s, default 10); COM_DLL_EXCEPT, bit 2: "ignored" in Offboard.
+FS_GCS_ENABLE_VALUES = {0: "disabled", 1: "RTL", 2: "RTL or continue the mission",
+                        3: "SmartRTL or RTL", 4: "SmartRTL or Land", 5: "Land",
+                        6: "DO_LAND_START or RTL", 7: "Brake or Land"}
+NAV_DLL_ACT_VALUES = {0: "disabled", 1: "Hold", 2: "Return", 3: "Land", 5: "Terminate",
+                      6: "Disarm"}
+PX4_DLL_EXCEPT_OFFBOARD = 4
+
+
+def gcs_failsafe_item(autopilot: str, params: dict[str, float | None], gcs_sysid: int,
+                      has_position: bool) -> tuple[bool, str]:
+    """(warn, detail) of the "UAV failsafe" item from the vehicle's parameters (None:
+    unanswered).  A warning, never a failure: the session has its own heartbeat
+    failsafe (the UGV stops when the vehicle goes silent) -- but when the ground
+    station itself dies (a crash, its power, its radio) nothing of the session is left
+    to act, and only the autopilot's own failsafe can bring the UAV down: ArduCopter in
+    GUIDED_NOGPS then levels out after GUID_TIMEOUT and hovers (drifting, without a
+    position) until its battery failsafe; PX4 leaves OFFBOARD after COM_OF_LOSS_T, but
+    once the session has left it holding (AUTO.LOITER) it loiters on."""
+    why = ("if this ground station dies, only the autopilot's own failsafe can act on "
+           "the UAV (the session's failsafe dies with it)")
+    if autopilot == "px4":
+        act, t = params.get("NAV_DLL_ACT"), params.get("COM_DL_LOSS_T")
+        fix = "set NAV_DLL_ACT 3 (Land)" + (" or 2 (Return)" if has_position else "")
+        if act is None:
+            return True, (f"NAV_DLL_ACT unread: check PX4's GCS-loss failsafe by hand "
+                          f"({fix}); " + why)
+        if int(act) == 0:
+            return True, (f"NAV_DLL_ACT 0: PX4's GCS connection loss failsafe is disabled; "
+                          f"{fix}: " + why)
+        exc = params.get("COM_DLL_EXCEPT")
+        if exc is not None and int(exc) & PX4_DLL_EXCEPT_OFFBOARD:
+            return True, (f"COM_DLL_EXCEPT {int(exc)} ignores the GCS loss in Offboard, the "
+                          "mode agc flies: clear its bit 2: " + why)
+        after = f" after COM_DL_LOSS_T {t:g} s" if t is not None else ""
+        return False, (f"NAV_DLL_ACT {int(act)} "
+                       f"({NAV_DLL_ACT_VALUES.get(int(act), 'unknown')}){after} without us")
+    en, t = params.get("FS_GCS_ENABLE"), params.get("FS_GCS_TIMEOUT")
+    fix = "set FS_GCS_ENABLE 5 (Land)" + (" or 1 (RTL)" if has_position else
+                                          ", not 1 (RTL), which needs a position this "
+                                          "flight lacks")
+    if en is None:
+        return True, (f"FS_GCS_ENABLE unread: check ArduCopter's GCS failsafe by hand "
+                      f"({fix}); " + why)
+    if int(en) == 0:
+        return True, f"FS_GCS_ENABLE 0: ArduCopter's GCS failsafe is disabled; {fix}: " + why
+    sysid = params.get("MAV_GCS_SYSID")
+    if sysid is None:
+        sysid = params.get("SYSID_MYGCS")
+    if sysid is not None and int(sysid) != int(gcs_sysid):
+        return True, (f"FS_GCS_ENABLE {int(en)}, but it watches GCS system {int(sysid)} "
+                      f"(MAV_GCS_SYSID) and this link is system {gcs_sysid}: it never arms; "
+                      f"set MAV_GCS_SYSID {gcs_sysid}: " + why)
+    after = f" after FS_GCS_TIMEOUT {t:g} s" if t is not None else ""
+    rtl = "" if has_position or int(en) not in (1, 3, 6) else \
+        " (RTL needs a position: without one ArduCopter lands, as measured on SITL)"
+    return False, (f"FS_GCS_ENABLE {int(en)} ({FS_GCS_ENABLE_VALUES.get(int(en), 'unknown')})"
+                   f"{after} without our HEARTBEAT{rtl}")
+
+
+GCS_FAILSAFE_PARAMS = {"ardupilot": ("FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "MAV_GCS_SYSID"),
+                       "px4": ("NAV_DLL_ACT", "COM_DL_LOSS_T", "COM_DLL_EXCEPT")}
+
+
+def check_gcs_failsafe(cl: Checklist, uav: Any) -> None:
+    """The "UAV failsafe" item: the vehicle's ground-link failsafe read with
+    PARAM_REQUEST_READ (``gcs_failsafe_item``); passes, with a warning when it is off
+    or cannot arm."""
+    names = GCS_FAILSAFE_PARAMS.get(uav.autopilot or "")
+    if names is None or not hasattr(uav, "read_param"):
+        return
+    params = {n: uav.read_param(n, retries=2) for n in names}
+    if uav.autopilot == "ardupilot" and params["MAV_GCS_SYSID"] is None:
+        params["SYSID_MYGCS"] = uav.read_param("SYSID_MYGCS", retries=1)   # before 4.7
+    warn, detail = gcs_failsafe_item(uav.autopilot, params, uav.system_id,
+                                     has_position=not (uav.output == "attitude" and uav.gps_denied))
+    cl.add("UAV failsafe", True, detail, warn=warn)

@@ -38,8 +38,10 @@ vehicle and a real one:
   (SITL sends 0 cm on the ground, below its 20 cm minimum).
 * COMMAND_LONG -> COMMAND_ACK for every command addressed to it (target system and
   component checked); PARAM_REQUEST_READ -> PARAM_VALUE for the names in ``params``:
-  ArduCopter's GUID_TIMEOUT, GUID_OPTIONS, WPNAV_SPEED_UP / _DN, WPNAV_ACCEL_Z; PX4's
-  COM_OF_LOSS_T and its vertical limits at PX4's defaults
+  ArduCopter's GUID_TIMEOUT, GUID_OPTIONS, WPNAV_SPEED_UP / _DN, WPNAV_ACCEL_Z and its
+  GCS failsafe's FS_GCS_ENABLE (0, off, as ArduCopter ships), FS_GCS_TIMEOUT 5,
+  MAV_GCS_SYSID 255; PX4's COM_OF_LOSS_T, its GCS-loss NAV_DLL_ACT (0, off),
+  COM_DL_LOSS_T 10, COM_DLL_EXCEPT 0, and its vertical limits at PX4's defaults
   (``ground.links.mavlink.PX4_VERTICAL_DEFAULTS``; MPC_THR_HOVER is this airframe's
   hover thrust), each settable with ``params=``.  PX4 in OFFBOARD holds a velocity
   target's climb within MPC_Z_VEL_MAX_UP / _DN as its PositionControl does.
@@ -60,6 +62,9 @@ vehicle and a real one:
   GUIDED also SET_POSITION_TARGET_LOCAL_NED velocities and MAV_CMD_NAV_TAKEOFF
   (armed, param7 = altitude).  GUID_TIMEOUT (3 s) without a target: level (attitude
   control) or stop (velocity control), as its parameter description says.
+* The GCS failsafe (``_gcs_failsafe_check``): ArduCopter's FS_GCS_ENABLE /
+  FS_GCS_TIMEOUT on the HEARTBEATs of MAV_GCS_SYSID, PX4's NAV_DLL_ACT / COM_DL_LOSS_T /
+  COM_DLL_EXCEPT; off by default, as both ship.
 * PX4 OFFBOARD: SET_ATTITUDE_TARGET thrust is the normalised collective thrust;
   velocity targets run the vehicle's velocity loop; no setpoint for COM_OF_LOSS_T
   (1 s) -> the offboard-loss action (``offboard_loss_mode``, AUTO.LOITER: the
@@ -187,9 +192,11 @@ class MavlinkVehicle:
         self.modes = ARDUCOPTER_MODES if autopilot == ARDUPILOT else PX4_MODES
         hover = quad.m * 9.81 / quad.max_thrust
         self.params = {"GUID_TIMEOUT": 3.0, "GUID_OPTIONS": 0.0, "WPNAV_SPEED_UP": 250.0,
-                       "WPNAV_SPEED_DN": 150.0, "WPNAV_ACCEL_Z": 100.0} \
+                       "WPNAV_SPEED_DN": 150.0, "WPNAV_ACCEL_Z": 100.0,
+                       "FS_GCS_ENABLE": 0.0, "FS_GCS_TIMEOUT": 5.0, "MAV_GCS_SYSID": 255.0} \
             if autopilot == ARDUPILOT else \
-            {**PX4_VERTICAL_DEFAULTS, "COM_OF_LOSS_T": 1.0, "MPC_THR_HOVER": round(hover, 3)}
+            {**PX4_VERTICAL_DEFAULTS, "COM_OF_LOSS_T": 1.0, "MPC_THR_HOVER": round(hover, 3),
+             "NAV_DLL_ACT": 0.0, "COM_DL_LOSS_T": 10.0, "COM_DLL_EXCEPT": 0.0}
         self.params.update(params or {})
         self.fc = SimFlightController(quad)
         self.fc.armed = False
@@ -209,6 +216,8 @@ class MavlinkVehicle:
         self.record = record
         self.target_wall: list[float] = []   # wall arrival time of every setpoint
         self.gcs_heartbeats = 0
+        self._gcs_hb_t: float | None = None   # the watched GCS's last HEARTBEAT (sim s)
+        self.gcs_failsafe = False
         self._texts_new: list[Any] = []      # queued this step (``_text``)
         self._texts_due: list[Any] = []      # sent at the next ``emit``
         self.timesync = bool(timesync)
@@ -343,6 +352,10 @@ class MavlinkVehicle:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             self.gcs_heartbeats += 1
+            # ArduCopter watches the HEARTBEATs of MAV_GCS_SYSID only; PX4 any GCS's.
+            if self.autopilot == PX4 or \
+                    msg.get_srcSystem() == int(self.params.get("MAV_GCS_SYSID", 255)):
+                self._gcs_hb_t = t
         elif kind == "TIMESYNC":
             if self.timesync and msg.tc1 == 0:
                 self._send(self.conn.mav.timesync_encode(self.boot_ns(t), msg.ts1))
@@ -552,7 +565,46 @@ class MavlinkVehicle:
                 t - self._sp_last > self.params["COM_OF_LOSS_T"]:
             self._text(f"Failsafe: offboard lost, switching to {self.offboard_loss_mode}")
             self._enter(self.offboard_loss_mode)
+        self._gcs_failsafe_check(t)
         self.fc.update(dt)
+
+    def _gcs_failsafe_check(self, t: float) -> None:
+        """The vehicle's own failsafe for a silent ground station, off by default as on
+        both autopilots.  ArduCopter (Copter::failsafe_gcs_check, ArduCopter/events.cpp):
+        inert until the watched GCS (MAV_GCS_SYSID) was heard, then FS_GCS_TIMEOUT
+        without its HEARTBEAT -> FS_GCS_ENABLE's action (1, 3, 6 RTL; 4 SmartRTL, here
+        RTL; 5 Land; 7 Brake), LAND when that mode needs a position it lacks (measured
+        on SITL without GPS: "Mode change to RTL failed: requires position", then
+        LAND), disarmed when on the ground.  PX4: COM_DL_LOSS_T without a GCS
+        HEARTBEAT -> NAV_DLL_ACT's action (1 Hold, 2 Return, 3 Land, 5 / 6 stop the
+        motors), not in Offboard when COM_DLL_EXCEPT has bit 2.  Cleared when the
+        HEARTBEATs come back (the mode stays, as on both)."""
+        p = self.params
+        if self.autopilot == ARDUPILOT:
+            act, timeout = int(p.get("FS_GCS_ENABLE", 0)), p.get("FS_GCS_TIMEOUT", 5.0)
+            modes = {1: "RTL", 3: "RTL", 4: "RTL", 5: "LAND", 6: "RTL", 7: "BRAKE"}
+        else:
+            act, timeout = int(p.get("NAV_DLL_ACT", 0)), p.get("COM_DL_LOSS_T", 10.0)
+            modes = {1: "AUTO.LOITER", 2: "AUTO.RTL", 3: "AUTO.LAND", 5: "", 6: ""}
+            if self.mode == "OFFBOARD" and int(p.get("COM_DLL_EXCEPT", 0)) & 4:
+                act = 0
+        if act not in modes or self._gcs_hb_t is None or not self.fc.armed:
+            return
+        silent = t - self._gcs_hb_t > timeout
+        if not silent or self.gcs_failsafe:
+            self.gcs_failsafe = silent
+            return
+        self.gcs_failsafe = True
+        mode = modes[act]
+        if mode in NEEDS_POSITION[self.autopilot] and not self.gps:
+            self._text(f"Mode change to {mode} failed: requires position")
+            mode = "LAND" if self.autopilot == ARDUPILOT else "AUTO.LAND"
+        self._text("GCS Failsafe" if self.autopilot == ARDUPILOT else
+                   f"Failsafe: no connection to ground control station, {mode or 'disarming'}")
+        if not mode or self.quad.z < 0.05:
+            self.fc.armed = False     # PX4's Terminate / Disarm, or still on the ground
+        else:
+            self._enter(mode)
 
     def set_pilot_mode(self, name: str) -> None:
         """A pilot flips the mode switch (RC): the mode changes without any command."""

@@ -50,7 +50,7 @@ def test_check_reads_the_vehicles_heartbeat_mode_gps_ekf_and_battery(scene, vehi
         res = CliRunner().invoke(cli, _args(scene, fw, vehicle, "--check"), catch_exceptions=False)
     assert res.exit_code == 0, res.output
     lines = {line.split()[1] + (" " + line.split()[2] if line.split()[2] in ("mode", "GPS/EKF",
-                                "battery", "altitude") else ""): line
+                                "battery", "altitude", "failsafe") else ""): line
              for line in res.output.splitlines() if line.strip().startswith("[")}
     assert "ardupilot" in lines["UAV"] and "heartbeat" in lines["UAV"]
     assert "STABILIZE, disarmed" in lines["UAV mode"] and "ATTITUDE" in lines["UAV mode"]
@@ -77,3 +77,6 @@ def test_a_run_flies_the_vehicle_and_leaves_it_holding(scene, vehicle, tmp_path)
     data = read_record(tmp_path / "o" / "record.mcap")
     assert data.summary["reason"] == "the video ended"
     assert [m["phase"] for _, m in data.messages("/session/phase")][:1] == ["takeoff"]
+    # The checklist's warning is recorded with it (FS_GCS_ENABLE 0, the default).
+    fs = [c for c in data.meta["checklist"] if c["name"] == "UAV failsafe"]
+    assert fs and fs[0]["ok"] and fs[0]["warn"] and "FS_GCS_ENABLE 0" in fs[0]["detail"]
