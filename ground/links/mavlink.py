@@ -152,8 +152,8 @@ from typing import Any, Callable
 from ground.core.frames import wrap_angle
 from ground.errors import LinkError
 from ground.links.mavlink_time import LinkClock
-from ground.links.uav import (ACTIONS, AttitudeSample, AttitudeTarget, PositionSample,
-                              UavHealth, UavLink, VelocityTarget)
+from ground.links.uav import (ACTIONS, AttitudeSample, AttitudeTarget, HeightSample,
+                              PositionSample, UavHealth, UavLink, VelocityTarget)
 
 # pymavlink speaks MAVLink 1 unless MAVLINK20 is set before it loads its dialect; both
 # autopilots default to MAVLink 2 (and PX4 needs it for message ids above 255).
@@ -686,8 +686,8 @@ class MavlinkUavLink(UavLink):
             t = self._stamp(msg.time_boot_ms, now)
             x, y, z = ned_to_enu(msg.x, msg.y, msg.z)
             vx, vy, vz = ned_to_enu(msg.vx, msg.vy, msg.vz)
-            self._push_position(PositionSample(t, x, y, z, vx, vy, vz))
-            self._altitudes[kind] = AltitudeReading(t, z, vz, kind)
+            self._push_position(PositionSample(t, x, y, z, vx, vy, vz), height=False)
+            self._altitude_in(AltitudeReading(t, z, vz, kind))
             return 1
         if kind == "SCALED_PRESSURE":
             return self._pressure(msg, now)
@@ -752,7 +752,7 @@ class MavlinkUavLink(UavLink):
             # would otherwise be +-1 m/s).
             a = (t - prev.t) / (self.BARO_VZ_TAU_S + (t - prev.t))
             vz = prev.vz + a * ((z - prev.z) / (t - prev.t) - prev.vz)
-        self._altitudes["SCALED_PRESSURE"] = AltitudeReading(t, z, vz, "SCALED_PRESSURE")
+        self._altitude_in(AltitudeReading(t, z, vz, "SCALED_PRESSURE"))
         return 1
 
     def _release_ground_pressure(self) -> None:
@@ -774,8 +774,16 @@ class MavlinkUavLink(UavLink):
         z = rangefinder_height(d_cm * 0.01, roll, pitch)
         prev = self._altitudes.get("DISTANCE_SENSOR")
         vz = (z - prev.z) / (t - prev.t) if prev is not None and 0.0 < t - prev.t < 0.5 else 0.0
-        self._altitudes["DISTANCE_SENSOR"] = AltitudeReading(t, z, vz, "DISTANCE_SENSOR")
+        self._altitude_in(AltitudeReading(t, z, vz, "DISTANCE_SENSOR"))
         return 1
+
+    def _altitude_in(self, r: AltitudeReading) -> None:
+        """Keep a reading; it is also the link's height (``height_at``) when its source
+        is the one in use (``fresh_altitude``), so the session's height never mixes two
+        sources sample by sample -- it switches when the one in use goes stale."""
+        self._altitudes[r.source] = r
+        if self.fresh_altitude() is r:
+            self._push_height(HeightSample(r.t, r.z, r.vz, r.source))
 
     def altitude_reading(self, source: str) -> AltitudeReading | None:
         """The latest reading of one source (fresh or not)."""

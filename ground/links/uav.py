@@ -18,6 +18,9 @@ this interface                MAVLink
 ``AttitudeSample``            ATTITUDE (time_boot_ms, roll, pitch, yaw)
 ``PositionSample``            LOCAL_POSITION_NED (time_boot_ms, x, y, z,
                               vx, vy, vz), converted to ENU
+``HeightSample``              the height above the take-off ground: the
+                              position's z, or without a position (no GPS)
+                              the barometer or a rangefinder
 ============================  ==============================================
 
 Everything here is in ``ground.core.frames`` conventions: ENU world (m), FLU body, ZYX
@@ -28,6 +31,12 @@ The link keeps a short history of attitude and position samples, so the session 
 ask for the attitude at a video frame's capture time (``attitude_at``): frames arrive
 late, and de-rotating a detection by the attitude of another instant is an error of
 z * delta-tilt on the ground.
+
+A vehicle without GPS (the paper's setting) reports no horizontal position at all:
+``latest_position`` stays None, or goes stale when the fix is lost
+(``position_fresh``), while the height (``height_at``, ``latest_height``) still
+comes from its barometer or rangefinder; the session then places the UAV by its own
+video (``ground.mission.session``).
 
 ``SimUavLink(world)`` is the in-process backend for the simulator: the sim runner
 calls ``sample(t)`` after each dynamics step (an autopilot streaming ATTITUDE and
@@ -71,6 +80,22 @@ class PositionSample:
     vx: float = 0.0
     vy: float = 0.0
     vz: float = 0.0
+
+
+@dataclass(frozen=True)
+class HeightSample:
+    """UAV height above the take-off ground ``z`` (m, up) and its rate ``vz`` (m/s, up)
+    at ``t``; ``source``: what measured it (a position report, a barometer, a
+    rangefinder)."""
+
+    t: float
+    z: float
+    vz: float = 0.0
+    source: str = "position"
+
+
+#: A horizontal position older than this (s) is no position: the fix was lost.
+POSITION_STALE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -198,6 +223,7 @@ class UavLink(ABC):
         self._att = _History(history_s, "attitude")
         self._pos = _History(history_s, "position")
         self._gim = _History(history_s, "gimbal attitude")
+        self._hgt = _History(history_s, "height")
         self.counters: dict[str, int] = {"attitude": 0, "position": 0, "commands": 0}
         self.last_command: AttitudeTarget | VelocityTarget | None = None
 
@@ -259,10 +285,10 @@ class UavLink(ABC):
     def hover(self, t: float, z: float | None = None) -> None:
         """Level hover: roll = pitch = 0, the current yaw, altitude ``z`` (or the current one)."""
         att = self.latest_attitude
-        pos = self.latest_position
+        h = self.latest_height
         yaw = att.yaw if att is not None else 0.0
         if z is None:
-            z = pos.z if pos is not None else 0.0
+            z = h.z if h is not None else 0.0
         self.send_attitude_target(t, 0.0, 0.0, yaw, z)
 
     def _push_attitude(self, s: AttitudeSample) -> None:
@@ -275,9 +301,18 @@ class UavLink(ABC):
         self._gim.push(s.t, s)
         self.counters["gimbal"] = self.counters.get("gimbal", 0) + 1
 
-    def _push_position(self, s: PositionSample) -> None:
+    def _push_position(self, s: PositionSample, height: bool = True) -> None:
+        """A position report; its z is also the height unless ``height`` is False (a
+        backend that takes the height from elsewhere)."""
         self._pos.push(s.t, s)
         self.counters["position"] += 1
+        if height:
+            self._hgt.push(s.t, HeightSample(s.t, s.z, s.vz, "position"))
+
+    def _push_height(self, s: HeightSample) -> None:
+        """A height without a horizontal position (barometer, rangefinder)."""
+        self._hgt.push(s.t, s)
+        self.counters["height"] = self.counters.get("height", 0) + 1
 
     @property
     def latest_attitude(self) -> AttitudeSample | None:
@@ -286,6 +321,24 @@ class UavLink(ABC):
     @property
     def latest_position(self) -> PositionSample | None:
         return self._pos.latest()
+
+    @property
+    def latest_height(self) -> HeightSample | None:
+        return self._hgt.latest()
+
+    def position_fresh(self, now: float, max_age_s: float = POSITION_STALE_S) -> bool:
+        """Whether the vehicle has reported a horizontal position in the last
+        ``max_age_s`` (s) before session time ``now``: False without GPS, or once the
+        fix is lost (a position history clamps at its last sample, which must then not
+        be flown on)."""
+        p = self._pos.latest()
+        return p is not None and now - p.t <= max_age_s
+
+    def height_at(self, t: float) -> float:
+        """Height above the take-off ground (m) at ``t``, interpolated; clamped at the
+        ends.  Raises ``LinkError`` before the first report."""
+        a, b, f = self._hgt.around(t)
+        return a.z + (b.z - a.z) * f
 
     def attitude_at(self, t: float, smooth_s: float = 0.0) -> AttitudeSample:
         """Attitude interpolated at time ``t`` (yaw through the wrap); clamped at the ends.
@@ -337,12 +390,16 @@ class SimUavLink(UavLink):
     time_boot_ms does) but delivered ``attitude_latency_s`` later -- and commands go
     to the airframe through its ``autopilot_target`` (the autopilot flies on its own
     biased estimate).  ``gimbal``: a ``ground.sim.sensing.Gimbal`` (stepped by the
-    runner) whose camera attitude is reported with the attitude.
+    runner) whose camera attitude is reported with the attitude.  ``gps``: False
+    reports no horizontal position, only the height (the barometer's, with the sensing
+    model's errors), as a GPS-denied autopilot does; it may be switched at any time
+    (a fix lost in flight).
     """
 
     def __init__(self, world: Any, history_s: float = 4.0, sensing: Any = None,
-                 gimbal: Any = None, position_error: Any = None):
+                 gimbal: Any = None, position_error: Any = None, gps: bool = True):
         super().__init__(history_s)
+        self.gps = bool(gps)
         # position_error(t) -> (ex, ey) m added to the reported horizontal position (a
         # GPS error model), or None for the true position.
         self.position_error = position_error
@@ -379,7 +436,10 @@ class SimUavLink(UavLink):
         sn = self.sensing
         if sn is None:
             self._push_attitude(AttitudeSample(t, roll, pitch, yaw))
-            self._push_position(PositionSample(t, *pos, *vel))
+            if self.gps:
+                self._push_position(PositionSample(t, *pos, *vel))
+            else:
+                self._push_height(HeightSample(t, pos[2], vel[2], "baro"))
             if self.gimbal is not None:
                 self._push_gimbal(AttitudeSample(t, *self.gimbal.camera_tilt, yaw))
             self._new += 1
@@ -395,13 +455,16 @@ class SimUavLink(UavLink):
         if t >= self._next_pos - 1e-9:
             self._next_pos = max(self._next_pos + 1.0 / sn.cfg.position_hz, t)
             m = sn.position(t, pos, vel)
-            self._queue.append((arrive, PositionSample(t, m.x, m.y, m.z, m.vx, m.vy, m.vz)))
+            self._queue.append((arrive, PositionSample(t, m.x, m.y, m.z, m.vx, m.vy, m.vz)
+                                if self.gps else HeightSample(t, m.z, m.vz, "baro")))
         while self._queue and self._queue[0][0] <= t + 1e-9:
             item = self._queue.popleft()[1]
             if isinstance(item, AttitudeSample):
                 self._push_attitude(item)
             elif isinstance(item, PositionSample):
                 self._push_position(item)
+            elif isinstance(item, HeightSample):
+                self._push_height(item)
             else:
                 self._push_gimbal(item[1])
             self._new += 1

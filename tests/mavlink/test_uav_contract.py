@@ -16,9 +16,9 @@ BACKENDS = ["sim", "mavlink-ardupilot", "mavlink-px4"]
 
 
 class SimBackend:
-    def __init__(self, output: str):
+    def __init__(self, output: str, gps: bool = True):
         self.quad = Quadcopter()
-        self.link = SimUavLink(self.quad)
+        self.link = SimUavLink(self.quad, gps=gps)
         self.t = 0.0
         self.link.sample(0.0)
 
@@ -33,8 +33,8 @@ class SimBackend:
 
 
 class MavBackend:
-    def __init__(self, autopilot: str, output: str, pair_factory):
-        self.pair = pair_factory(autopilot, "udp", output=output)
+    def __init__(self, autopilot: str, output: str, pair_factory, **options):
+        self.pair = pair_factory(autopilot, "udp", output=output, **options)
         self.quad, self.link = self.pair.quad, self.pair.link
 
     @property
@@ -108,3 +108,21 @@ def test_velocity_targets(backend):
     pos = b.link.latest_position
     assert pos.vy == pytest.approx(1.0, abs=0.15) and abs(pos.vx) < 0.15   # north
     assert pos.z == pytest.approx(3.0, abs=0.3)
+
+
+@pytest.mark.parametrize("kind", ["sim", "mavlink-ardupilot"])
+def test_without_gps_a_backend_reports_height_but_no_position(kind, pair_factory):
+    """No GPS (the in-process quadcopter with ``gps=False``; the simulated ArduCopter
+    without one, flying GUIDED_NOGPS on its barometer): no horizontal position at all,
+    ``position_fresh`` False, and a height that follows the airframe's."""
+    b = SimBackend("attitude", gps=False) if kind == "sim" else \
+        MavBackend("ardupilot", "attitude", pair_factory, vehicle_options={"gps": False})
+    take_off(b)
+    assert b.link.latest_position is None and not b.link.position_fresh(b.t)
+    with pytest.raises(LinkError, match="not reported its position"):
+        b.link.position_at(b.t)
+    h = b.link.latest_height
+    assert h.source != "position" and b.t - h.t < 0.5
+    assert b.link.height_at(b.t) == pytest.approx(b.quad.z, abs=0.3)
+    fly(b, 2.0, lambda t: b.link.send_attitude_target(t, 0.0, 0.0, 0.0, 2.0))
+    assert b.link.height_at(b.t) == pytest.approx(b.quad.z, abs=0.3) and b.quad.z < 2.6

@@ -12,7 +12,7 @@ import pytest
 from ground.errors import LinkError, ProtocolMismatch
 from ground.infra.firmware_files import load_firmware_module
 from ground.links.board import InProcessBoard, InProcessUgvLink
-from ground.links.uav import AttitudeSample, PositionSample, UavLink
+from ground.links.uav import POSITION_STALE_S, AttitudeSample, PositionSample, UavLink
 from ground.links.ugv import SerialUgvLink, to_si, to_wire
 from protocol import messages as pm
 from protocol.host import decode
@@ -262,5 +262,10 @@ def test_attitude_at_interpolates_between_reports_and_through_the_yaw_wrap():
     assert len(uav._att.times) < 250
     uav.hover(7.0, 3.0)
     assert (uav.sent.roll, uav.sent.pitch, uav.sent.z) == (0.0, 0.0, 3.0)
+    # The position's z is the height; a position older than POSITION_STALE_S is none.
+    assert uav.height_at(1.5) == pytest.approx(3.0) and uav.latest_height.source == "position"
+    assert uav.position_fresh(2.5) and not uav.position_fresh(2.0 + POSITION_STALE_S + 0.01)
+    uav.hover(7.0)
+    assert uav.sent.z == pytest.approx(3.0)                  # the latest height (z = 3)
     with pytest.raises(ValueError, match="not finite"):
         uav.send_attitude_target(0.0, math.nan, 0.0, 0.0, 3.0)
