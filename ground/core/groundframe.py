@@ -63,6 +63,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field, replace
+from typing import Iterable
 
 import cv2
 import numpy as np
@@ -93,7 +94,9 @@ class GroundFrameParams:
     the ratio test above which the texture is called repetitive.  ``ransac_px``: the
     RANSAC inlier threshold.  ``ugv_mask_spacings``: radius of the UGV mask in marker
     spacings.  ``keyframe_travel``: new keyframe after this fraction of the smaller
-    footprint side.  ``max_keyframes``.  ``jump_m``: the largest disagreement (m,
+    footprint side; ``keyframe_scale``: or once the footprint differs from the
+    keyframe's by this fraction (a climb: features at another scale stop matching).
+    ``max_keyframes``.  ``jump_m``: the largest disagreement (m,
     beyond 3 sigma of the prediction) with the predicted pose that is accepted.
     ``offset_tau_s``: time constant of the G <-> ENU offset estimate.
     ``sigma_v_reported`` / ``sigma_v_unknown`` (m/s) and ``sigma_yaw_rate_reported`` /
@@ -123,6 +126,7 @@ class GroundFrameParams:
     ugv_mask_spacings: float = 2.0
     keyframe_travel: float = 0.25
     keyframe_inliers: int = 60
+    keyframe_scale: float = 0.2
     max_keyframes: int = 32
     jump_m: float = 0.5
     offset_tau_s: float = 20.0
@@ -400,6 +404,34 @@ class GroundPose:
         return (c * dx + s * dy, -s * dx + c * dy)
 
 
+def visual_velocity(poses: "Iterable[GroundPose]", t_end: float, window_s: float = 0.4,
+                    min_frames: int = 4) -> tuple[float, float, float, float, float] | None:
+    """(t_mid, x, y, vx, vy): the least-squares line through the nadir positions of
+    the frames *registered* (``source`` vision, their own registration good) captured in
+    [``t_end`` - ``window_s``, ``t_end``] at their mean time t_mid (s): its position
+    (m) and slope (m/s, G axes) -- where a UAV that reports none (no GPS) was and how
+    fast it moved.  None with fewer than ``min_frames`` such frames or a span under
+    0.1 s.  A line over N frames spread over the window averages their registration
+    noise (mm) down to cm/s; it describes t_mid, half a window older than the newest
+    frame."""
+    ts, xs, ys = [], [], []
+    for p in poses:
+        reg = p.registration
+        if p.source == VISION and reg is not None and reg.ok and t_end - window_s <= p.t <= t_end:
+            ts.append(p.t)
+            xs.append(p.x)
+            ys.append(p.y)
+    if len(ts) < min_frames or ts[-1] - ts[0] < 0.1:
+        return None
+    n = len(ts)
+    tm = sum(ts) / n
+    xm, ym = sum(xs) / n, sum(ys) / n
+    stt = sum((t - tm) ** 2 for t in ts)
+    vx = sum((t - tm) * (x - xm) for t, x in zip(ts, xs)) / stt
+    vy = sum((t - tm) * (y - ym) for t, y in zip(ts, ys)) / stt
+    return tm, xm, ym, vx, vy
+
+
 @dataclass(frozen=True)
 class Report:
     """What the UAV reported for a frame's time (any part may be None): position
@@ -474,7 +506,34 @@ class GroundFrame:
         self.registered = 0
         self._job: RegistrationJob | None = None
         self._t_reg: float | None = None     # capture time of the last registered frame
+        self.t_good: float | None = None     # ... and of the last one registered well
         self._x_reg = np.zeros(3)            # the pose after it
+
+    def translate(self, dx: float, dy: float) -> None:
+        """Move G's origin so every point of it moves by (``dx``, ``dy``) m: the pose,
+        the keyframes, the history, the G <-> ENU offset.  For a G set up before the
+        point it should be anchored on was seen (no GPS: the UGV's start, seen after
+        the take-off).  Not while a registration is open."""
+        self._check_no_job()
+        d = np.array([float(dx), float(dy)])
+        self.x[:2] += d
+        self._x_reg[:2] += d
+        self.offset_xy += d
+        for kf in self.keyframes:
+            kf.ground = kf.ground + d
+            kf.center = (kf.center[0] + d[0], kf.center[1] + d[1])
+        if self._candidate is not None:
+            x0, y0, yaw0, r0 = self._candidate
+            self._candidate = (x0 + d[0], y0 + d[1], yaw0, r0)
+        self.history = deque((replace(p, x=p.x + d[0], y=p.y + d[1]) for p in self.history),
+                             maxlen=self.history.maxlen)
+        if self.last is not None:
+            self.last = replace(self.last, x=self.last.x + d[0], y=self.last.y + d[1])
+
+    @property
+    def open_job(self) -> bool:
+        """A registration is open (``begin`` without its ``finish``)."""
+        return self._job is not None
 
     # ---- reported frame <-> G
     def enu_to_ground(self, x: float, y: float) -> Point:
@@ -550,8 +609,17 @@ class GroundFrame:
             self.keyframes.remove(far)
 
     def _nearest(self, n: int = 2) -> list[Keyframe]:
-        return sorted(self.keyframes, key=lambda k: math.hypot(k.center[0] - self.x[0],
-                                                               k.center[1] - self.x[1]))[:n]
+        """The ``n`` keyframes nearest the pose -- of those taken at about the current
+        height when there are any (``keyframe_scale``): after a climb, the keyframes of
+        lower heights see the same spot at another scale and hardly match."""
+        kfs = self.keyframes
+        if self.last is not None and self.last.z > 0:
+            fw, fh = self.extractor.camera.ground_footprint_m(self.last.z)
+            near_z = [k for k in kfs
+                      if abs(min(fw, fh) / k.footprint_m - 1.0) <= self.p.keyframe_scale]
+            kfs = near_z or kfs
+        return sorted(kfs, key=lambda k: math.hypot(k.center[0] - self.x[0],
+                                                    k.center[1] - self.x[1]))[:n]
 
     # ---- one frame
     def update(self, t: float, image: np.ndarray, z: float, roll: float = 0.0,
@@ -682,13 +750,16 @@ class GroundFrame:
         if reg.ok:
             self._correct(reg, feat)
             self._update_offset(t, r, dt)
+            self.t_good = t
             kf = next(k for k in self.keyframes if k.ident == reg.keyframe)
             travel = math.hypot(self.x[0] - kf.center[0], self.x[1] - kf.center[1])
             turned = abs(wrap_angle(self.x[2] - kf.yaw))
             # Re-reference when the UAV has travelled (or turned) far from the keyframe,
             # or when the overlap thins out -- but not on every frame of a poor texture.
+            fw, fh = self.extractor.camera.ground_footprint_m(z)
+            rescaled = abs(min(fw, fh) / kf.footprint_m - 1.0) > self.p.keyframe_scale
             if travel > self.p.keyframe_travel * kf.footprint_m or turned > math.radians(60) \
-                    or (reg.inliers < self.p.keyframe_inliers
+                    or rescaled or (reg.inliers < self.p.keyframe_inliers
                         and travel > 0.1 * kf.footprint_m):
                 if self._nearest(1)[0].ident == kf.ident:
                     self._add_keyframe(t, feat)
@@ -729,6 +800,7 @@ class GroundFrame:
                 self.t, self._last_report = t, r
                 self._correct(reg, feat)
                 self.initialised = True
+                self.t_good = t
                 origin = "the reported ENU frame" if r0.has_position else "the first nadir"
                 self.events.append((t, "info", f"ground frame set up: {reg.inliers} ground "
                                     f"features registered, origin and axes those of {origin}"))
@@ -791,6 +863,16 @@ class GroundFrame:
                            registration=None)
         finally:
             self.x, self.P, self.t, self._last_report = saved
+
+    def velocity(self, window_s: float = 0.4
+                 ) -> tuple[float, float, float, float, float] | None:
+        """The UAV's ground velocity measured by vision alone: ``visual_velocity`` of
+        the frames registered in the ``window_s`` (s) up to the last good one."""
+        t_end = next((p.t for p in reversed(self.history) if p.source == VISION
+                      and p.registration is not None and p.registration.ok), None)
+        if t_end is None:
+            return None
+        return visual_velocity(self.history, t_end, window_s)
 
     def pose_at(self, t: float) -> GroundPose | None:
         """The pose of the frame captured closest to ``t`` (s), from the recent history."""

@@ -323,3 +323,72 @@ def test_a_featureless_frame_costs_no_feature_search(paper):
     r = Renderer(flat, seed=1)
     feat = FeatureExtractor(r.cam).extract(r.render((HOME[0], HOME[1], Z), (0, 0, 0), None), Z)
     assert feat.count == 0 and feat.texture < GroundFrameParams().min_texture
+
+
+def test_visual_velocity_is_the_slope_of_the_registered_poses_only():
+    """The line through the registered poses of the window: exact for a constant
+    velocity, blind to poses that were only predicted or came from a report, and
+    None when the window holds too few registered frames."""
+    from ground.core.groundframe import GroundPose, Registration, visual_velocity
+
+    ok = Registration(ok=True, x=0.0, y=0.0, yaw=0.0, scale=1.0, inliers=80)
+    poses = [GroundPose(t=k / 30, x=1.0 + 0.6 * k / 30, y=-2.0 - 0.3 * k / 30, yaw=0.0,
+                        z=3.0, source=VISION, registration=ok) for k in range(30)]
+    t_mid, x, y, vx, vy = visual_velocity(poses, t_end=29 / 30, window_s=0.4)
+    assert (vx, vy) == (pytest.approx(0.6), pytest.approx(-0.3))
+    assert x == pytest.approx(1.0 + 0.6 * t_mid) and y == pytest.approx(-2.0 - 0.3 * t_mid)
+    assert 29 / 30 - 0.4 < t_mid < 29 / 30
+    # A wild pose that was not registered by vision changes nothing.
+    wild = [GroundPose(t=0.95, x=50.0, y=50.0, yaw=0.0, z=3.0, source=src, registration=reg)
+            for src, reg in ((PREDICTED, ok), (REPORTED, None), (VISION, None))]
+    assert visual_velocity(poses + wild, 29 / 30, 0.4)[3:] == (pytest.approx(0.6),
+                                                                 pytest.approx(-0.3))
+    assert visual_velocity(poses[-3:], 29 / 30, 0.4) is None   # 3 frames: too few
+    assert visual_velocity(poses, 29 / 30, 0.05) is None       # span under 0.1 s
+
+
+def test_without_any_report_the_ground_frame_measures_the_velocity(renderer):
+    """A UAV that reports nothing but its yaw (no GPS): every frame is registered, and
+    the slope of the poses is the true velocity to a few cm/s."""
+    gf = GroundFrame(renderer.cam)
+    errs = []
+
+    def step(gf, t, img, att, rep):
+        assert gf.due(t, Report(yaw=att[2]))
+        return gf.update(t, img, Z, att[0], att[1], Report(yaw=att[2]))
+
+    def check(i, pos, att, pose):
+        v = gf.velocity()
+        if i > 20 and v is not None:
+            # G's axes are the reported yaw's at set-up (yaw 0 there: ENU).
+            errs.append(math.hypot(v[3] - 2.0 * math.cos(0.6), v[4] - 2.0 * math.sin(0.6)))
+
+    _fly(renderer, gf, 30, step, check)
+    assert len(errs) >= 8 and max(errs) < 0.1, errs
+
+
+def test_translating_the_ground_frame_moves_every_pose_and_keyframe_with_it(renderer):
+    """G moved by d (a UAV without GPS, anchored on the UGV's start after its
+    take-off): the next frame registers to the moved keyframes at the moved pose,
+    as if G had been set up there."""
+    cam = renderer.cam
+    moved = GroundFrame(cam)
+    plain = GroundFrame(cam)
+    d = (-5.5, 3.25)
+    for i in range(6):
+        pos = (HOME[0] + 0.05 * i, HOME[1], Z)
+        img = renderer.render(pos, (0.0, 0.0, 0.0), None)
+        a = moved.update(i / 30, img, Z, 0.0, 0.0, Report(yaw=0.0))
+        b = plain.update(i / 30, img, Z, 0.0, 0.0, Report(yaw=0.0))
+        if i == 3:
+            moved.translate(*d)
+            assert (moved.last.x, moved.last.y) == pytest.approx((b.x + d[0], b.y + d[1]))
+            assert all(p.x == pytest.approx(q.x + d[0]) for p, q in
+                       zip(moved.history, plain.history))
+        if i > 3:
+            assert a.source == b.source == VISION
+            assert (a.x, a.y, a.yaw) == pytest.approx((b.x + d[0], b.y + d[1], b.yaw), abs=1e-6)
+    job = moved.begin(1.0, Report(yaw=0.0))
+    with pytest.raises(RuntimeError, match="finish"):
+        moved.translate(1.0, 0.0)        # not while a registration is open
+    moved.finish(job, *moved.measure(job, img, Z))
