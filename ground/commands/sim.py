@@ -127,6 +127,10 @@ def _list_scenarios(ctx: click.Context, _param, value: bool) -> None:
 @click.option("--mavlink-transport", "transport", type=click.Choice(["udp", "tcp"]),
               default="udp", show_default=True,
               help="The loopback socket of --uav-link mavlink.")
+@click.option("--no-gps", "no_gps", is_flag=True,
+              help="The UAV has no GPS (the paper's setting): it reports attitude and height "
+                   "only (with --uav-link mavlink, ArduCopter in GUIDED_NOGPS on its "
+                   "barometer) and the session places it, and the route, by its video.")
 @hmi_option
 @click.option("--no-route", "no_route", is_flag=True,
               help="Start with an empty route: the UGV waits for the waypoints the operator "
@@ -136,7 +140,7 @@ def _list_scenarios(ctx: click.Context, _param, value: bool) -> None:
                    "and every UGV frame is signed (the record names the key by its id only).")
 def sim(scenario: str, out: Path | None, overwrite: bool, realtime: bool, seed: int, quiet: bool, no_comp: bool,
         mode: str, duration: float | None, uav_link: str, autopilot: str, uav_output: str,
-        transport: str, hmi: tuple[str, int] | None, no_route: bool,
+        transport: str, no_gps: bool, hmi: tuple[str, int] | None, no_route: bool,
         key_path: Path | None) -> None:
     """Run SCENARIO (a built-in name such as `paper` or `short`, or a .toml file) end to end.
 
@@ -156,6 +160,12 @@ def sim(scenario: str, out: Path | None, overwrite: bool, realtime: bool, seed: 
 
     from ground.errors import AgcError
 
+    if no_gps and uav_output == "velocity":
+        raise AgcError("--no-gps needs --uav-output attitude: velocity targets need the "
+                       "autopilot's own position estimate, which it has not without a GPS")
+    if no_gps and uav_link == "mavlink" and autopilot != "ardupilot":
+        raise AgcError("--no-gps with --uav-link mavlink flies ArduCopter's GUIDED_NOGPS; a "
+                       "PX4 without GPS is not simulated: use --autopilot ardupilot")
     if no_route and hmi is None:
         raise AgcError("--no-route needs --hmi: without the HMI nobody can give the UGV a waypoint")
     if hmi is not None and mode != "sil":
@@ -225,7 +235,8 @@ def sim(scenario: str, out: Path | None, overwrite: bool, realtime: bool, seed: 
         run = run_simulation(sc, out_dir, seed=seed, mode=mode, realtime=realtime,
                              compensate=not no_comp, on_tick=on_tick, duration_s=duration,
                              rig_options=dict(uav_link=uav_link, autopilot=autopilot,
-                                              transport=transport, uav_output=uav_output, key=key),
+                                              transport=transport, uav_output=uav_output, key=key,
+                                              gps=not no_gps),
                              attach=attach, overwrite=overwrite, **session_over)
     except KeyboardInterrupt:
         interrupted = True

@@ -180,7 +180,10 @@ def ugv_start(seen: list[tuple[Any, Any]], camera: Any, spacing_m: float,
     """Where the UGV stands (m, the session's world frame: ENU, or a fixed camera's
     level frame), the median over the check's detections: each marker pose de-rotated
     by the UAV's attitude at the frame's capture time and placed through its
-    position and yaw (``ground.core.frames``).  None when no pose could be made."""
+    position and yaw (``ground.core.frames``).  A UAV that reports no horizontal
+    position (no GPS; the check runs on the ground, before take-off) is taken to be
+    at the origin: the frame is then east/north of the take-off point, by the compass.
+    None when no pose could be made."""
     from statistics import median
 
     from ground.core.frames import level_to_world_xy
@@ -189,13 +192,19 @@ def ugv_start(seen: list[tuple[Any, Any]], camera: Any, spacing_m: float,
     est = PoseEstimator(camera, spacing_m)
     xs, ys = [], []
     for frame, det in seen:
-        att, pos = uav.attitude_at(frame.t), uav.position_at(frame.t)
-        pose = est.estimate(det, att.roll, att.pitch, pos.z if pos.z > 0.05 else None)
+        att = uav.attitude_at(frame.t)
+        if uav.latest_position is not None:
+            pos = uav.position_at(frame.t)
+            x0, y0, z = pos.x, pos.y, pos.z
+        else:
+            x0 = y0 = 0.0
+            z = uav.height_at(frame.t) if uav.latest_height is not None else 0.0
+        pose = est.estimate(det, att.roll, att.pitch, z if z > 0.05 else None)
         if pose is None:
             continue
         ex, ey = level_to_world_xy(pose.rc[0], pose.rc[1], att.yaw)
-        xs.append(pos.x + ex)
-        ys.append(pos.y + ey)
+        xs.append(x0 + ex)
+        ys.append(y0 + ey)
     return (median(xs), median(ys)) if xs else None
 
 

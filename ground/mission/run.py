@@ -15,9 +15,11 @@ its summary) before the error, if any, goes on.
 
 The route: a ``ground.mission.waypoints.Route`` (``--waypoints FILE``), whose points
 are metres east/north from the UGV's start.  The pre-flight check measures where the
-UGV stands in the session's world frame (ENU from the UAV's position and yaw, or with
-``--uav none`` the camera's level frame, x towards the image's top edge) and the route
-is placed there.
+UGV stands in the session's world frame (ENU from the UAV's position and yaw; without
+GPS, east/north of the UAV's take-off point by its compass yaw; with ``--uav none``
+the camera's level frame, x towards the image's top edge) and the route is placed
+there; the session is told that start too (``SessionConfig.ugv_start``), which is
+what places a UAV without GPS until its video has set up the ground frame.
 """
 
 from __future__ import annotations
@@ -105,6 +107,7 @@ class RealRun:
             raise
         self.checklist: Checklist | None = None
         self.colors = None
+        self.ugv_start: tuple[float, float] | None = None
 
     @staticmethod
     def _tracker(colors: Any):
@@ -131,6 +134,7 @@ class RealRun:
             start = ugv_start(seen, cl.camera, self.settings.ugv.marker_spacing, self.uav) \
                 if cl.camera is not None and self.uav is not None else None
             self.waypoints = check_route(cl, self.route, start)
+            self.ugv_start = start
         for line in cl.lines():
             self.echo(line)
         self.checklist = cl
@@ -152,7 +156,7 @@ class RealRun:
             reasons = "; ".join(f"{c.name}: {c.detail}" for c in cl.failures())
             raise PreflightFailed(f"pre-flight check failed, nothing was moved: {reasons}")
         cfg = session_config(self.settings, cl.camera, self.waypoints or [], image_hz=2.0,
-                             open_route=open_route)
+                             open_route=open_route, ugv_start=self.ugv_start)
         out = Path(out_dir)
         try:
             out.mkdir(parents=True, exist_ok=True)

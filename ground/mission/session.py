@@ -35,6 +35,29 @@ frames without pixels (the simulator's dynamics-only mode), the reported positio
 used directly: w_level = R(-yaw) (w_enu - p_uav).  d and alpha are then computed
 between the UGV's markers and that point, both in the level frame.
 
+Without GPS (the paper's setting: ArduCopter in GUIDED_NOGPS, servoed by the video
+alone) the UAV link reports attitude and height (barometer or rangefinder:
+``UavLink.height_at``) but no horizontal position, and a position that stops coming
+(a fix lost) counts as none after ``ground.links.uav.POSITION_STALE_S``.  The session
+then places the UAV by its video:
+
+* G is set up on the first good frame after the take-off, at the origin, with the
+  compass yaw; the first time the UGV is seen after that (before it was sent a
+  SETPOINT, so it still stands at ``SessionConfig.ugv_start``), G is moved so that
+  its markers sit on that start: nadir = start - R(yaw) rc_level
+  (``GroundFrame.translate``).  G is then the session's frame and the route, given
+  from the UGV's start, lands on the ground it was planned on, whatever the UAV
+  drifted while climbing; until then no waypoint is placed (the UGV waits);
+* the UAV's position and velocity are the ground frame's: its registered poses, and their slope over the last
+  0.4 s for the velocity (``ground.core.groundframe.visual_velocity``), carried to
+  the tick with the UAV's own acceleration from its attitude (as the servo error is);
+  every frame is registered (nothing else carries the pose between frames).  That is
+  what the take-off hold, the brake when the UGV is lost, the tilt-bias estimate and
+  the recorded ``/uav/pose`` use;
+* with neither (featureless ground, the ground frame off), the take-off and the
+  brake are a level attitude (the autopilot's own ALT_HOLD-like behaviour), and a
+  waypoint that cannot be placed holds the UGV, with one warning in the record.
+
 Waypoint sequencing (decided here, documented for users): the next waypoint is sent
 when the DES-smoothed d has stayed at or below ``reach_distance`` (the scenario's
 ``route.reach_distance``, > L since d -> L), with |alpha| <= ``reach_alpha``, for
@@ -95,14 +118,30 @@ from ground.core.clicks import FramePose
 from ground.core.des import DESBank, DESParams
 from ground.errors import AgcError, LinkError, ProtocolMismatch
 from ground.core.frames import level_to_world_xy, world_to_level_xy
-from ground.core.groundframe import GroundFrame, GroundFrameParams, Report
-from ground.links.uav import UavLink
+from ground.core.groundframe import VISION, GroundFrame, GroundFrameParams, Report
+from ground.links.uav import PositionSample, UavLink
 from ground.links.ugv import UgvLink
 from ground.core.pose import MARKER_SPACING_M, PoseEstimator, alpha_d
 from ground.core.servo import ServoGains, servo_law, velocity_servo
 from ground.mission.operator import OperatorCommand, OperatorError
 from ground.core.tiltbias import tilt_acceleration
 from protocol import messages as pm
+
+
+#: The window (s) of registered frames whose line gives a UAV without GPS its position
+#: and velocity (ground.core.groundframe.visual_velocity): long enough to average the
+#: registration's wobble (the de-rotation by an attitude a few ms off, at tilt rates of
+#: a hover, moves the pose by centimetres at the 3-5 Hz of the attitude loop), and the
+#: half-window's lag is carried by the attitude (Session._uav_motion).
+VISUAL_VELOCITY_WINDOW_S = 0.6
+#: The keep-in-view limit lets a marker this close (px) to the image border, never
+#: closer, while the UAV tilts towards the UGV (Session._keep_in_view): more than the
+#: radius of a marker's blob at the hover height, so the tracker still sees it whole.
+VIEW_EDGE_PX = 8.0
+#: Without GPS the ground frame starts during the climb, from this height (m).
+GROUND_FRAME_MIN_CLIMB_M = 1.5
+#: ... and is dead-reckoned on the attitude for this long (s) after the last good one.
+VISUAL_DEAD_RECKONING_S = 2.0
 
 
 # ------------------------------------------------------------------------------ edges
@@ -258,6 +297,11 @@ class SessionConfig:
     when done; the simulator's lockstep clock (``clock.lockstep``) waits for it
     instead, so its runs stay deterministic.  False: registered at the end of the
     frame's tick, after its SETPOINT.
+    ``ugv_start``: where the UGV stands when the session starts (m, the session's
+    frame; the point the route was placed from).  A UAV that reports no horizontal
+    position (no GPS) is placed by it until the ground frame is set up: the UGV has
+    not moved yet, so the UAV's nadir is ``ugv_start`` minus the markers' offset in
+    the frame (see "Without GPS" in the module docstring).
     """
 
     waypoints: list[tuple[float, float]]
@@ -312,6 +356,7 @@ class SessionConfig:
     ground_frame: bool = True
     ground_frame_params: GroundFrameParams | None = None
     ground_frame_worker: bool = True
+    ugv_start: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if not self.waypoints and not self.open_route:
@@ -399,6 +444,10 @@ class Session:
         self._reach_since: float | None = None
         self._yaw = config.yaw
         self._hold_at: tuple[float, float] | None = None
+        self._hold_src = ""          # what _hold_at was measured by (reported, vision)
+        self._bias_t = -math.inf     # the last visual-velocity instant fed to the bias
+        self._unplaced_warned = False
+        self._anchored = False       # no GPS: G moved onto the UGV's start (_anchor_ground)
         self._fresh = False
         self._lost_since: float | None = None
         self._last_image_t = -math.inf
@@ -506,20 +555,31 @@ class Session:
         is placed with (``ground.core.clicks``).  Without a reported altitude (a fixed
         camera of unknown height) z is the one the markers' spacing last gave."""
         att = self.uav.attitude_at(t)
-        pos = self.uav.position_at(t)
-        z = pos.z
+        pos = self._reported_at(t)
+        z = self._height(t)
         if not z > 0.05 and self.last_pose is not None:
             z = self.last_pose.z   # no altitude reported: the one the markers gave
         gf = self.ground
+        if self._awaiting_anchor(pos):
+            raise AgcError("cannot place a point of this frame yet: the UAV reports no "
+                           "position (no GPS) and the ground frame is not yet anchored on the "
+                           "UGV's start -- wait until the UGV has been seen")
         if gf is not None and gf.last is not None:
             # In the visual ground frame: the registered pose of that frame, or the one
             # predicted for it (a frame not registered yet, at the end of its tick).
             gp = gf.pose_at(t)
             if gp is None or abs(gp.t - t) > 1e-6:
-                gp = gf.predicted(t, Report(pos.x, pos.y, pos.vx, pos.vy, att.yaw))
+                gp = gf.predicted(t, self._report(att, pos))
             if gp is not None:
                 return FramePose(gp.x, gp.y, z, att.roll, att.pitch, gp.yaw)
-        return FramePose(pos.x, pos.y, z, att.roll, att.pitch, att.yaw)
+        if pos is not None:
+            return FramePose(pos.x, pos.y, z, att.roll, att.pitch, att.yaw)
+        anchor = self._anchored_nadir(att, self.last_pose)
+        if anchor is None:
+            raise AgcError("cannot place a point of this frame yet: the UAV reports no "
+                           "position (no GPS) and the ground frame is not set up -- wait until "
+                           "the telemetry shows the ground frame registered")
+        return FramePose(anchor[0], anchor[1], z, att.roll, att.pitch, att.yaw)
 
     def _new_current(self, reason: str, source: dict[str, Any] | None = None) -> None:
         self._wp_serial += 1
@@ -682,17 +742,21 @@ class Session:
         if c.telem_hz > 0 and t - self._last_rx > c.link_silence_s:
             raise LinkError(f"the UGV board has sent nothing for {c.link_silence_s:g} s: check the "
                             "radio link and the board's power")
-        pos = self.uav.latest_position
+        pos = self._reported_at(t, latest=True)
         att = self.uav.latest_attitude
         # (Not while climbing: the tilt-acceleration balance assumes altitude held.)
-        if self._bias_est is not None and pos is not None and att is not None and \
-                self.phase != TAKEOFF:
-            vx, vy = world_to_level_xy(pos.vx, pos.vy, att.yaw)
-            self._bias_est.add(att.t, att.roll, att.pitch, vx, vy)
-            if self._bias_est.bias is not None:
-                self.tilt_bias = self._bias_est.bias
-        if self.rec is not None and pos is not None and att is not None and self.ticks % 2 == 0:
-            self.rec.pose("/uav/pose", t, pos.x, pos.y, pos.z, att.roll, att.pitch, att.yaw)
+        if self._bias_est is not None and att is not None and self.phase != TAKEOFF:
+            self._feed_tilt_bias(pos, att)
+        if self.rec is not None and att is not None and self.ticks % 2 == 0:
+            if pos is not None:
+                self.rec.pose("/uav/pose", t, pos.x, pos.y, pos.z, att.roll, att.pitch,
+                              att.yaw)
+            elif self._anchored or self.cfg.ugv_start is None:
+                # (from the video; not before G is moved onto the route's frame)
+                m = self._uav_motion(t)
+                if m is not None:
+                    self.rec.pose("/uav/pose", t, m[2], m[3], self._height(t), att.roll,
+                                  att.pitch, att.yaw)
 
         frame = self.video.read(t)
         self._fresh = False
@@ -718,8 +782,9 @@ class Session:
                 return False
         elif self.phase == TAKEOFF:
             self._hold(t, "takeoff")
-            if pos is not None and pos.z >= c.takeoff_fraction * c.hover_altitude:
-                self._set_phase(ACQUIRE, f"at {pos.z:.2f} m")
+            h = self.uav.latest_height
+            if h is not None and h.z >= c.takeoff_fraction * c.hover_altitude:
+                self._set_phase(ACQUIRE, f"at {h.z:.2f} m")
             elif t - self.t_phase > c.takeoff_timeout_s:
                 raise AgcError(f"the UAV did not reach {c.hover_altitude:g} m within "
                                f"{c.takeoff_timeout_s:g} s: check the UAV")
@@ -833,30 +898,156 @@ class Session:
         servo law on the offset of that point, and the UAV's reported velocity).  A
         level attitude is not a hover for a real autopilot: it levels its own estimate,
         and a tilt bias of half a degree drifts the UAV off by a metre in 5 s."""
-        pos = self.uav.latest_position
+        m = self._uav_motion(t)
         att = self.uav.latest_attitude
-        if pos is None or att is None or self.cfg.uav_output == "velocity":
+        if m is None or att is None or self.cfg.uav_output == "velocity":
             self._hover(t, mode)  # (a zero velocity target: the autopilot holds)
             return
-        if self._hold_at is None:
-            self._hold_at = (pos.x, pos.y)
-        ex, ey = world_to_level_xy(self._hold_at[0] - pos.x, self._hold_at[1] - pos.y, att.yaw)
-        vx, vy = world_to_level_xy(pos.vx, pos.vy, att.yaw)
-        roll, pitch = servo_law((ex, ey), (-vx, -vy), self.cfg.gains)
-        self._command(t, roll, pitch, None, mode)
+        src, t_m, x, y, vx, vy = m
+        if self._hold_at is None or self._hold_src != src:
+            # (a hold point of one source is meaningless in the other's frame)
+            self._hold_at, self._hold_src = (x, y), src
+        ex, ey = world_to_level_xy(self._hold_at[0] - x, self._hold_at[1] - y, att.yaw)
+        self._command(t, *self._hold_law((ex, ey), (vx, vy), att.yaw), None, mode)
 
     def _brake(self, t: float, mode: str = "lost") -> None:
         """UGV out of sight (or an E-STOP, ``mode="hold"``): stop the UAV where it is
         (the servo law on zero offset and the UAV's own reported velocity) -- a level
         attitude would coast on."""
-        pos = self.uav.latest_position
+        m = self._uav_motion(t)
         att = self.uav.latest_attitude
-        if pos is None or att is None or self.cfg.uav_output == "velocity":
+        if m is None or att is None or self.cfg.uav_output == "velocity":
             self._hover(t, mode)
             return
-        vx, vy = world_to_level_xy(pos.vx, pos.vy, att.yaw)
-        roll, pitch = servo_law((0.0, 0.0), (-vx, -vy), self.cfg.gains)
-        self._command(t, roll, pitch, None, mode)
+        src, t_m, _x, _y, vx, vy = m
+        self._command(t, *self._hold_law((0.0, 0.0), (vx, vy), att.yaw), None, mode)
+
+    def _hold_law(self, e: tuple[float, float], v: tuple[float, float],
+                  yaw: float) -> tuple[float, float]:
+        """The servo law holding a ground point at level-frame offset ``e`` (m) of a UAV
+        moving at ``v`` (m/s, ENU or G; ``_uav_motion``)."""
+        vx, vy = world_to_level_xy(v[0], v[1], yaw)
+        return servo_law(e, (-vx, -vy), self.cfg.gains)
+
+    # -- where the UAV is -----------------------------------------------------------------
+    def _reported_at(self, t: float, latest: bool = False) -> PositionSample | None:
+        """The UAV's reported position at ``t`` (``latest``: its newest report), None
+        when the link reports none now (no GPS, or the fix lost: ``position_fresh``)."""
+        if not self.uav.position_fresh(self.t):
+            return None
+        return self.uav.latest_position if latest else self.uav.position_at(t)
+
+    def _height(self, t: float) -> float:
+        """The UAV's height (m) at ``t`` as the link reports it (its position's z, or
+        without GPS its barometer / rangefinder); 0 when it reports none (the markers'
+        spacing then gives it: ``ground.core.pose``)."""
+        try:
+            return self.uav.height_at(t)
+        except LinkError:
+            return 0.0
+
+    def _uav_motion(self, t: float) -> tuple[str, float, float, float, float, float] | None:
+        """(source, t_m, x, y, vx, vy): where the UAV is and how fast it moves (m, m/s)
+        at ``t_m`` (s) -- its latest reported position and velocity when it reports them,
+        else the video's at ``t``: the line through the ground frame's registered poses
+        (``ground.core.groundframe.visual_velocity``) carried from its instant to ``t``
+        by the attitude (``_carry``), while registration is recent
+        (``_visual_fresh``).  None when neither is known (no GPS, no registration)."""
+        pos = self._reported_at(t, latest=True)
+        if pos is not None:
+            return ("reported", pos.t, pos.x, pos.y, pos.vx, pos.vy)
+        gf = self.ground
+        att = self.uav.latest_attitude
+        if not self._visual_fresh(t) or att is None:
+            return None
+        v = gf.velocity(VISUAL_VELOCITY_WINDOW_S)
+        if v is None:
+            return None
+        t_mid, x, y, vx, vy = v
+        # Carried from the line's instant to t by the attitude: the lag of the window
+        # and of the video, and a registration lost for a moment, dead-reckoned.
+        dx, dy, dvx, dvy = self._carry(t_mid, t)
+        c, s = math.cos(att.yaw), math.sin(att.yaw)
+        return (VISION, t, x + c * (vx * (t - t_mid) + dx) - s * (vy * (t - t_mid) + dy),
+                y + s * (vx * (t - t_mid) + dx) + c * (vy * (t - t_mid) + dy),
+                vx + c * dvx - s * dvy, vy + s * dvx + c * dvy)
+
+    def _visual_fresh(self, t: float) -> bool:
+        """Without GPS: whether the ground frame registered a frame well in the last
+        ``VISUAL_DEAD_RECKONING_S`` before ``t`` -- past that, its pose is a guess that
+        must not place a waypoint (the UGV would chase a point that moves with the UAV)."""
+        gf = self.ground
+        return gf is not None and gf.t_good is not None and t - gf.t_good <= \
+            VISUAL_DEAD_RECKONING_S
+
+    def _feed_tilt_bias(self, pos: PositionSample | None, att: Any) -> None:
+        """The tilt-bias estimator's sample: the latest attitude and reported velocity,
+        or without GPS the visual velocity with the attitude of its own instant (each
+        visual instant once)."""
+        if pos is not None:
+            sample = (att.t, att.roll, att.pitch, pos.vx, pos.vy, att.yaw)
+        else:
+            v = self.ground.velocity(VISUAL_VELOCITY_WINDOW_S) if self.ground else None
+            if v is None or v[0] <= self._bias_t:
+                return
+            self._bias_t = v[0]
+            a = self.uav.attitude_at(v[0])
+            sample = (v[0], a.roll, a.pitch, v[3], v[4], a.yaw)
+        t_s, roll, pitch, vx, vy, yaw = sample
+        lvx, lvy = world_to_level_xy(vx, vy, yaw)
+        self._bias_est.add(t_s, roll, pitch, lvx, lvy)
+        if self._bias_est.bias is not None:
+            self.tilt_bias = self._bias_est.bias
+
+    def _anchored_nadir(self, att: Any, pose: Any) -> tuple[float, float] | None:
+        """Without GPS, before the ground frame is set up: the UAV's nadir (m, the
+        session's frame) from the UGV's markers in the frame (``pose``, level frame)
+        and the UGV's known start (``ugv_start``) -- valid only while the UGV has not
+        been sent a SETPOINT, i.e. still stands there.  None otherwise."""
+        start = self.cfg.ugv_start
+        if start is None or pose is None or att is None or \
+                self.ugv.tx_counts.get("SETPOINT", 0) > 0:
+            return None
+        ex, ey = level_to_world_xy(pose.rc[0], pose.rc[1], att.yaw)
+        return (start[0] - ex, start[1] - ey)
+
+    def _report(self, att: Any, pos: PositionSample | None) -> Report:
+        """What the ground frame is told of a frame captured at ``att.t``: the reported
+        position, velocity and yaw; without GPS the yaw and the video's own velocity
+        carried to that instant (``_uav_motion``), which keeps the prediction -- and
+        the registration's search around it -- on the UAV between frames."""
+        if pos is not None:
+            return Report(pos.x, pos.y, pos.vx, pos.vy, att.yaw)
+        m = self._uav_motion(att.t)
+        if m is not None and m[0] == VISION:
+            return Report(vx=m[4], vy=m[5], yaw=att.yaw)
+        return Report(yaw=att.yaw)
+
+    def _awaiting_anchor(self, pos: PositionSample | None) -> bool:
+        """No GPS, a known UGV start, and G not moved onto it yet (``_anchor_ground``)."""
+        return pos is None and self.cfg.ugv_start is not None and not self._anchored
+
+    def _anchor_ground(self, att: Any, pose: Any, gpose: Any) -> Any:
+        """Without GPS: move the ground frame (set up at the first nadir after the
+        take-off) so that the UGV's markers in this frame sit on its known start, the
+        point the route was placed from -- once, the first time the UGV is seen before
+        it was sent a SETPOINT, and no registration is in flight.  Returns the frame's
+        ground pose, moved with G."""
+        gf = self.ground
+        a = self._anchored_nadir(att, pose)
+        if a is None or gpose is None or gf is None or not gf.initialised or gf.open_job:
+            return gpose
+        dx, dy = a[0] - gpose.x, a[1] - gpose.y
+        gf.translate(dx, dy)
+        if self._hold_at is not None and self._hold_src == VISION:
+            self._hold_at = (self._hold_at[0] + dx, self._hold_at[1] + dy)  # (a G point)
+        self._anchored = True
+        self._log(f"ground frame anchored on the UGV's start ({self.cfg.ugv_start[0]:.2f}, "
+                  f"{self.cfg.ugv_start[1]:.2f}) m: moved by ({dx:+.2f}, {dy:+.2f}) m (no GPS: "
+                  "the UAV's drift since the take-off)")
+        from dataclasses import replace
+
+        return replace(gpose, x=a[0], y=a[1])
 
     def _command_velocity(self, t: float, vx: float, vy: float,
                           e: tuple[float, float] | None, mode: str) -> None:
@@ -913,8 +1104,8 @@ class Session:
         self._hold_ugv(t, pm.STOP_ESTOP if self.hold == HELD_ESTOP else pm.STOP_NOW)
         if not self._uav_released:
             self._uav_action(self.uav_task)
-        pos = self.uav.latest_position
-        if not self.uav.flies or (pos is not None and pos.z < 0.1):
+        h = self.uav.latest_height
+        if not self.uav.flies or (h is not None and h.z < 0.1):
             self._finish(f"{'landed' if self.uav_task == LAND else 'returned and landed'} "
                          "(operator)")
             return False
@@ -944,7 +1135,8 @@ class Session:
         t_cap = frame.t - self.video_delay
         t_att = t_cap if c.attitude_at_capture else self.t
         att = self.uav.attitude_at(t_att, c.attitude_smooth_s)
-        pos = self.uav.position_at(t_att)
+        pos = self._reported_at(t_att)
+        z = self._height(t_att)
         if c.gimbal:
             tilt = self.uav.gimbal_attitude_at(t_att, c.attitude_smooth_s)
             roll, pitch = tilt.roll, tilt.pitch
@@ -952,30 +1144,50 @@ class Session:
             roll, pitch = att.roll - self.tilt_bias[0], att.pitch - self.tilt_bias[1]
         if not c.compensate:
             roll = pitch = 0.0
+        pose = self.estimator.estimate(det, roll, pitch, z if z > 0.05 else None) \
+            if det.found else None
         # This frame's waypoint is placed with the ground pose predicted for it; the frame
         # itself is registered at the end of the tick (_ground_register), after the
         # SETPOINT has gone out.
-        gpose = self._ground_predict(frame, att, pos, roll, pitch, det)
+        gpose = self._ground_predict(frame, z, roll, pitch, det, self._report(att, pos))
         if not det.found:
             return
         self.frames_detected += 1
         if self.latency is not None:
-            self._estimate_latency(frame, det, pos.z)
-        pose = self.estimator.estimate(det, roll, pitch, pos.z if pos.z > 0.05 else None)
+            self._estimate_latency(frame, det, z)
         if pose is None:
             return
         self.last_pose = pose
         self.des_servo.update(t_cap, 0.0, 0.0, pose.rc[0], pose.rc[1])
+        if self._awaiting_anchor(pos):
+            gpose = self._anchor_ground(att, pose, gpose)
         wp = self.waypoint
         if wp is None:
             # No waypoint (an open route waiting for the operator): only the servo.
             self._fresh = True
             return
         wx, wy = wp
+        nadir = (pos.x, pos.y) if pos is not None else self._anchored_nadir(att, pose)
+        if self._awaiting_anchor(pos):
+            gpose = None       # (a G not on the route's frame yet places nothing)
+        if pos is None and gpose is not None and not self._visual_fresh(t_cap):
+            gpose = None       # (lost for too long without GPS: a guess places nothing)
         if gpose is not None:
             wp_level = gpose.to_level((wx, wy))
+        elif nadir is not None:
+            wp_level = world_to_level_xy(wx - nadir[0], wy - nadir[1], att.yaw)
         else:
-            wp_level = world_to_level_xy(wx - pos.x, wy - pos.y, att.yaw)
+            # No GPS and no ground frame (featureless ground, or not set up yet): there
+            # is nothing to place the waypoint with, so the UGV is held (no new d, alpha).
+            if not self._unplaced_warned:
+                self._unplaced_warned = True
+                self._log("cannot place the waypoint: the UAV reports no position (no GPS) "
+                          "and the ground frame is not registered; the UGV waits", "warning")
+            self.des_wp.reset()
+            return
+        if self._unplaced_warned:
+            self._unplaced_warned = False
+            self._log("waypoint placed again")
         alpha, d = alpha_d(pose.rc, pose.rh, wp_level)
         self.des_wp.update(t_cap, d, alpha, 0.0, 0.0)
         self._fresh = True
@@ -985,14 +1197,19 @@ class Session:
                 "beta": pose.beta, "z": pose.z, "roll": roll, "pitch": pitch,
                 "wp_level": list(wp_level), "d": d, "alpha": alpha,
                 "compensated": c.compensate})
-            ex, ey = level_to_world_xy(pose.rc[0], pose.rc[1], att.yaw)
-            self.rec.pose("/ugv/pose_estimate", t_cap, pos.x + ex, pos.y + ey, 0.0, 0.0, 0.0,
-                          pose.beta + att.yaw)
+            if nadir is not None:
+                ex, ey = level_to_world_xy(pose.rc[0], pose.rc[1], att.yaw)
+                ux, uy, uyaw = nadir[0] + ex, nadir[1] + ey, pose.beta + att.yaw
+            else:
+                ux, uy = gpose.to_ground(pose.rc)
+                uyaw = pose.beta + gpose.yaw
+            self.rec.pose("/ugv/pose_estimate", t_cap, ux, uy, 0.0, 0.0, 0.0, uyaw)
 
-    def _motion_since_frame(self, t: float, ex: float, ey: float, e_dot: tuple[float, float]
+    def _motion_since_frame(self, t: float, ex: float, ey: float, e_dot: tuple[float, float],
+                            t_c: float | None = None
                             ) -> tuple[float, float, tuple[float, float]]:
-        """The servo error carried from the last frame's capture to ``t`` with the UAV's
-        own acceleration in between.
+        """The servo error carried from the last frame's capture (or ``t_c``) to ``t``
+        with the UAV's own acceleration in between.
 
         The DES extrapolates the UGV's offset with its trend, as if the relative
         velocity had stayed that of the frame; but the UAV has been accelerating since
@@ -1004,11 +1221,20 @@ class Session:
         capture t_c:  e(t) = e_DES(t) - integral dv,  e'(t) = e'_DES - dv(t).
         (The GPS velocity would do too, but its noise would go straight into the D term.)
         """
-        t_c = self.des_servo.t_meas
+        if t_c is None:
+            t_c = self.des_servo.t_meas
+        dx, dy, dvx, dvy = self._carry(t_c, t)
+        return ex - dx, ey - dy, (e_dot[0] - dvx, e_dot[1] - dvy)
+
+    def _carry(self, t_c: float, t: float) -> tuple[float, float, float, float]:
+        """(dx, dy, dvx, dvy): how far (m) the UAV moved and how much its velocity
+        changed (m/s) from ``t_c`` to ``t``, in the level frame, by its own acceleration
+        -- its reported attitude less the tilt bias (``tilt_acceleration``), piecewise
+        constant per attitude sample (``_motion_since_frame``)."""
         times, rolls, pitches = self.uav.attitude_history()
-        i = bisect.bisect_right(times, t_c)
+        i = max(1, bisect.bisect_right(times, t_c))
         if i >= len(times) or not t > t_c:
-            return ex, ey, e_dot
+            return 0.0, 0.0, 0.0, 0.0
         dvx = dvy = dx = dy = 0.0
         t_prev = t_c
         for k in range(i, len(times) + 1):
@@ -1026,7 +1252,7 @@ class Session:
             t_prev = t_next
             if t_prev >= t:
                 break
-        return ex - dx, ey - dy, (e_dot[0] - dvx, e_dot[1] - dvy)
+        return dx, dy, dvx, dvy
 
     def _estimate_latency(self, frame: Frame, det: Any, z: float) -> None:
         """Feed the video latency estimator; adopt its estimate once it is trusted."""
@@ -1045,18 +1271,22 @@ class Session:
                 "std_s": e.std_s if math.isfinite(e.std_s) else None, "trusted": e.trusted,
                 "frames": e.frames, "used_s": self.video_delay})
 
-    def _ground_predict(self, frame: Frame, att: Any, pos: Any, roll: float, pitch: float,
-                        det: Any) -> Any:
+    def _ground_predict(self, frame: Frame, z: float, roll: float, pitch: float, det: Any,
+                        report: Report) -> Any:
         """The ground pose predicted for this frame (None: no ground frame, no pixels,
         still taking off, or nothing registered yet), and the frame queued for
         registration (or propagation) at the end of the tick.  A registration still
         running on the worker is applied first, to its own frame."""
         gf = self.ground
-        if gf is None or frame.image is None or self.phase == TAKEOFF or pos.z <= 0.05:
+        if gf is None or frame.image is None or z <= 0.05:
+            return None
+        if self.phase == TAKEOFF and (report.has_position or z < GROUND_FRAME_MIN_CLIMB_M):
+            # With a reported position G waits for the hover; without one (no GPS) it
+            # starts once the camera is high enough to see ground texture, so the climb
+            # itself is held on the video (a level climb drifts off by the tilt bias).
             return None
         self._ground_collect(self._ground_wait)
-        report = Report(pos.x, pos.y, pos.vx, pos.vy, att.yaw)
-        self._pending_ground = (frame, det, pos.z, roll, pitch, report)
+        self._pending_ground = (frame, det, z, roll, pitch, report)
         return gf.predicted(frame.t, report)
 
     def _ground_register(self) -> None:
@@ -1073,7 +1303,9 @@ class Session:
             return
         gf = self.ground
         frame, det, z, roll, pitch, report = pending
-        if not gf.due(frame.t, report):
+        if report.has_position and not gf.due(frame.t, report):
+            # (Without GPS every frame is registered: the registered poses are all
+            # there is of the UAV's position and velocity.)
             self._ground_done(gf.propagate(frame.t, z, report), frame.t)
             return
         ugv_px = (det.rc, det.rh) if det.found and det.rc is not None and det.rh is not None \
@@ -1162,8 +1394,8 @@ class Session:
         if c.predict_uav_motion:
             ex, ey, e_dot = self._motion_since_frame(t, ex, ey, e_dot)
         if c.uav_output == "velocity":
-            pos, att = self.uav.latest_position, self.uav.latest_attitude
-            v_uav = world_to_level_xy(pos.vx, pos.vy, att.yaw) if pos and att else (0.0, 0.0)
+            m, att = self._uav_motion(t), self.uav.latest_attitude
+            v_uav = world_to_level_xy(m[4], m[5], att.yaw) if m and att else (0.0, 0.0)
             vx, vy = velocity_servo((ex, ey), e_dot, v_uav, c.velocity_gain,
                                     c.velocity_max)
             self._command_velocity(t, vx, vy, (ex, ey), "servo")
@@ -1223,16 +1455,17 @@ class Session:
         image points the camera away from it (the paper's take-off, UGV 2.2 m behind,
         needs 18 deg of pitch at the gains K1, K2).  The servo's direction is kept and
         its magnitude reduced (bisection on the factor) until the UGV, seen at the
-        commanded attitude, is ``view_margin_px`` inside the image -- or, when even a
+        commanded attitude, is ``view_margin_px`` inside the image (while the UAV
+        accelerates towards it, down to ``VIEW_EDGE_PX`` of the border) -- or, when even a
         level UAV would not see it that far inside, no further out than level would.
         """
         c = self.cfg
-        pos = self.uav.latest_position
+        h = self.uav.latest_height
         pose = self.last_pose
-        if pos is None or pose is None or c.view_margin_px < 0 or c.gimbal:
+        if pose is None or c.view_margin_px < 0 or c.gimbal:
             return roll, pitch  # (a gimbal keeps the camera level whatever the tilt)
         cam = c.camera
-        z = pos.z if pos.z > 0.05 else pose.z
+        z = h.z if h is not None and h.z > 0.05 else pose.z
         hx, hy = pose.rh[0] - pose.rc[0], pose.rh[1] - pose.rc[1]
         pts = ((ex, ey), (ex + hx, ey + hy))
         m = c.view_margin_px
@@ -1252,7 +1485,11 @@ class Session:
         full = outside(1.0)
         if full <= 0.0:
             return roll, pitch
-        allowed = max(0.0, outside(0.0))
+        # Into the margin, never closer than VIEW_EDGE_PX to the border: a UGV near
+        # the edge is approached by tilting towards it, which moves it outwards at
+        # first; kept out of the margin altogether, the UAV could never start towards
+        # it and would sit level while it drifts away.
+        allowed = max(0.0, outside(0.0), m - VIEW_EDGE_PX)
         if full <= allowed:
             return roll, pitch
         lo, hi = 0.0, 1.0

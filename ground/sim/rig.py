@@ -31,6 +31,10 @@
   latency and estimates it;
 * on a gimbal (scenario ``camera.gimbal``) the camera stays level but for the
   gimbal's lag, and the link reports the gimbal's attitude;
+* ``gps=False``: the UAV has no GPS (the paper's setting) -- the in-process link
+  reports only attitude and height, the simulated MAVLink vehicle flies as
+  ArduCopter without a GPS (``ground.sim.mavlink_vehicle``, ``gps``), and the
+  session places the UAV by its video;
 * with ``gps_sigma_m`` > 0 (the in-process link only) its horizontal position carries
   a seeded GPS-like error (a first-order Gauss-Markov process per axis, 1 sigma
   ``gps_sigma_m``, correlation time ``gps_tau_s``: the slowly wandering metre-level
@@ -193,7 +197,7 @@ class SimRig:
                  fault: Any = None, sensing: bool | None = None,
                  key: bytes | None = None, gps_sigma_m: float = 0.0,
                  gps_tau_s: float = 30.0, uav_pose: Any = None,
-                 uav_connection: str | None = None):
+                 uav_connection: str | None = None, gps: bool = True):
         from ground.sim.sensing import Gimbal, UavSensing, sensing_enabled
         from ground.sim.world import World
 
@@ -225,6 +229,7 @@ class SimRig:
         self.video = SimVideo()
         self.uav_output = uav_output
         self.uav_link_kind = uav_link
+        self.gps = bool(gps)
         self.autopilot = autopilot if uav_link == "mavlink" else None
         self.vehicle = None
         self.uav_link: Any = None
@@ -243,7 +248,7 @@ class SimRig:
         self.gps_error = GpsError(gps_sigma_m, gps_tau_s, seed) if gps_sigma_m > 0 else None
         if uav_link == "sim":
             self.uav_link = SimUavLink(self.world.uav, sensing=self.sensing, gimbal=self.gimbal,
-                                       position_error=self.gps_error)
+                                       position_error=self.gps_error, gps=gps)
             self.uav_link.sample(0.0)
         self.frame_index = 0
         # (capture time, UAV position, attitude) of the recent frames: the truth a
@@ -315,6 +320,7 @@ class SimRig:
         vehicle_options = dict(vehicle_options)
         vehicle_options.setdefault("sensing", self.sensing)
         vehicle_options.setdefault("gimbal", self.gimbal)
+        vehicle_options.setdefault("gps", self.gps)
         self.vehicle = MavlinkVehicle(self.world.uav, listen, autopilot, **vehicle_options)
         self.uav_link = MavlinkUavLink(self.vehicle.gcs_address, clock=self.clock,
                                        output=output, **opts)
@@ -485,6 +491,7 @@ class SimRig:
         des = des_params(g.des)
         kw: dict[str, Any] = dict(
             waypoints=[tuple(w) for w in sc.route.waypoints], camera=self.camera,
+            ugv_start=tuple(sc.ugv.start),
             marker_spacing=sc.ugv.marker_spacing, L=g.L, K=g.K, vmax=fw["vmax_mm_s"] * 1e-3,
             accel=fw["accel_mm_s2"] * 1e-3, link_timeout=fw["timeout_ms"] * 1e-3,
             telem_hz=fw["telem_hz"],

@@ -80,3 +80,40 @@ def test_a_run_flies_the_vehicle_and_leaves_it_holding(scene, vehicle, tmp_path)
     # The checklist's warning is recorded with it (FS_GCS_ENABLE 0, the default).
     fs = [c for c in data.meta["checklist"] if c["name"] == "UAV failsafe"]
     assert fs and fs[0]["ok"] and fs[0]["warn"] and "FS_GCS_ENABLE 0" in fs[0]["detail"]
+
+
+def test_without_gps_the_route_starts_east_north_of_the_take_off_point(scene, tmp_path):
+    """A vehicle without GPS reports no position: the pre-flight check measures the
+    UGV's start from the camera alone, east/north of the take-off point (the origin),
+    where the same vehicle with GPS puts it at its reported position plus that offset."""
+    import re
+
+    from ground.infra.sil import FirmwareProcess
+    from ground.sim.mavlink_vehicle import MavlinkVehicle
+    from ground.sim.quad import Quadcopter
+    from ground.sim.scenario import load_scenario
+
+    starts = {}
+    for gps in (True, False):
+        veh = MavlinkVehicle(Quadcopter.from_scenario(load_scenario("short")),
+                             "udpin:127.0.0.1:0", "ardupilot", gps=gps)
+        stop = threading.Event()
+        th = threading.Thread(target=veh.run_realtime, kwargs={"stop": stop}, daemon=True)
+        th.start()
+        try:
+            with FirmwareProcess(lockstep=False) as fw:
+                res = CliRunner().invoke(cli, _args(scene, fw, veh, "--check", "--waypoints",
+                                                    str(scene / "route.csv")),
+                                         catch_exceptions=False)
+        finally:
+            stop.set()
+            th.join(timeout=5.0)
+            veh.close()
+        assert res.exit_code == 0, res.output
+        m = re.search(r"from the UGV's start at \((-?[\d.]+), (-?[\d.]+)\) m", res.output)
+        assert m, res.output
+        starts[gps] = (float(m.group(1)), float(m.group(2)))
+        if gps:
+            x0, y0 = veh.quad.position[0], veh.quad.position[1]
+    assert starts[False] == pytest.approx((starts[True][0] - x0, starts[True][1] - y0),
+                                          abs=0.05)
