@@ -23,6 +23,10 @@ is one more function and one more entry):
   session not told the video latency), beside the truth-fed in-process figures
   (``truth_*``) -- ``ground.bench.sensing``.  Targets (issue 8): 1.0, <= 0.05 m, all,
   reported, <= 10 ms, <= 1.2.
+* ``paper_*_mavlink_nogps``: the same paper scenario through MAVLink with the sensing
+  errors, the simulated ArduCopter without GPS (GUIDED_NOGPS, no LOCAL_POSITION_NED,
+  the barometer's height): the session places the UAV and the route by its video
+  (``ground.mission.session``, "Without GPS"); needs ``--mode sil`` (the video's pixels).
 
 Timings depend on the machine's load; nothing here asserts them.  The last line of
 ``--json`` is one JSON object.
@@ -183,10 +187,36 @@ def paper_with_sensing(scenario: str, seed: int, mode: str) -> dict[str, Any]:
     return out
 
 
+def paper_without_gps(scenario: str, seed: int, mode: str) -> dict[str, Any]:
+    """The paper figures through MAVLink with the sensing errors and no GPS."""
+    import tempfile
+
+    from ground.errors import AgcError
+    from ground.sim.rig import run_simulation
+
+    keys = ("in_view_fraction", "image_offset_rms_m", "waypoints_reached", "waypoints_total",
+            "waypoint_error_m", "latency_estimate_error_ms")
+    if mode != "sil":
+        return {"paper_nogps_note": "needs --mode sil: without GPS the UAV is placed by the "
+                                    "video's pixels, which the dynamics mode does not draw"}
+    with tempfile.TemporaryDirectory(prefix="agc-bench-mavlink-nogps-") as tmp:
+        try:
+            run = run_simulation(scenario, tmp, seed=seed, mode=mode,
+                                 rig_options={"uav_link": "mavlink", "gps": False})
+        except AgcError as exc:
+            return {"paper_nogps_error": str(exc)}
+    m = run.metrics
+    out = {f"paper_{k}_mavlink_nogps": m.get(k) for k in keys}
+    out["paper_waypoint_errors_m_mavlink_nogps"] = m.get("waypoint_errors_m")
+    out["paper_reason_mavlink_nogps"] = run.result.reason
+    return out
+
+
 FIGURES: dict[str, Callable[[dict[str, Any]], dict[str, Any]]] = {
     "stream": lambda o: attitude_target_stream(o["duration"], o["scenario"], o["seed"]),
     "rtt": lambda o: link_rtt(o["commands"]),
     "paper": lambda o: paper_with_sensing(o["scenario"], o["seed"], o["mode"]),
+    "nogps": lambda o: paper_without_gps(o["scenario"], o["seed"], o["mode"]),
 }
 
 
