@@ -233,6 +233,13 @@ class CausalClockMap:
     answer a second).  Either way the old samples simply stop counting; nothing is
     reset, and the primary (which detects a reboot itself) goes on as it was.
 
+    What the lower bound cannot see: a ``tc1`` read off a clock that is momentarily
+    behind (a SITL or simulator stalled by a loaded machine when it handled the
+    request) lifts it by that lag for up to ``answer_window_s``; the arrivals expose
+    it (crossing bounds, above) only when the downlink is faster than the lag -- on
+    loopback always, behind a radio with tens of ms of latency not.  (The arrivals'
+    bound has the mirror weakness: a stamp from a clock momentarily ahead.)
+
     Why it is needed: ``TimesyncClockMap`` takes the middle of its interval, exact
     only when the fastest legs each way take equally long -- ArduPilot stamps ``tc1``
     when a request arrives but answers from its main loop, so its answer leg is the
