@@ -159,12 +159,23 @@ class WireTap:
         self.srv.close()
 
 
-def defaults_file(defaults: str, workdir: Path, yaw_deg: float, gps: bool) -> str:
+#: COMPASS_DEC (rad) that COMPASS_AUTODEC sets on SITL at its default home (CMAC) once
+#: its GPS has a position -- read off SITL with GPS on (PARAM_VALUE 0.2233572).  Without
+#: GPS nothing sets it: the yaw is then magnetic, 12.8 deg off there (the pre-flight
+#: check's "UAV heading" warning), unless set by hand as an operator would.
+SITL_CMAC_DECLINATION_RAD = 0.2233572
+
+
+def defaults_file(defaults: str, workdir: Path, yaw_deg: float, gps: bool,
+                  compass_dec: float | None = None) -> str:
     """SITL's defaults plus the start heading (SIM_OPOS_HDG: NED, clockwise from north,
-    for the scenario's ENU yaw) and, without GPS, sitl_check's GPS-denied parameters."""
+    for the scenario's ENU yaw) and, without GPS, sitl_check's GPS-denied parameters
+    and ``compass_dec`` (COMPASS_DEC, rad; None leaves it unset)."""
     extra = {"SIM_OPOS_HDG": (90.0 - yaw_deg) % 360.0}
     if not gps:
         extra.update(sitl_check.GPS_DENIED_PARAMS)
+        if compass_dec is not None:
+            extra["COMPASS_DEC"] = compass_dec
     workdir.mkdir(parents=True, exist_ok=True)
     out = workdir / "defaults.parm"
     out.write_text(Path(defaults).read_text() + "\n# tools/sitl_paper.py\n"
@@ -439,9 +450,12 @@ def fly(a, gps: bool, tab: "sitl_check.Table") -> dict:
     work = Path(a.out) / ("sitl-gps" if gps else "sitl-nogps")
     work.mkdir(parents=True, exist_ok=True)
     sc = scenario(a)
+    dec = None if a.compass_dec == "none" else float(a.compass_dec)
     proc = sitl_check.start_sitl(a.arducopter, defaults_file(a.defaults, work / "sitl",
-                                                             sc.uav.yaw_deg, gps), work / "sitl")
-    fig: dict = {"pass": label, "scenario": sc.name}
+                                                             sc.uav.yaw_deg, gps, dec),
+                                 work / "sitl")
+    fig: dict = {"pass": label, "scenario": sc.name,
+                 "compass_dec_rad": None if gps else dec}
     tap = truth = None
     try:
         time.sleep(1.0)
@@ -605,6 +619,10 @@ def main(argv=None) -> int:
     ap.add_argument("--no-reference", action="store_true",
                     help="skip the same session against the project's simulated ArduCopter")
     ap.add_argument("--seed", type=int, default=0, help="the rig's seed (UGV, image noise)")
+    ap.add_argument("--compass-dec", default=str(SITL_CMAC_DECLINATION_RAD),
+                    help="COMPASS_DEC (rad) for the GPS-off pass, as an operator sets it "
+                         "(default: what SITL's COMPASS_AUTODEC sets at its home with GPS); "
+                         "'none': leave it 0, the yaw magnetic")
     ap.add_argument("--out", default=None, help="folder for the records and SITL's files")
     ap.add_argument("--json", dest="json_path", default=None, help="write the figures as JSON")
     a = ap.parse_args(argv)

@@ -22,6 +22,7 @@ HELLO only asks the board who it is.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -301,6 +302,7 @@ def check_mavlink(cl: Checklist, uav: Any, now: float) -> None:
         cl.add("UAV battery", bat >= MIN_BATTERY_PCT, f"{bat:.0f} %{volts}" + (
             "" if bat >= MIN_BATTERY_PCT else f": below {MIN_BATTERY_PCT:.0f} %, charge it"))
     check_gcs_failsafe(cl, uav)
+    check_heading(cl, uav)
 
 
 # The vehicle's own failsafe for a lost ground station, the parameters read per autopilot:
@@ -371,6 +373,42 @@ def gcs_failsafe_item(autopilot: str, params: dict[str, float | None], gcs_sysid
         " (RTL needs a position: without one ArduCopter lands, as measured on SITL)"
     return False, (f"FS_GCS_ENABLE {int(en)} ({FS_GCS_ENABLE_VALUES.get(int(en), 'unknown')})"
                    f"{after} without our HEARTBEAT{rtl}")
+
+
+def heading_item(params: dict[str, float | None]) -> tuple[bool, str]:
+    """(warn, detail) of the "UAV heading" item of an ArduCopter flown without GPS.
+
+    ArduCopter's yaw is the compass's heading corrected by COMPASS_DEC (rad), which
+    COMPASS_AUTODEC fills from the world magnetic model once the GPS gives a position
+    (AP_Compass ``try_set_initial_location``); without GPS it stays as set by hand, 0
+    unless someone set it.  The session takes its ground frame's axes -- the route's
+    east and north -- from that yaw, so an uncorrected declination turns the whole route
+    about the UGV's start.  Measured on ArduCopter SITL without GPS (CMAC, where
+    AUTODEC with GPS sets 0.2234 rad = 12.8 deg): the yaw was 12.0 deg off the truth
+    and the paper's waypoints were reached 0.87-1.33 m from where they were planned."""
+    dec = params.get("COMPASS_DEC")
+    if dec is None:
+        return True, ("COMPASS_DEC unread: without GPS the vehicle's yaw is magnetic unless "
+                      "COMPASS_DEC is set to the local declination; check it by hand")
+    if dec == 0.0:
+        return True, ("COMPASS_DEC 0 and no GPS: ArduCopter cannot look the magnetic "
+                      "declination up, so its yaw -- and the route's east/north -- is magnetic: "
+                      "set COMPASS_DEC to the local declination (rad, east positive) or the "
+                      "route turns by it about the UGV's start")
+    return False, f"COMPASS_DEC {math.degrees(dec):.1f} deg (no GPS: set by hand, kept)"
+
+
+def check_heading(cl: Checklist, uav: Any) -> None:
+    """The "UAV heading" item: an ArduCopter flown without a position, whose yaw then
+    carries no declination unless COMPASS_DEC was set (``heading_item``)."""
+    from ground.links.mavlink import mavlink
+
+    if uav.autopilot != "ardupilot" or not hasattr(uav, "read_param") or \
+            not (uav.output == "attitude" and uav.gps_denied) or \
+            (uav.gps_fix is not None and uav.gps_fix >= mavlink.GPS_FIX_TYPE_3D_FIX):
+        return   # (with a GPS fix COMPASS_AUTODEC has set it)
+    warn, detail = heading_item({"COMPASS_DEC": uav.read_param("COMPASS_DEC", retries=2)})
+    cl.add("UAV heading", True, detail, warn=warn)
 
 
 GCS_FAILSAFE_PARAMS = {"ardupilot": ("FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "MAV_GCS_SYSID"),

@@ -40,7 +40,8 @@ vehicle and a real one:
   component checked); PARAM_REQUEST_READ -> PARAM_VALUE for the names in ``params``:
   ArduCopter's GUID_TIMEOUT, GUID_OPTIONS, WPNAV_SPEED_UP / _DN, WPNAV_ACCEL_Z and its
   GCS failsafe's FS_GCS_ENABLE (0, off, as ArduCopter ships), FS_GCS_TIMEOUT 5,
-  MAV_GCS_SYSID 255; PX4's COM_OF_LOSS_T, its GCS-loss NAV_DLL_ACT (0, off),
+  MAV_GCS_SYSID 255, COMPASS_DEC 0 (the simulated world has no declination);
+  PX4's COM_OF_LOSS_T, its GCS-loss NAV_DLL_ACT (0, off),
   COM_DL_LOSS_T 10, COM_DLL_EXCEPT 0, and its vertical limits at PX4's defaults
   (``ground.links.mavlink.PX4_VERTICAL_DEFAULTS``; MPC_THR_HOVER is this airframe's
   hover thrust), each settable with ``params=``.  PX4 in OFFBOARD holds a velocity
@@ -193,7 +194,8 @@ class MavlinkVehicle:
         hover = quad.m * 9.81 / quad.max_thrust
         self.params = {"GUID_TIMEOUT": 3.0, "GUID_OPTIONS": 0.0, "WPNAV_SPEED_UP": 250.0,
                        "WPNAV_SPEED_DN": 150.0, "WPNAV_ACCEL_Z": 100.0,
-                       "FS_GCS_ENABLE": 0.0, "FS_GCS_TIMEOUT": 5.0, "MAV_GCS_SYSID": 255.0} \
+                       "FS_GCS_ENABLE": 0.0, "FS_GCS_TIMEOUT": 5.0, "MAV_GCS_SYSID": 255.0,
+                       "COMPASS_DEC": 0.0} \
             if autopilot == ARDUPILOT else \
             {**PX4_VERTICAL_DEFAULTS, "COM_OF_LOSS_T": 1.0, "MPC_THR_HOVER": round(hover, 3),
              "NAV_DLL_ACT": 0.0, "COM_DL_LOSS_T": 10.0, "COM_DLL_EXCEPT": 0.0}

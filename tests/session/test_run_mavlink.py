@@ -113,7 +113,21 @@ def test_without_gps_the_route_starts_east_north_of_the_take_off_point(scene, tm
         m = re.search(r"from the UGV's start at \((-?[\d.]+), (-?[\d.]+)\) m", res.output)
         assert m, res.output
         starts[gps] = (float(m.group(1)), float(m.group(2)))
+        heading = [line for line in res.output.splitlines() if "] UAV heading" in line]
+        if gps:
+            assert not heading          # (COMPASS_AUTODEC has the GPS's position)
+        else:
+            # Without GPS ArduCopter's yaw is magnetic unless COMPASS_DEC is set.
+            assert len(heading) == 1 and "[WARN]" in heading[0] and "COMPASS_DEC 0" in heading[0]
         if gps:
             x0, y0 = veh.quad.position[0], veh.quad.position[1]
     assert starts[False] == pytest.approx((starts[True][0] - x0, starts[True][1] - y0),
                                           abs=0.05)
+
+
+def test_a_declination_set_by_hand_is_reported_not_warned():
+    from ground.mission.preflight import heading_item
+
+    assert heading_item({"COMPASS_DEC": 0.2234}) == (False, "COMPASS_DEC 12.8 deg (no GPS: set "
+                                                            "by hand, kept)")
+    assert heading_item({"COMPASS_DEC": None})[0] and heading_item({"COMPASS_DEC": 0.0})[0]
