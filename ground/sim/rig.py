@@ -507,8 +507,9 @@ class SimRig:
             # the next frame anyway, and on two cores the renderer's thread already
             # takes the spare one: measured, the worker was waited for nearly all its
             # time and ran slower beside the renderer, so the simulator registers inline
-            # (after the tick's SETPOINT).  Real runs keep the worker.
-            ground_frame_worker=False,
+            # (after the tick's SETPOINT).  Real runs keep the worker, and so does a
+            # real-time run (SITL, the HMI), whose clock does not wait for it (SimClock).
+            ground_frame_worker=self.clock.realtime,
             # Not told the video latency, the session estimates it (ground.core.latency);
             # against a real autopilot's reports it also takes out the tilt bias and
             # averages the attitude noise around each frame (ground.mission.session).
@@ -583,13 +584,14 @@ class SimRig:
 class SimClock:
     """The session clock of a ``SimRig``: simulated seconds, advanced by the session.
     ``lockstep``: the session waits for its background work (the ground frame's
-    registration) at fixed points, so a run is the same whatever the machine's load."""
-
-    lockstep = True
+    registration) at fixed points, so a run is the same whatever the machine's load --
+    except in real time, where the loop must keep its 50 Hz as ``agc run``'s does, and a
+    registration still running when the next frame comes is skipped instead."""
 
     def __init__(self, rig: SimRig, realtime: bool = False):
         self.rig = rig
         self.realtime = realtime
+        self.lockstep = not realtime
         self._wall0: float | None = None
 
     def now(self) -> float:
