@@ -588,10 +588,13 @@ class SimClock:
     except in real time, where the loop must keep its 50 Hz as ``agc run``'s does, and a
     registration still running when the next frame comes is skipped instead."""
 
+    lockstep = True
+
     def __init__(self, rig: SimRig, realtime: bool = False):
         self.rig = rig
         self.realtime = realtime
-        self.lockstep = not realtime
+        if realtime:
+            self.lockstep = False
         self._wall0: float | None = None
 
     def now(self) -> float:
