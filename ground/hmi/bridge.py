@@ -143,7 +143,7 @@ class HmiBridge:
         tel = s.ugv.last_telemetry
         f = tel.fields if tel is not None else {}
         att = s.uav.latest_attitude
-        pos = s.uav.latest_position
+        where = s.uav_where(t)
         ft = self._frame_times
         fps = (len(ft) - 1) / (ft[-1] - ft[0]) if len(ft) >= 2 and ft[-1] > ft[0] else None
         route = []
@@ -179,8 +179,7 @@ class HmiBridge:
                 "roll_deg": _num(math.degrees(att.roll), 2) if att else None,
                 "pitch_deg": _num(math.degrees(att.pitch), 2) if att else None,
                 "yaw_deg": _num(math.degrees(att.yaw), 2) if att else None,
-                "altitude": _num(pos.z) if pos else None,
-                "x": _num(pos.x) if pos else None, "y": _num(pos.y) if pos else None,
+                "altitude": _num(where[2]), "x": _num(where[0]), "y": _num(where[1]),
             },
             "video": {"fps": _num(fps, 1), "latency_ms": _num(1e3 * self._latency_s, 1)
                       if self._latency_s is not None else None,

@@ -930,6 +930,17 @@ class Session:
         return servo_law(e, (-vx, -vy), self.cfg.gains)
 
     # -- where the UAV is -----------------------------------------------------------------
+    def uav_where(self, t: float) -> tuple[float | None, float | None, float | None]:
+        """(x, y, z) of the UAV at ``t`` as the session knows it (m, the session's
+        frame): its reported position, or without GPS the video's once the ground
+        frame is anchored; each None when unknown (what the HMI shows)."""
+        h = self.uav.latest_height
+        z = h.z if h is not None else None
+        m = self._uav_motion(t)
+        if m is None or (m[0] == VISION and self._awaiting_anchor(None)):
+            return None, None, z
+        return m[2], m[3], z
+
     def _reported_at(self, t: float, latest: bool = False) -> PositionSample | None:
         """The UAV's reported position at ``t`` (``latest``: its newest report), None
         when the link reports none now (no GPS, or the fix lost: ``position_fresh``)."""

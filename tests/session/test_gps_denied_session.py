@@ -26,11 +26,16 @@ def test_without_gps_a_simulated_arducopter_flies_the_route_on_the_video_alone(t
     seen = {}
 
     def attach(rig, session):
-        seen["rig"] = rig
+        seen["rig"], seen["session"] = rig, session
 
     run = run_simulation("short", tmp_path, seed=0, mode="sil",
                          rig_options=dict(uav_link="mavlink", gps=False), attach=attach)
     link = seen["rig"].uav_link
+    # What the operator's telemetry shows of the UAV at the end (Session.uav_where),
+    # against where the simulated airframe really is.
+    x, y, z = seen["session"].uav_where(seen["session"].t)
+    tx, ty, tz = (float(v) for v in seen["rig"].world.uav.position)
+    assert math.hypot(x - tx, y - ty) < 0.3 and abs(z - tz) < 0.3
     assert link.latest_position is None             # no position ever came over the link
     assert link.altitude_source == "SCALED_PRESSURE" or link.latest_height.source in (
         "SCALED_PRESSURE", "DISTANCE_SENSOR")
