@@ -12,3 +12,4 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 for p in (ROOT, ROOT / "firmware" / "ugv"):
     if str(p) not in sys.path:
         sys.path.insert(0 if p == ROOT else len(sys.path), str(p))
+

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.sigint import sigint_default
+
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
@@ -53,7 +55,8 @@ class HmiProcess:
 
     def __init__(self, cmd: list[str], what: str, wait_s: float = 30.0):
         self.what = what
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True, preexec_fn=sigint_default)
         self.lines: list[str] = []
         self.url = ""
         got = threading.Event()

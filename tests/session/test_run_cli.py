@@ -22,6 +22,7 @@ from ground.core.camera import save_camera
 from ground.infra.record import read_record
 from protocol import host
 from protocol import messages as pm
+from tests.sigint import sigint_default
 
 pytestmark = pytest.mark.skipif(shutil.which("micropython") is None,
                                 reason="the micropython command is not installed")
@@ -217,7 +218,7 @@ def _agc_run_process(scene, port, out):
          str(scene / "uav.mp4"), "--ugv", port, "--uav", "none", "--camera",
          str(scene / "camera.toml"), "--config", str(scene / "session.toml"), "--waypoints",
          str(scene / "route.csv"), "--out", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, preexec_fn=sigint_default)
 
 
 def _wait_driving(fw, proc, timeout_s=20.0):
