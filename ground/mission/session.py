@@ -110,7 +110,7 @@ import bisect
 import math
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Protocol
 
 from ground.core.camera import CameraModel
@@ -894,8 +894,9 @@ class Session:
         self._command(t, 0.0, 0.0, None, mode)
 
     def _hold(self, t: float, mode: str) -> None:
-        """Before the UGV is tracked: hold the reported position of the take-off (the
-        servo law on the offset of that point, and the UAV's reported velocity).  A
+        """Before the UGV is tracked: hold the position of the take-off (the servo law on
+        the offset of that point and the UAV's velocity, reported or without GPS the
+        video's: ``_uav_motion``; a level hover while neither is known).  A
         level attitude is not a hover for a real autopilot: it levels its own estimate,
         and a tilt bias of half a degree drifts the UAV off by a metre in 5 s."""
         m = self._uav_motion(t)
@@ -912,8 +913,8 @@ class Session:
 
     def _brake(self, t: float, mode: str = "lost") -> None:
         """UGV out of sight (or an E-STOP, ``mode="hold"``): stop the UAV where it is
-        (the servo law on zero offset and the UAV's own reported velocity) -- a level
-        attitude would coast on."""
+        (the servo law on zero offset and the UAV's velocity, ``_uav_motion``) -- a
+        level attitude would coast on."""
         m = self._uav_motion(t)
         att = self.uav.latest_attitude
         if m is None or att is None or self.cfg.uav_output == "velocity":
@@ -1011,7 +1012,7 @@ class Session:
             self.tilt_bias = self._bias_est.bias
 
     def _anchored_nadir(self, att: Any, pose: Any) -> tuple[float, float] | None:
-        """Without GPS, before the ground frame is set up: the UAV's nadir (m, the
+        """Without GPS, before the ground frame is anchored: the UAV's nadir (m, the
         session's frame) from the UGV's markers in the frame (``pose``, level frame)
         and the UGV's known start (``ugv_start``) -- valid only while the UGV has not
         been sent a SETPOINT, i.e. still stands there.  None otherwise."""
@@ -1056,8 +1057,6 @@ class Session:
         self._log(f"ground frame anchored on the UGV's start ({self.cfg.ugv_start[0]:.2f}, "
                   f"{self.cfg.ugv_start[1]:.2f}) m: moved by ({dx:+.2f}, {dy:+.2f}) m (no GPS: "
                   "the UAV's drift since the take-off)")
-        from dataclasses import replace
-
         return replace(gpose, x=a[0], y=a[1])
 
     def _command_velocity(self, t: float, vx: float, vy: float,
@@ -1216,11 +1215,10 @@ class Session:
                 uyaw = pose.beta + gpose.yaw
             self.rec.pose("/ugv/pose_estimate", t_cap, ux, uy, 0.0, 0.0, 0.0, uyaw)
 
-    def _motion_since_frame(self, t: float, ex: float, ey: float, e_dot: tuple[float, float],
-                            t_c: float | None = None
+    def _motion_since_frame(self, t: float, ex: float, ey: float, e_dot: tuple[float, float]
                             ) -> tuple[float, float, tuple[float, float]]:
-        """The servo error carried from the last frame's capture (or ``t_c``) to ``t``
-        with the UAV's own acceleration in between.
+        """The servo error carried from the last frame's capture to ``t`` with the UAV's
+        own acceleration in between (``_carry``).
 
         The DES extrapolates the UGV's offset with its trend, as if the relative
         velocity had stayed that of the frame; but the UAV has been accelerating since
@@ -1232,9 +1230,7 @@ class Session:
         capture t_c:  e(t) = e_DES(t) - integral dv,  e'(t) = e'_DES - dv(t).
         (The GPS velocity would do too, but its noise would go straight into the D term.)
         """
-        if t_c is None:
-            t_c = self.des_servo.t_meas
-        dx, dy, dvx, dvy = self._carry(t_c, t)
+        dx, dy, dvx, dvy = self._carry(self.des_servo.t_meas, t)
         return ex - dx, ey - dy, (e_dot[0] - dvx, e_dot[1] - dvy)
 
     def _carry(self, t_c: float, t: float) -> tuple[float, float, float, float]:

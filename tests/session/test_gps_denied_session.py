@@ -6,6 +6,7 @@ whether the wheels ever turned when nothing could place the waypoint."""
 
 from __future__ import annotations
 
+import bisect
 import math
 
 from ground.infra.record import read_record
@@ -56,8 +57,7 @@ def test_without_gps_a_simulated_arducopter_flies_the_route_on_the_video_alone(t
     for t, p in rec.messages("/uav/pose"):
         if t < 8.0:
             continue
-        i = min(range(len(tt)), key=lambda k: abs(tt[k] - t)) if len(tt) < 50 else \
-            __import__("bisect").bisect_left(tt, t)
+        i = bisect.bisect_left(tt, t)
         q = truth[min(i, len(truth) - 1)][1]["pose"]["position"]
         pp = p["pose"]["position"]
         errs.append(math.hypot(pp["x"] - q["x"], pp["y"] - q["y"]))
