@@ -1,7 +1,8 @@
 """Helpers for the HMI tests: `agc sim --hmi` as a subprocess, Chromium via Playwright.
 
-The browser is Debian's /usr/bin/chromium (installed by .ci/run with apt-get), driven
-by Playwright for Python; Playwright's own browser download is never used.
+The browser is Debian's /usr/bin/chromium (installed with apt-get by tools/test.sh, the
+README's test command), driven by Playwright for Python; Playwright's own browser download
+is never used.
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ takeoff_s = 0.5
 @pytest.fixture(scope="session")
 def browser():
     if not Path(CHROMIUM).exists():
-        pytest.fail(f"{CHROMIUM} is missing: `apt-get install -y chromium` (.ci/run does it)")
+        pytest.fail(f"{CHROMIUM} is missing: run tools/test.sh (the README's test command), "
+                    "which installs it")
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
