@@ -13,8 +13,10 @@ or a board: ``mpremote exec "import benchsign; benchsign.main(500)"``).
   keyed board with one fresh signed SETPOINT per tick (``hashlib_signed_tick_*``: the
   same board with the hashlib engine), against the baseline in the same run: ``unsigned_tick_us_median`` / ``unsigned_tick_alloc_bytes`` (a board without a
   key, unsigned frames) and ``keyed_idle_tick_alloc_bytes`` (a keyed board, no frame);
-* ``forged_accepted`` / ``replayed_accepted`` of ``attempts`` forged frames (random tags,
-  CRC right) and replays of authentic ones fed to a keyed ``Decoder``.
+* ``forged_accepted`` / ``replayed_accepted`` of ``attempts`` forged frames (tags from
+  ``_tags``, a SHA-256 counter stream: uniform and the same every run, on every port --
+  ``os.urandom`` is missing on some, and a board's entropy is no better here) with the
+  CRC right, and replays of authentic ones fed to a keyed ``Decoder``.
 
 Allocation is ``gc.mem_alloc()`` growth with the collector off (``micropython.mem_total``
 where the build has it), divided by the calls.  The frames are signed before the timed
@@ -22,6 +24,7 @@ loop (signing allocates too), so the tick figures are the board's own.
 """
 
 import gc
+import hashlib
 import time
 
 import app as app_mod
@@ -88,6 +91,11 @@ def _fix_crc(f):
     c = crc16(bytes([pm.CRC_EXTRA[f[2] & 0x7F]]), 0, 1, c)
     f[len(f) - 2] = c & 0xFF
     f[len(f) - 1] = c >> 8
+
+
+def _tags(i):
+    """32 bytes of the SHA-256 counter stream for attempt ``i`` (6 forged tag bytes each)."""
+    return hashlib.sha256(b"agc-forged-tag" + i.to_bytes(4, "little")).digest()
 
 
 def _verify_once(auth, fr, n):
@@ -163,11 +171,9 @@ def main(ticks=2000, attempts=10000, warmup=50):
         dec.feed(f)
         dec.poll()
     accepted = 0
-    import os
-
     for i in range(attempts):
         f = bytearray(good[i & 63])
-        r = os.urandom(6)
+        r = _tags(i)
         k = 0
         while k < 6:
             f[len(f) - 8 + k] = r[k]

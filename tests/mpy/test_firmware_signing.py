@@ -5,6 +5,11 @@ Boards are started the way a real one boots (``runner.start`` reading ``sign.key
 they do with their wheels and what they answer: forged, replayed, reordered-old and
 unsigned motion is never obeyed; the replay guard survives a reset; the flash is
 written about once a minute of signed driving, not per frame.
+
+Portable to any port and a board's heap: each board's files go in a folder of the
+current directory (a board's flash root, the runner's scratch directory, pytest's
+tmp_path), named by a counter, not a random source or ``/tmp``; the UART's transmit side
+is read and emptied by the test as a ground station would, never left to grow.
 """
 
 import os
@@ -50,9 +55,19 @@ class QueueUart:
         return len(buf)
 
 
+_made = [0]
+
+
 def _folder():
-    d = "/tmp/agc-sign-%s" % "".join(["%02x" % b for b in os.urandom(6)])
-    os.mkdir(d)
+    """A new, empty folder ``agc-sign-N`` in the current directory (a leftover of an
+    earlier run in the same place is emptied: these are the test's own files)."""
+    _made[0] += 1
+    d = "agc-sign-%d" % _made[0]
+    try:
+        os.mkdir(d)
+    except OSError:  # exists
+        for name in os.listdir(d):
+            os.remove(d + "/" + name)
     return d
 
 
@@ -225,13 +240,16 @@ def test_the_replay_guard_survives_a_reset_and_the_flash_is_written_once_a_minut
     saves = []
     d, a = keyed_board(saves)
     g = Ground()
+    kept = (0, 1500, 3099)  # the frames replayed after the reset: the first, one mid-way, the last
     recorded = []
     t = 0
     for i in range(3100):  # 62 s of SETPOINTs at 50 Hz, timestamps 20 ms apart
         fr = g.sp()
-        recorded.append(fr)
+        if i in kept:
+            recorded.append(fr)
         a.uart.rx += fr
         a.tick(t)
+        a.uart.tx = bytearray()  # the ground reads the board's TELEMETRY as it comes
         t += 10
     assert moving(a)
     assert len(saves) == 2, saves  # at the first frame and once the window was used up
@@ -239,7 +257,7 @@ def test_the_replay_guard_survives_a_reset_and_the_flash_is_written_once_a_minut
     # Reset: a new board from the same files.  Nothing recorded before is obeyed.
     b = boot(d)
     t = 0
-    for fr in (recorded[0], recorded[1500], recorded[-1]):
+    for fr in recorded:
         b.uart.rx += fr
         b.tick(t)
         t += 10

@@ -8,6 +8,13 @@ and every key length class (short, 32, 64, longer than a block), and a keyed dec
 verifies signed frames with the heap locked and the allocation counter still.
 (tests/protocol/test_hmac_micropython.py compares it with CPython's ``hmac`` on random
 keys and messages.)
+
+A MicroPython port built without the native emitter (the WebAssembly port, the nRF51's
+default build) cannot compile viper code: there ``protocol.sign`` falls back to hashlib,
+the published vectors are checked on that engine, and the viper-only tests are skipped
+with that reason.  Whether the port has the emitter is asked of the port itself (a
+two-line viper function compiled with ``exec``), never inferred from the failed import,
+so a viper engine broken on a port that has the emitter still fails.
 """
 
 import gc
@@ -15,11 +22,26 @@ import gc
 from protocol import messages as pm
 from protocol import sign
 from protocol.codec import Decoder, Encoder
+from mpyskip import skip
 from protocol.compat import IS_MICROPYTHON
 
 if IS_MICROPYTHON:
     import micropython
 
+
+def _port_has_viper():
+    if not IS_MICROPYTHON:
+        return False
+    try:
+        exec("@micropython.viper\ndef _f(x: int) -> int:\n    return x\n")
+    except SyntaxError:  # "invalid micropython decorator": built without MICROPY_EMIT_NATIVE
+        return False
+    return True
+
+
+HAS_VIPER = _port_has_viper()
+NO_VIPER = "this MicroPython port has no native emitter (viper): protocol.sign uses hashlib here"
+if HAS_VIPER:
     from protocol import hmac256
 
 
@@ -61,7 +83,7 @@ SHA256 = [
 
 
 def _sha256(data):
-    if IS_MICROPYTHON:
+    if HAS_VIPER:
         return hmac256.sha256(data)
     import hashlib
 
@@ -69,6 +91,9 @@ def _sha256(data):
 
 
 def test_the_board_uses_the_viper_engine_and_the_ground_hashlib():
+    if IS_MICROPYTHON and not HAS_VIPER:
+        assert sign.MAC_ENGINE == "hashlib", sign.MAC_ENGINE  # the fallback, not a crash
+        skip(NO_VIPER)
     assert sign.MAC_ENGINE == ("viper" if IS_MICROPYTHON else "hashlib"), sign.MAC_ENGINE
 
 
@@ -110,7 +135,9 @@ def test_verify_takes_the_right_tag_and_refuses_any_flipped_bit():
 
 def test_viper_engine_equals_micropythons_hashlib_at_every_length():
     if not IS_MICROPYTHON:
-        return  # on CPython Mac is HashlibMac: nothing to compare
+        skip("CPython's Mac is HashlibMac: no viper engine to compare")
+    if not HAS_VIPER:
+        skip(NO_VIPER)
     msg = bytes([(11 * i + 7) & 0xFF for i in range(200)])
     for klen in (0, 1, 20, 32, 63, 64, 65, 131):
         key = bytes([(3 * i + klen) & 0xFF for i in range(klen)])
@@ -134,6 +161,8 @@ def _signed_frames(count):
 
 
 def test_a_keyed_decoder_verifies_signed_frames_without_allocating():
+    if IS_MICROPYTHON and not HAS_VIPER:
+        skip(NO_VIPER + ", which allocates two hash objects per frame")
     key, frames = _signed_frames(40)
     dec = Decoder()
     dec.auth = sign.Auth(key)
