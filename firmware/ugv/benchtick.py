@@ -7,6 +7,9 @@ configured 10 Hz of a 20 ms tick, and recording motor fakes; it prints
 ``BENCH <key> <value>`` lines: tick time median / max / p99 in microseconds, bytes
 allocated per steady-state tick, and the same per call for the fixed-point law against
 the floating-point law (the baseline: floats allocate on MicroPython).
+
+Its own memory: about 12 bytes per timed tick on a 32-bit board (the samples and their
+sorted copy), so a board with a ~150 KB heap runs ``main(2000)``, not the default.
 """
 
 import gc
@@ -77,7 +80,7 @@ def warm(a, n, t=0):
 def timed_ticks(a, n, t):
     """Run ``n`` 20 ms ticks of App ``a`` from ``t`` (ms), each timed, with the heap
     counted around them: returns (sorted tick times in us, bytes allocated, next t)."""
-    times = array("I", bytes(4 * n))
+    times = array("I", range(n))  # sized from len(range): no n-byte temporary on a small heap
     gc_off()
     a0 = allocated()
     i = 0
