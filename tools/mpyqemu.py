@@ -294,18 +294,30 @@ def run_benches(args, tree: pathlib.Path, rep: Report) -> None:
             rep.figures[f"{name}_{k}"] = v
             if ipu and (k.endswith("_us") or "_us_" in k):
                 rep.figures[f"{name}_{k.replace('_us', '_instructions')}"] = round(v * ipu)
-        if name == "benchtick":
-            ok = vals.get("healthy") == 1 and vals.get("tick_alloc_bytes") == 0
-            rep.check("benchtick", ok, f"healthy {vals.get('healthy'):g}, {vals.get('tick_alloc_bytes'):g} B/tick, "
-                      f"median tick {vals.get('tick_us_median'):g} ticks_us"
-                      + (f" = {vals['tick_us_median'] * ipu:.0f} instructions" if ipu else ""))
+        want = BENCH_KEYS[name]
+        missing = [k for k in want if k not in vals]
+        if missing:
+            rep.check(name, False, f"stopped before {missing[0]}: " + (r.stderr or r.stdout).strip()[-300:])
+        elif name == "benchtick":
+            ok = vals["healthy"] == 1 and vals["tick_alloc_bytes"] == 0
+            rep.check(name, ok, f"healthy {vals['healthy']:g}, {vals['tick_alloc_bytes']:g} B/tick, median tick "
+                      f"{vals['tick_us_median']:g} ticks_us" + (f" = {vals['tick_us_median'] * ipu:.0f} instructions"
+                                                                if ipu else ""))
         else:
-            ok = (vals.get("signed_healthy") == 1 and vals.get("mpy_forged_accepted") == 0
-                  and vals.get("mpy_replayed_accepted") == 0 and vals.get("mac_engine_viper") == 1)
-            rep.check("benchsign", ok, f"viper {vals.get('mac_engine_viper'):g}, verify "
-                      f"{vals.get('verify_alloc_bytes'):g} B, signed tick {vals.get('signed_tick_alloc_bytes'):g} B, "
-                      f"forged accepted {vals.get('mpy_forged_accepted'):g}, replayed accepted "
-                      f"{vals.get('mpy_replayed_accepted'):g}")
+            ok = (vals["signed_healthy"] == 1 and vals["mpy_forged_accepted"] == 0
+                  and vals["mpy_replayed_accepted"] == 0 and vals["mac_engine_viper"] == 1
+                  and vals["verify_alloc_bytes"] == 0 and vals["signed_tick_alloc_bytes"] == 0)
+            rep.check(name, ok, f"viper {vals['mac_engine_viper']:g}; bytes per Auth.check {vals['verify_alloc_bytes']:g} "
+                      f"(hashlib {vals['hashlib_verify_alloc_bytes']:g}), per signed tick "
+                      f"{vals['signed_tick_alloc_bytes']:g}; forged accepted {vals['mpy_forged_accepted']:g}, "
+                      f"replayed accepted {vals['mpy_replayed_accepted']:g}")
+
+
+BENCH_KEYS = {
+    "benchtick": ("healthy", "tick_alloc_bytes", "tick_us_median"),
+    "benchsign": ("mac_engine_viper", "verify_alloc_bytes", "hashlib_verify_alloc_bytes", "signed_healthy",
+                  "signed_tick_alloc_bytes", "mpy_forged_accepted", "mpy_replayed_accepted"),
+}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,7 +11,8 @@ or a board: ``mpremote exec "import benchsign; benchsign.main(500)"``).
   the engines alternating);
 * ``signed_tick_us_median`` / ``signed_tick_alloc_bytes``: the real ``App.tick`` of a
   keyed board with one fresh signed SETPOINT per tick (``hashlib_signed_tick_*``: the
-  same board with the hashlib engine), against the baseline in the same run: ``unsigned_tick_us_median`` / ``unsigned_tick_alloc_bytes`` (a board without a
+  same board with the hashlib engine, over at most 100 ticks and 100 verifies: it
+  allocates, and with the collector off a board's heap holds only a few hundred), against the baseline in the same run: ``unsigned_tick_us_median`` / ``unsigned_tick_alloc_bytes`` (a board without a
   key, unsigned frames) and ``keyed_idle_tick_alloc_bytes`` (a keyed board, no frame);
 * ``forged_accepted`` / ``replayed_accepted`` of ``attempts`` forged frames (tags from
   ``_tags``, a SHA-256 counter stream: uniform and the same every run, on every port --
@@ -26,6 +27,8 @@ loop (signing allocates too), so the tick figures are the board's own.
 import gc
 import hashlib
 import time
+
+from micropython import const
 
 import app as app_mod
 import config
@@ -116,20 +119,26 @@ def _verify_once(auth, fr, n):
     return us, used
 
 
+# The hashlib engine allocates ~440 B per verify, and with the collector off (to count the
+# allocation) a board's ~150 KB heap holds about 300 of them: its loops stay at this many.
+_HASHLIB_MAX = const(100)
+
+
 def _verify(n, rounds=7):
     """Best us per Auth.check and bytes per call, for the board's engine and for hashlib's;
     the two alternate round by round, so both see the same load on a shared machine."""
     fr = bytearray(_frames(1, True)[0])
     auths = (Auth(KEY), Auth(KEY, 0, sign.HashlibMac))
+    calls = (n, min(n, _HASHLIB_MAX))
     best = [1 << 29, 1 << 29]
     used = [0, 0]
     for _ in range(rounds):
         for j in (0, 1):
-            us, u = _verify_once(auths[j], fr, n)
+            us, u = _verify_once(auths[j], fr, calls[j])
             used[j] = u
             if us < best[j]:
                 best[j] = us
-    return best[0] / n, used[0] / n, best[1] / n, used[1] / n
+    return best[0] / calls[0], used[0] / calls[0], best[1] / calls[1], used[1] / calls[1]
 
 
 def main(ticks=2000, attempts=10000, warmup=50):
@@ -153,16 +162,23 @@ def main(ticks=2000, attempts=10000, warmup=50):
     a.uart.i = 0
     med, per, t = _ticks(a, min(ticks, 500), t)
     print("BENCH keyed_idle_tick_alloc_bytes %.1f" % per)
-    h = _board(_frames(warmup + ticks, True), Auth(KEY, 0, sign.HashlibMac))  # the engine before
+    a = None  # one board's frames at a time: a board's heap holds ~500 signed frames, not 3 x 500
+    gc.collect()
+    hticks = min(ticks, _HASHLIB_MAX)
+    h = _board(_frames(warmup + hticks, True), Auth(KEY, 0, sign.HashlibMac))  # the engine before
     t = warm(h, warmup)
-    med, per, t = _ticks(h, ticks, t)
+    med, per, t = _ticks(h, hticks, t)
     print("BENCH hashlib_signed_tick_us_median %d" % med)
     print("BENCH hashlib_signed_tick_alloc_bytes %.1f" % per)
+    h = None
+    gc.collect()
     b = _board(_frames(warmup + ticks, False), None)
     t = warm(b, warmup)
     med, per, t = _ticks(b, ticks, t)
     print("BENCH unsigned_tick_us_median %d" % med)
     print("BENCH unsigned_tick_alloc_bytes %.1f" % per)
+    b = None
+    gc.collect()
     # forgeries and replays against a keyed decoder
     dec = Decoder()
     setattr(dec, "auth", Auth(KEY))  # the decoder's optional key (None by default)
