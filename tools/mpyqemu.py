@@ -283,8 +283,9 @@ def run_benches(args, tree: pathlib.Path, rep: Report) -> None:
               "no result: " + (r.stderr or r.stdout).strip()[-300:])
     paths = mpytest.device_paths(MOUNT, "tests/mpy")
     for name, call in (("benchtick", f"benchtick.main({args.ticks}, 100)"),
-                       ("benchsign", f"benchsign.main({args.ticks // 4}, {args.attempts}, 20)")):
-        code = "import sys\nfor p in %r:\n    sys.path.insert(0, p)\nimport %s\n%s\n" % (paths, name, call)
+                       ("benchsign", f"benchsign.main({args.ticks // 20}, {args.attempts}, 10)")):
+        code = ("import sys, gc\nfor p in %r:\n    sys.path.insert(0, p)\nimport %s\ngc.collect()\n"
+                "print('BENCH heap_free_after_import', gc.mem_free())\n%s\n") % (paths, name, call)
         r = step(args, tree, code, args.timeout * 4, icount=True)
         vals = {k: float(v) for k, v in re.findall(r"BENCH (\S+) (-?[\d.]+)", r.stdout)}
         if not vals:
@@ -329,7 +330,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="run only these steps (repeatable; default: all)")
     ap.add_argument("--grid-d", type=int, default=163, help="d step of the law grid, mm (default 163)")
     ap.add_argument("--grid-alpha", type=int, default=241, help="alpha step of the law grid, 1e-4 rad (default 241)")
-    ap.add_argument("--ticks", type=int, default=2000, help="ticks timed by benchtick (benchsign: a quarter)")
+    ap.add_argument("--ticks", type=int, default=2000, help="ticks timed by benchtick (benchsign: a twentieth: its signed frames are made "
+                         "beforehand, in what the imports and mpremote's mount leave of a 143 KB heap)")
     ap.add_argument("--attempts", type=int, default=1000, help="forged / replayed frames fed by benchsign")
     ap.add_argument("--timeout", type=float, default=300, help="seconds per boot (the law and benches get 4x)")
     ap.add_argument("-k", default="", help="run only tests whose name contains TEXT")

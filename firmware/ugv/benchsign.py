@@ -67,12 +67,12 @@ class _ListUart:
 def _frames(n, signed, ts0=TS0):
     enc = Encoder()
     auth = Auth(KEY)
-    out = []
+    out = [b""] * n  # sized once: a growing list needs ever larger free blocks on a small heap
     for i in range(n):
         k = enc.encode(pm.SETPOINT, [1500 + (7 * i) % 5000, -20000 + (157 * i) % 40000, i & 15, 0])
         if signed:
             k = enc.sign(k, auth, 0, ts0 + 2000 * (i + 1))
-        out.append(bytes(enc.buf[:k]))
+        out[i] = bytes(enc.buf[:k])
     return out
 
 
