@@ -333,7 +333,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ticks", type=int, default=2000, help="ticks timed by benchtick (benchsign: a twentieth: its signed frames are made "
                          "beforehand, in what the imports and mpremote's mount leave of a 143 KB heap)")
     ap.add_argument("--attempts", type=int, default=1000, help="forged / replayed frames fed by benchsign")
-    ap.add_argument("--timeout", type=float, default=300, help="seconds per boot (the law and benches get 4x)")
+    ap.add_argument("--timeout", type=float, default=900,
+                    help="seconds per boot (the law and benches get 4x); the signing module's 3,100 signed "
+                         "frames take minutes on an emulated Cortex-M when the host is loaded")
     ap.add_argument("-k", default="", help="run only tests whose name contains TEXT")
     ap.add_argument("-v", "--verbose", action="store_true", help="show every test and the device's output")
     args = ap.parse_args(argv)

@@ -24,6 +24,10 @@ sockets; then, as a user would:
    owns the UART); instead TELEMETRY's ``loop_us`` (the firmware's own measure of a
    tick, ``runner._loop``) times rp2040js's 125 MHz cycle clock.
 
+Status: written against rp2040js 1.4.3's API (tools/rp2040/package.json) and
+MicroPython's rp2 sources, but not yet run end to end: the session that wrote it could
+not finish building the rp2 port (see the issue's report for the blocking step).
+
 rp2040js executes Cortex-M0+ instructions with their documented cycle counts and
 drives the timers from them, but models no XIP flash cache misses, bus contention or
 the second core, so cycles are an estimate, not silicon.  Prints ``PASS``/``FAIL`` per
